@@ -1,0 +1,56 @@
+"""A calibrated rig: named cameras (the first is the reference) and an optional cell."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pcstrain.camera.model import Camera
+from pcstrain.errors import InputError
+
+
+@dataclass(frozen=True)
+class Cell:
+    """Coaxial circular cylinders of a triaxial cell wall, with refractive indices."""
+
+    axis_point: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    axis_dir: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    r_inner: float = 45.0
+    r_outer: float = 50.0
+    n_outside: float = 1.0
+    n_wall: float = 1.49
+    n_inside: float = 1.33
+
+    def __post_init__(self) -> None:
+        if not 0 < self.r_inner < self.r_outer:
+            raise InputError(f"cell: need 0 < r_inner < r_outer, got r_inner={self.r_inner}, r_outer={self.r_outer}")
+        for name in ("n_outside", "n_wall", "n_inside"):
+            if not getattr(self, name) >= 1.0:
+                raise InputError(f"cell: {name} must be a refractive index >= 1, got {getattr(self, name)}")
+        if not np.linalg.norm(self.axis_dir) > 0:
+            raise InputError("cell: axis_dir must be a non-zero vector")
+
+
+@dataclass
+class Rig:
+    """Cameras in calibration order (the first listed is the reference camera)."""
+
+    cameras: dict[str, Camera]
+    rms_px: float | None = None
+    cell: Cell | None = None
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.cameras)
+
+    @property
+    def reference(self) -> Camera:
+        return next(iter(self.cameras.values()))
+
+    def baseline(self, a: str | None = None, b: str | None = None) -> float:
+        """Distance between two cameras' optical centres (default: the first two), mm."""
+        names = self.names
+        a = a or names[0]
+        b = b or names[1]
+        return float(np.linalg.norm(self.cameras[a].center - self.cameras[b].center))

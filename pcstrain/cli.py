@@ -1,0 +1,147 @@
+"""The ``pcstrain`` command: parses arguments and calls the public API, nothing more."""
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import click
+import typer
+
+from pcstrain.errors import InputError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  rich_markup_mode=None, help="Stereo DIC to 3-D point clouds to surface strain.")
+calibrate_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Calibrate cameras.")
+app.add_typer(calibrate_app, name="calibrate")
+
+
+def _say(msg: str) -> None:
+    typer.echo(msg)
+
+
+def _parse_size(text: Optional[str]) -> Optional[tuple[int, int]]:
+    if text is None:
+        return None
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--image-size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x1024") from None
+    return w, h
+
+
+@calibrate_app.command("stereo")
+def calibrate_stereo_cmd(
+    board: str = typer.Option(..., help="chessboard:COLS:ROWS:SQUARE_MM, circles:..., acircles:... or charuco:COLS:ROWS:SQUARE_MM:MARKER_MM[:DICT]"),
+    left: str = typer.Option(..., help="glob of the left camera's board images"),
+    right: str = typer.Option(..., help="glob of the right camera's board images"),
+    output: Path = typer.Option(..., "-o", "--output", help="calibration.json to write"),
+    fix_k3: bool = typer.Option(False, help="hold k3 at zero (narrow lenses, few views)"),
+) -> None:
+    """Stereo calibration from board images (Zhang's method); the world frame is the left camera's."""
+    import cv2
+
+    from pcstrain.camera.boards import calibrate_stereo, parse_board
+    from pcstrain.io.calibration import save_rig
+    from pcstrain.io.images import expand_glob, read_grey_u8
+
+    spec = parse_board(board)
+    lf, rf = expand_glob(left, "left images"), expand_glob(right, "right images")
+    if len(lf) != len(rf):
+        raise InputError(f"{len(lf)} left images ({left}) but {len(rf)} right images ({right})")
+    names = [f.name for f in lf]
+    rig, report = calibrate_stereo(spec, [read_grey_u8(f) for f in lf], [read_grey_u8(f) for f in rf], names,
+                                   flags=cv2.CALIB_FIX_K3 if fix_k3 else 0)
+    save_rig(rig, output)
+    for line in report.lines()[:-1]:
+        _say(line)
+    _say(f"{output}: stereo RMS {report.rms_px:.4f} px, {len(report.view_names)} views, baseline {rig.baseline():.3f} mm")
+
+
+@calibrate_app.command("sheet")
+def calibrate_sheet_cmd(
+    sheet: Path = typer.Option(..., help="sheet.json describing the printed target sheet"),
+    image: List[str] = typer.Option(..., help="CAMERA=IMAGE, once per camera (the first is the reference)"),
+    output: Path = typer.Option(..., "-o", "--output", help="calibration.json to write"),
+    cell: Optional[str] = typer.Option(None, help="R_INNER,R_OUTER,N_WALL,N_INSIDE of the cell wall"),
+) -> None:
+    """Calibrate each camera from one image of a target sheet wrapped on the cell wall (DLT + refinement)."""
+    from pcstrain.camera.rig import Cell, Rig
+    from pcstrain.camera.sheet import calibrate_sheet_image, load_sheet
+    from pcstrain.io.calibration import save_rig
+    from pcstrain.io.images import read_grey
+
+    spec = load_sheet(sheet)
+    cell_block = None
+    if cell is not None:
+        try:
+            r_in, r_out, n_wall, n_in = (float(v) for v in cell.split(","))
+        except ValueError:
+            raise InputError(f"--cell {cell!r}: expected R_INNER,R_OUTER,N_WALL,N_INSIDE") from None
+        cell_block = Cell(r_inner=r_in, r_outer=r_out, n_wall=n_wall, n_inside=n_in)
+    cameras, worst = {}, 0.0
+    for item in image:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise InputError(f"--image {item!r}: expected CAMERA=IMAGE")
+        if name in cameras:
+            raise InputError(f"--image {item!r}: camera {name!r} given twice")
+        fit, det = calibrate_sheet_image(spec, read_grey(path), name=path)
+        cameras[name] = fit.camera
+        worst = max(worst, fit.rms_px)
+        c = fit.camera
+        _say(f"{name}: {det.n} targets, RMS {fit.rms_px:.4f} px, f = ({c.K[0, 0]:.2f}, {c.K[1, 1]:.2f}) px, "
+             f"centre ({c.center[0]:.2f}, {c.center[1]:.2f}, {c.center[2]:.2f}) mm")
+    save_rig(Rig(cameras, rms_px=worst, cell=cell_block), output)
+    _say(f"{output}: {len(cameras)} cameras, worst RMS {worst:.4f} px" + (", with cell block" if cell_block else ""))
+
+
+@calibrate_app.command("import")
+def calibrate_import_cmd(
+    file: Path = typer.Argument(..., help="OpenCV FileStorage YAML/XML, DICe XML or VIC-3D cal.xml"),
+    output: Path = typer.Option(..., "-o", "--output", help="calibration.json to write"),
+    image_size: Optional[str] = typer.Option(None, help="WIDTHxHEIGHT when the file does not hold it"),
+) -> None:
+    """Convert another tool's calibration into calibration.json, keeping its world frame."""
+    from pcstrain.io.calibration import save_rig
+    from pcstrain.io.imports import import_calibration
+
+    rig = import_calibration(file, _parse_size(image_size))
+    save_rig(rig, output)
+    _say(f"{output}: {len(rig.cameras)} cameras from {file}" + (f", baseline {rig.baseline():.3f} mm" if len(rig.cameras) > 1 else ""))
+
+
+@app.command("demo")
+def demo_cmd(outdir: Path = typer.Argument(Path("demo_out"), help="folder for the demo's outputs")) -> None:
+    """Run the main job on the embedded default data and say where the results are."""
+    from pcstrain.demo import run_demo
+
+    run_demo(outdir, say=_say)
+
+
+def main(argv: Optional[list[str]] = None) -> None:
+    """Entry point: user errors become one short line and a non-zero exit, never a traceback."""
+    logging.basicConfig(level=logging.WARNING, format="pcstrain: warning: %(message)s")
+    try:
+        app(args=argv, standalone_mode=False, prog_name="pcstrain")
+    except InputError as exc:
+        typer.echo(f"pcstrain: error: {exc}", err=True)
+        sys.exit(2)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except click.ClickException as exc:
+        typer.echo(f"pcstrain: error: {exc.format_message()}", err=True)
+        sys.exit(exc.exit_code or 2)
+    except click.exceptions.Abort:
+        typer.echo("pcstrain: interrupted", err=True)
+        sys.exit(130)
+    except KeyboardInterrupt:
+        typer.echo("pcstrain: interrupted", err=True)
+        sys.exit(130)
+    except Exception as exc:  # a bug, not a user error: one line unless asked for the traceback
+        if os.environ.get("PCSTRAIN_DEBUG"):
+            raise
+        typer.echo(f"pcstrain: internal error: {type(exc).__name__}: {exc} (set PCSTRAIN_DEBUG=1 for a traceback)", err=True)
+        sys.exit(3)

@@ -1,0 +1,1 @@
+"""Image-level primitives shared by calibration and tracking (no cameras, no 3-D)."""

@@ -1,0 +1,129 @@
+"""calibration.json: the rig file every pcstrain command reads (see INTERFACES.md)."""
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pcstrain.camera.model import Camera
+from pcstrain.camera.rig import Cell, Rig
+from pcstrain.errors import InputError
+from pcstrain.io.atomic import atomic_open
+
+_CELL_KEYS = ("axis_point", "axis_dir", "r_inner", "r_outer", "n_outside", "n_wall", "n_inside")
+
+
+def _matrix(src: str, where: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{src}: {where} is not numeric") from None
+    if arr.shape != shape:
+        raise InputError(f"{src}: {where} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{src}: {where} contains NaN or Inf")
+    return arr
+
+
+def _camera(src: str, name: str, d: Any) -> Camera:
+    where = f"cameras.{name}"
+    if not isinstance(d, dict):
+        raise InputError(f"{src}: {where} must be an object")
+    for key in ("K", "dist", "R", "t", "image_size"):
+        if key not in d:
+            raise InputError(f"{src}: missing key {where}.{key}")
+    K = _matrix(src, f"{where}.K", d["K"], (3, 3))
+    if K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1 or np.any(K[1:, 0] != 0) or K[2, 1] != 0:
+        raise InputError(f"{src}: {where}.K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
+    dist = np.asarray(d["dist"], dtype=float).ravel() if isinstance(d["dist"], list) else None
+    if dist is None or not 4 <= dist.size <= 5 or not np.all(np.isfinite(dist)):
+        raise InputError(f"{src}: {where}.dist must be [k1, k2, p1, p2, k3]")
+    R = _matrix(src, f"{where}.R", d["R"], (3, 3))
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise InputError(f"{src}: {where}.R is not a proper rotation matrix")
+    t = _matrix(src, f"{where}.t", d["t"], (3,))
+    size = _matrix(src, f"{where}.image_size", d["image_size"], (2,))
+    if np.any(size < 1) or np.any(size != np.round(size)):
+        raise InputError(f"{src}: {where}.image_size must be [width, height] in whole pixels")
+    return Camera(K=K, dist=dist, R=R, t=t, image_size=(int(size[0]), int(size[1])))
+
+
+def rig_from_dict(data: Any, src: str = "calibration.json") -> Rig:
+    """Validate a parsed calibration.json and build a :class:`Rig`."""
+    if not isinstance(data, dict):
+        raise InputError(f"{src}: top level must be a JSON object")
+    units = data.get("units", "mm")
+    if units != "mm":
+        raise InputError(f"{src}: units must be 'mm', got {units!r}")
+    cams = data.get("cameras")
+    if not isinstance(cams, dict) or not cams:
+        raise InputError(f"{src}: missing key cameras (an object of named cameras)")
+    cameras = {name: _camera(src, name, d) for name, d in cams.items()}
+    rms = data.get("rms_px")
+    if rms is not None and not (isinstance(rms, (int, float)) and math.isfinite(rms)):
+        raise InputError(f"{src}: rms_px must be a number")
+    cell = None
+    if data.get("cell") is not None:
+        c = data["cell"]
+        if not isinstance(c, dict):
+            raise InputError(f"{src}: cell must be an object")
+        for key in ("r_inner", "r_outer", "n_wall", "n_inside"):
+            if key not in c:
+                raise InputError(f"{src}: missing key cell.{key}")
+        kwargs = {}
+        for key in _CELL_KEYS:
+            if key in c:
+                shape = (3,) if key.startswith("axis") else ()
+                val = _matrix(src, f"cell.{key}", c[key], shape)
+                kwargs[key] = tuple(val.tolist()) if shape else float(val)
+        try:
+            cell = Cell(**kwargs)
+        except InputError as exc:
+            raise InputError(f"{src}: {exc}") from None
+    known = {"units", "cameras", "rms_px", "cell"}
+    return Rig(cameras=cameras, rms_px=None if rms is None else float(rms), cell=cell,
+               extra={k: v for k, v in data.items() if k not in known})
+
+
+def rig_to_dict(rig: Rig) -> dict:
+    """The calibration.json object for ``rig`` (extra keys are kept)."""
+    out: dict[str, Any] = {"units": "mm", "cameras": {}}
+    for name, cam in rig.cameras.items():
+        out["cameras"][name] = {
+            "K": cam.K.tolist(), "dist": cam.dist.tolist(), "R": cam.R.tolist(),
+            "t": cam.t.tolist(), "image_size": list(cam.image_size)}
+    if rig.rms_px is not None:
+        out["rms_px"] = float(rig.rms_px)
+    if rig.cell is not None:
+        out["cell"] = {k: (list(getattr(rig.cell, k)) if k.startswith("axis") else getattr(rig.cell, k))
+                       for k in _CELL_KEYS}
+    for k, v in rig.extra.items():
+        out.setdefault(k, v)
+    return out
+
+
+def load_rig(path: str | os.PathLike) -> Rig:
+    """Read and validate calibration.json; errors name the file and the key."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such calibration file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    return rig_from_dict(data, str(path))
+
+
+def save_rig(rig: Rig, path: str | os.PathLike) -> None:
+    """Write calibration.json atomically."""
+    with atomic_open(path, "w") as fh:
+        json.dump(rig_to_dict(rig), fh, indent=2)
+        fh.write("\n")

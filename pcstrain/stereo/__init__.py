@@ -1,0 +1,1 @@
+"""Stereo: correspondences between cameras to 3-D points."""

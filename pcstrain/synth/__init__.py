@@ -1,0 +1,1 @@
+"""Analytic image synthesis: exact ground truth for tests, benchmarks and the demo."""

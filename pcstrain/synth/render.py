@@ -1,0 +1,106 @@
+"""Render a textured surface into a camera by exact back-projection and supersampling.
+
+Every sub-pixel sample is back-projected through the full camera model (distortion
+included) and intersected with the surface; the pattern is evaluated there as a
+continuous function, so the image carries no interpolation error of its own.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+
+from pcstrain.camera.model import Camera
+
+Pattern = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""Reflectance in [0, 1] as a function of surface coordinates (a, b) in mm (NaN: off the sheet)."""
+
+
+class Surface(Protocol):
+    def intersect(self, origin: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Ray parameter s (NaN for a miss) and surface coordinates (a, b) of each ray's first hit."""
+
+
+@dataclass
+class Plane:
+    """The plane ``X = R @ [a, b, 0] + t``."""
+
+    R: np.ndarray
+    t: np.ndarray
+
+    def intersect(self, origin, d):
+        R = np.asarray(self.R, float)
+        n = R[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = ((self.t - origin) @ n) / (d @ n)
+        s = np.where(s > 0, s, np.nan)
+        rel = origin + d * s[:, None] - self.t
+        ab = rel @ R[:, :2]
+        return s, ab[:, 0], ab[:, 1]
+
+
+@dataclass
+class CylinderSheet:
+    """The outside of a circular cylinder about the world Z axis.
+
+    Surface coordinates: a = radius * (theta - theta0) along the arc
+    (counter-clockwise seen from +Z), b = z - z0.
+    """
+
+    radius: float
+    theta0: float = 0.0
+    z0: float = 0.0
+
+    def intersect(self, origin, d):
+        ox, oy = origin[..., 0], origin[..., 1]
+        dx, dy = d[:, 0], d[:, 1]
+        A = dx * dx + dy * dy
+        B = 2 * (ox * dx + oy * dy)
+        C = ox * ox + oy * oy - self.radius ** 2
+        disc = B * B - 4 * A * C
+        with np.errstate(invalid="ignore", divide="ignore"):
+            s = (-B - np.sqrt(disc)) / (2 * A)  # the nearer, outward-facing hit
+        s = np.where((disc > 0) & (s > 0), s, np.nan)
+        X = origin + d * s[:, None]
+        theta = np.arctan2(X[:, 1], X[:, 0])
+        dtheta = np.angle(np.exp(1j * (theta - self.theta0)))
+        return s, self.radius * dtheta, X[:, 2] - self.z0
+
+
+def render(camera: Camera, surface: Surface, pattern: Pattern, *, supersample: int = 3,
+           dark: float = 30.0, bright: float = 220.0, background: float = 90.0, noise: float = 0.5,
+           bits: int = 8, rng: np.random.Generator | None = None, rows_per_chunk: int = 64) -> np.ndarray:
+    """Image of ``surface`` with ``pattern`` seen by ``camera``.
+
+    Parameters
+    ----------
+    supersample : int
+        Samples per pixel along each axis (box filter over the pixel).
+    dark, bright : float
+        Grey levels of reflectance 0 and 1; ``background`` where the ray misses the sheet.
+    noise : float
+        Standard deviation of additive Gaussian noise in grey levels.
+    bits : int
+        8 or 16; the result is rounded and clipped to that range (uint8 or uint16).
+    """
+    rng = np.random.default_rng() if rng is None else rng
+    w, h = camera.image_size
+    offs = (np.arange(supersample) + 0.5) / supersample - 0.5
+    ox, oy = np.meshgrid(offs, offs)
+    out = np.empty((h, w))
+    for r0 in range(0, h, rows_per_chunk):
+        r1 = min(h, r0 + rows_per_chunk)
+        yy, xx = np.mgrid[r0:r1, 0:w].astype(float)
+        u = (xx[..., None] + ox.ravel()).ravel()
+        v = (yy[..., None] + oy.ravel()).ravel()
+        origin, d = camera.rays(np.column_stack([u, v]))
+        s, a, b = surface.intersect(origin, d)
+        with np.errstate(invalid="ignore"):
+            refl = pattern(a, b)
+        hit = np.isfinite(s) & np.isfinite(refl)
+        val = np.where(hit, dark + (bright - dark) * np.nan_to_num(refl), background)
+        out[r0:r1] = val.reshape(r1 - r0, w, -1).mean(axis=2)
+    out += rng.normal(0.0, noise, out.shape)
+    top = 2 ** bits - 1
+    return np.clip(np.round(out), 0, top).astype(np.uint8 if bits == 8 else np.uint16)

@@ -1,0 +1,98 @@
+"""Reference rigs with known cameras: the ground truth behind tests, benchmarks and the demo."""
+from __future__ import annotations
+
+import numpy as np
+
+from pcstrain.camera.boards import BoardSpec, object_points
+from pcstrain.camera.model import Camera
+from pcstrain.camera.rig import Rig
+from pcstrain.camera.sheet import SheetSpec, sheet_from_dict
+from pcstrain.synth.boards import board_pattern, look_at_pose, sheet_pattern
+from pcstrain.stereo.triangulate import intersect_rays
+from pcstrain.synth.render import CylinderSheet, Plane, render
+
+
+def look_at(center: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+    """World-to-camera (R, t) of a camera at ``center`` looking at ``target`` (image y down, ``up`` up)."""
+    center = np.asarray(center, float)
+    z = np.asarray(target, float) - center
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.vstack([x, y, z])
+    return R, -R @ center
+
+
+def stereo_board_rig(width: int = 1024, height: int = 768) -> Rig:
+    """A converging stereo pair (baseline 180 mm, 12 degree toe-in), left camera = world frame."""
+    ang = np.radians(12.0)
+    c_l, c_r = np.array([-90.0, 0, 0]), np.array([90.0, 0, 0])
+    Ry = lambda a: np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])  # noqa: E731
+    R_l, R_r = Ry(-ang), Ry(ang)
+    # Built symmetric about the rig's axis, then re-expressed in the left camera's frame.
+    R_rel = R_r @ R_l.T
+    t_rel = -R_r @ c_r - R_rel @ (-R_l @ c_l)
+    left = Camera(K=[[1400, 0, 515], [0, 1401, 380], [0, 0, 1]], dist=[-0.12, 0.15, 0.0005, -0.0003, 0],
+                  image_size=(width, height))
+    right = Camera(K=[[1450, 0, 505], [0, 1449, 390], [0, 0, 1]], dist=[-0.10, 0.10, -0.0002, 0.0004, 0],
+                   R=R_rel, t=t_rel, image_size=(width, height))
+    return Rig({"left": left, "right": right})
+
+
+def board_views(rig: Rig, spec: BoardSpec, n: int, seed: int = 1, distance: float = 430.0,
+                noise: float = 0.5, supersample: int = 3) -> tuple[list[np.ndarray], ...]:
+    """Render ``n`` random board poses (tilts up to 35 degrees) into every camera of ``rig``.
+
+    Boards are placed around the point where the cameras' optical axes meet (or
+    ``distance`` ahead of the first camera when they do not).
+    """
+    rng = np.random.default_rng(seed)
+    pattern = board_pattern(spec)
+    centre = object_points(spec)[:, :2].mean(axis=0)
+    middle = np.mean([c.center for c in rig.cameras.values()], axis=0)
+    axes = [c.R[2] for c in rig.cameras.values()]
+    aim, _ = intersect_rays(np.array([c.center for c in rig.cameras.values()])[:, None],
+                            np.array(axes)[:, None])
+    aim = aim[0] if np.all(np.isfinite(aim)) else middle + distance * axes[0]
+    views: dict[str, list[np.ndarray]] = {name: [] for name in rig.cameras}
+    for _ in range(n):
+        tilt = (rng.uniform(-35, 35), rng.uniform(-35, 35))
+        target = aim + np.array([rng.uniform(-40, 40), rng.uniform(-30, 30), rng.uniform(-50, 50)])
+        R, t = look_at_pose(middle, target, tilt, rng.uniform(-20, 20), centre)
+        for name, cam in rig.cameras.items():
+            views[name].append(render(cam, Plane(R, t), pattern, rng=rng, noise=noise, supersample=supersample))
+    return tuple(views.values())
+
+
+#: The printed sheet of the demo cell: 5 mm dot grid, two L-shaped groups of 3 mm markers
+#: with different leg lengths, so either group alone fixes the labelling.
+CELL_SHEET = {
+    "kind": "dots", "radius_mm": 80.1, "theta0_deg": -40.0, "z0_mm": 10.0, "pitch_s_mm": 5.0,
+    "pitch_z_mm": 5.0, "cols": 50, "rows": 28, "dot_diameter_mm": 1.5,
+    "markers": [{"col": 12, "row": 12, "diameter_mm": 3.0}, {"col": 16, "row": 12, "diameter_mm": 3.0},
+                {"col": 12, "row": 15, "diameter_mm": 3.0}, {"col": 34, "row": 12, "diameter_mm": 3.0},
+                {"col": 37, "row": 12, "diameter_mm": 3.0}, {"col": 34, "row": 17, "diameter_mm": 3.0}],
+}
+
+
+def triaxial_rig(width: int = 1280, height: int = 1024, distance: float = 400.0) -> Rig:
+    """Two cameras 400 mm from a cell axis, 60 degrees apart, looking at mid-height (cell frame)."""
+    cams = {}
+    for name, az, k1 in (("left", 25.0, -0.08), ("right", 85.0, -0.06)):
+        a = np.radians(az)
+        R, t = look_at([distance * np.cos(a), distance * np.sin(a), 80.0], [0.0, 0.0, 80.0])
+        cams[name] = Camera(K=[[2600, 0, width / 2 - 0.5], [0, 2600, height / 2 - 0.5], [0, 0, 1]],
+                            dist=[k1, 0.1, 0, 0, 0], R=R, t=t, image_size=(width, height))
+    return Rig(cams)
+
+
+def sheet_images(rig: Rig, spec: SheetSpec | None = None, seed: int = 0, noise: float = 0.5,
+                 supersample: int = 4) -> dict[str, np.ndarray]:
+    """Each camera's image of the wrapped sheet."""
+    spec = spec or sheet_from_dict(CELL_SHEET)
+    rng = np.random.default_rng(seed)
+    surface = CylinderSheet(spec.radius_mm, np.radians(spec.theta0_deg), spec.z0_mm)
+    pattern = sheet_pattern(spec)
+    return {name: render(cam, surface, pattern, rng=rng, noise=noise, supersample=supersample)
+            for name, cam in rig.cameras.items()}
