@@ -188,7 +188,9 @@ def detect_sheet(spec: SheetSpec, image: np.ndarray, name: str = "image") -> She
             raise InputError(f"{name}: ChArUco sheet not found ({0 if ids is None else len(ids)} corners)")
         obj = np.asarray(board.getChessboardCorners(), float)[np.ravel(ids)]
         uv = refine_corners(image, np.asarray(corners, float).reshape(-1, 2), sigma=1.5)
-        return SheetDetection(obj[:, :2], uv, None)
+        # The printed page's y runs down, i.e. towards -Z on the wall.
+        ab = np.column_stack([obj[:, 0], spec.rows * spec.pitch_z_mm - obj[:, 1]])
+        return SheetDetection(ab, uv, None)
     blobs = detect_dots(image)
     if len(blobs.areas) < MIN_TARGETS:
         raise InputError(f"{name}: found {len(blobs.areas)} dots, need at least {MIN_TARGETS}")

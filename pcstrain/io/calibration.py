@@ -39,8 +39,11 @@ def _camera(src: str, name: str, d: Any) -> Camera:
     K = _matrix(src, f"{where}.K", d["K"], (3, 3))
     if K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1 or np.any(K[1:, 0] != 0) or K[2, 1] != 0:
         raise InputError(f"{src}: {where}.K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
-    dist = np.asarray(d["dist"], dtype=float).ravel() if isinstance(d["dist"], list) else None
-    if dist is None or not 4 <= dist.size <= 5 or not np.all(np.isfinite(dist)):
+    try:
+        dist = np.asarray(d["dist"], dtype=float).ravel()
+    except (TypeError, ValueError):
+        dist = np.zeros(0)
+    if not 4 <= dist.size <= 5 or not np.all(np.isfinite(dist)):
         raise InputError(f"{src}: {where}.dist must be [k1, k2, p1, p2, k3]")
     R = _matrix(src, f"{where}.R", d["R"], (3, 3))
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:

@@ -49,24 +49,32 @@ def board_pattern(spec: BoardSpec, margin: float | None = None) -> Pattern:
 
 
 def charuco_pattern(board: "cv2.aruco.CharucoBoard", width: float, height: float, margin: float,
-                    px_per_mm: float = 20.0) -> Pattern:
-    """A ChArUco board (origin at its outer corner, as OpenCV's object points) on a white sheet."""
+                    px_per_mm: float = 20.0, y_up: bool = False) -> Pattern:
+    """A ChArUco board (origin at its outer corner, as OpenCV's object points) on a white sheet.
+
+    With ``y_up`` the surface's b axis runs up the printed page (b = height - y).
+    """
     size = (int(round(width * px_per_mm)), int(round(height * px_per_mm)))
     tex = board.generateImage(size, marginSize=0, borderBits=1).astype(np.float32) / 255.0
 
     def pattern(a, b):
-        x = np.nan_to_num(a * px_per_mm - 0.5, nan=-1e6).astype(np.float32).reshape(-1, 1)
-        y = np.nan_to_num(b * px_per_mm - 0.5, nan=-1e6).astype(np.float32).reshape(-1, 1)
-        val = cv2.remap(tex, x, y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
+        # Texels are px_per_mm^-1 wide; the texture's edge is board coordinate 0.
+        xi = np.floor(np.nan_to_num(a, nan=-1.0) * px_per_mm).astype(np.int64)
+        yb = height - b if y_up else b
+        yi = np.floor(np.nan_to_num(yb, nan=-1.0) * px_per_mm).astype(np.int64)
+        inside = (xi >= 0) & (xi < size[0]) & (yi >= 0) & (yi < size[1])
+        val = np.ones(a.shape)
+        val[inside] = tex[yi[inside], xi[inside]]
         on = (a >= -margin) & (a <= width + margin) & (b >= -margin) & (b <= height + margin)
-        return np.where(on, val.ravel().astype(float), np.nan)
+        return np.where(on, val, np.nan)
     return pattern
 
 
 def sheet_pattern(spec: SheetSpec, margin: float = 5.0) -> Pattern:
     """The printed cell-wall sheet as a function of (arc length from theta0, z - z0) in mm."""
     if spec.kind == "charuco":
-        return charuco_pattern(spec.charuco_board(), spec.cols * spec.pitch_s_mm, spec.rows * spec.pitch_z_mm, margin)
+        return charuco_pattern(spec.charuco_board(), spec.cols * spec.pitch_s_mm, spec.rows * spec.pitch_z_mm,
+                               margin, y_up=True)
     j, i = np.mgrid[0:spec.rows, 0:spec.cols]
     a, b = spec.target_coords(i.ravel(), j.ravel())
     lo = (-margin - spec.pitch_s_mm / 2, -margin - spec.pitch_z_mm / 2)

@@ -76,7 +76,7 @@ def render(camera: Camera, surface: Surface, pattern: Pattern, *, supersample: i
     Parameters
     ----------
     supersample : int
-        Samples per pixel along each axis (box filter over the pixel).
+        n, for n*n samples per pixel (a box filter over the pixel).
     dark, bright : float
         Grey levels of reflectance 0 and 1; ``background`` where the ray misses the sheet.
     noise : float
@@ -86,8 +86,11 @@ def render(camera: Camera, surface: Surface, pattern: Pattern, *, supersample: i
     """
     rng = np.random.default_rng() if rng is None else rng
     w, h = camera.image_size
-    offs = (np.arange(supersample) + 0.5) / supersample - 0.5
-    ox, oy = np.meshgrid(offs, offs)
+    # A rotated grid: all n*n samples have distinct x and distinct y offsets, so an edge
+    # aligned with the pixel grid is resolved in 1/n^2 px steps instead of 1/n.
+    i, j = np.meshgrid(np.arange(supersample), np.arange(supersample))
+    ox = (i + (j + 0.5) / supersample) / supersample - 0.5
+    oy = (j + (i + 0.5) / supersample) / supersample - 0.5
     out = np.empty((h, w))
     for r0 in range(0, h, rows_per_chunk):
         r1 = min(h, r0 + rows_per_chunk)

@@ -1,0 +1,3 @@
+from pcstrain.cli import main
+
+main()

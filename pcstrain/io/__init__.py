@@ -1,0 +1,1 @@
+"""Files in and out: images, calibration.json, other tools' calibrations, atomic writes."""
