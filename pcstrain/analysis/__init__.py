@@ -1,0 +1,1 @@
+"""Analyses on strain fields: surface strain, triaxial cylinders, contact patches, smoothing."""

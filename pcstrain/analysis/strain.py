@@ -1,0 +1,154 @@
+"""Surface strain of a point-cloud series: CST strain per point and frame, relative to frame 0.
+
+``plane``: local axes x = world X projected onto each triangle (y = n x x, n the
+reference best-fit plane's normal towards the world origin, or ``normal``).
+``cylinder``: x = circumferential (counter-clockwise about the axis), y = axial, and
+a radial strain from the change of each point's distance to the axis.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pcstrain.errors import InputError
+from pcstrain.mesh.cst import MEASURES, components, strain_tensor, triangle_frames
+from pcstrain.mesh.rigid import RigidMotion, fit_rigid
+from pcstrain.mesh.surfaces import CylinderFit, fit_cylinder, fit_plane, plane_coords, unroll
+from pcstrain.mesh.triangulation import Mesh, delaunay_mesh, star_mesh
+from pcstrain.series import PointSeries
+
+#: Fewest valid points in a frame before its strain is refused rather than computed.
+MIN_POINTS = 3
+
+
+@dataclass
+class StrainField:
+    """Per-point strain over a series: arrays (F, N), NaN where a point has no strain.
+
+    ``names`` are the component names in the order of ``values`` (F, N, K).
+    """
+
+    surface: str
+    measure: str
+    names: tuple[str, ...]
+    values: np.ndarray
+    positions: np.ndarray
+    ids: np.ndarray
+    mesh: Mesh
+    rigid: list[RigidMotion] = field(default_factory=list)
+    cylinders: list[CylinderFit | None] = field(default_factory=list)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.values[..., self.names.index(name)]
+
+
+def _radial_stretch(r: np.ndarray, r0: np.ndarray, measure: str) -> np.ndarray:
+    lam = r / r0
+    return {"stretch": lam - 1, "small": lam - 1, "green": 0.5 * (lam ** 2 - 1), "log": np.log(lam)}[measure]
+
+
+def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "stretch", spacing: int | None = None,
+                   normal: np.ndarray | None = None, axis: str = "frame", weighting: str = "plain",
+                   remove_rigid: bool = False, rigid_mask: np.ndarray | None = None) -> StrainField:
+    """CST strains of every frame relative to frame 0.
+
+    Parameters
+    ----------
+    surface : "plane" or "cylinder"
+    measure : "stretch" (U - I), "green", "log" or "small"
+    spacing : int, optional
+        Build the four triangles around each point from neighbours this many
+        spacings away (the tyre paper's Fig. 38) instead of the Delaunay mesh.
+    normal : (3,), optional
+        Orientation of the plane normal (default: towards the world origin).
+    axis : "frame" or "reference"
+        Radial strain about the axis fitted in each frame, or frame 0's axis.
+    weighting : "plain" or "area"
+        How triangle strains are averaged at a point.
+    remove_rigid : bool
+        Fit and remove each frame's rigid motion (on ``rigid_mask`` points if given)
+        before computing strain; needed only for ``small``, which is not rotation-free.
+    """
+    if surface not in ("plane", "cylinder"):
+        raise InputError(f"--surface {surface!r}: choose plane or cylinder")
+    if measure not in MEASURES:
+        raise InputError(f"--measure {measure!r}: choose one of {', '.join(MEASURES)}")
+    if axis not in ("frame", "reference"):
+        raise InputError(f"--axis {axis!r}: choose frame or reference")
+    if weighting not in ("plain", "area"):
+        raise InputError(f"weighting {weighting!r}: choose plain or area")
+    ref = series.reference
+    ref_valid = series.valid[0]
+    if ref_valid.sum() < MIN_POINTS:
+        raise InputError(f"frame 0: {int(ref_valid.sum())} valid points, too few for a mesh")
+
+    if surface == "plane":
+        plane = fit_plane(ref[ref_valid])
+        n_ref = plane.normal if normal is None else np.asarray(normal, float) / np.linalg.norm(normal)
+        uv = plane_coords(ref, plane)
+
+        def axes_for(points):  # noqa: ANN001 - local helper
+            return n_ref, _world_x(n_ref)
+        names = ("e_xx", "e_yy", "e_xy", "e_1", "e_2")
+        cyl0 = None
+    else:
+        cyl0 = fit_cylinder(ref[ref_valid])
+        uv = unroll(ref, cyl0)
+
+        def axes_for(points, cyl=cyl0):  # noqa: ANN001
+            d = points - cyl.point
+            radial = d - np.outer(d @ cyl.axis, cyl.axis)
+            radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+            return radial, np.cross(cyl.axis, radial)
+        names = ("e_circ", "e_axial", "e_shear", "e_1", "e_2", "e_radial")
+
+    mesh = star_mesh(uv, spacing, ref_valid) if spacing else delaunay_mesh(uv, ref_valid)
+    tri = mesh.triangles
+    cent0 = ref[tri].mean(axis=1)
+    orient0, xdir0 = axes_for(cent0)
+    frames0 = triangle_frames(ref, tri, orient0, xdir0)
+    weights = frames0.area if weighting == "area" else None
+
+    F, N = series.valid.shape
+    values = np.full((F, N, len(names)), np.nan)
+    rigid: list[RigidMotion] = []
+    cylinders: list[CylinderFit | None] = []
+    for f in range(F):
+        valid = series.valid[f] & ref_valid
+        pos = np.where(valid[:, None], series.positions[f], np.nan)
+        if valid.sum() < MIN_POINTS:
+            raise InputError(f"frame {f}: {int(valid.sum())} valid points, too few for a mesh")
+        motion = fit_rigid(ref, pos, rigid_mask)
+        rigid.append(motion)
+        if remove_rigid:
+            pos = motion.remove(pos)
+        cur = None
+        if measure == "small":
+            cent = pos[tri].mean(axis=1)
+            if surface == "cylinder":
+                # The current configuration's local axes follow the current cylinder.
+                cyl_f = fit_cylinder(pos[valid], axis_guess=cyl0.axis)
+                orient, xdir = axes_for(cent, cyl_f)
+            else:
+                orient, xdir = axes_for(cent)
+            cur = triangle_frames(pos, tri, orient, xdir)
+        eps, ok = strain_tensor(frames0, pos, tri, measure, cur)
+        values[f, :, :5] = mesh.average(components(eps), ok, weights)
+        if surface == "cylinder":
+            cyl_f = cyl0 if (axis == "reference" or f == 0) else fit_cylinder(pos[valid], axis_guess=cyl0.axis)
+            cylinders.append(cyl_f)
+            r0 = _radius(ref, cyl0)
+            values[f, :, 5] = np.where(valid, _radial_stretch(_radius(pos, cyl_f), r0, measure), np.nan)
+            values[f, ~np.isfinite(values[f, :, 0]), 5] = np.nan
+    return StrainField(surface, measure, names, values, series.positions.copy(), series.ids.copy(), mesh, rigid, cylinders)
+
+
+def _radius(points: np.ndarray, cyl: CylinderFit) -> np.ndarray:
+    d = points - cyl.point
+    return np.linalg.norm(d - np.outer(d @ cyl.axis, cyl.axis), axis=1)
+
+
+def _world_x(n: np.ndarray) -> np.ndarray:
+    ex = np.array([1.0, 0, 0])
+    return np.array([0, 1.0, 0]) if abs(n @ ex) > 0.99 else ex

@@ -1,0 +1,1 @@
+"""Meshes on point clouds: surfaces, CST triangulation, CST strain, rigid-body fits."""

@@ -1,0 +1,144 @@
+"""Best-fit plane and circular cylinder, and the 2-D parameter domains they give a cloud."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from pcstrain.errors import InputError
+
+
+@dataclass(frozen=True)
+class PlaneFit:
+    centroid: np.ndarray
+    normal: np.ndarray  # unit, oriented towards the world origin
+    rms: float
+
+
+@dataclass(frozen=True)
+class CylinderFit:
+    point: np.ndarray  # a point on the axis (the foot of the perpendicular from the cloud's centroid)
+    axis: np.ndarray  # unit axis direction (towards +Z where the axis is near Z)
+    radius: float
+    rms: float
+
+
+def _finite(points: np.ndarray, need: int, what: str) -> np.ndarray:
+    P = np.asarray(points, float).reshape(-1, 3)
+    P = P[np.all(np.isfinite(P), axis=1)]
+    if len(P) < need:
+        raise InputError(f"{what}: {len(P)} valid points, need at least {need}")
+    return P
+
+
+def fit_plane(points: np.ndarray, towards: np.ndarray | None = None) -> PlaneFit:
+    """Least-squares plane; the normal faces ``towards`` (default: the world origin)."""
+    P = _finite(points, 3, "plane fit")
+    c = P.mean(axis=0)
+    _, s, vt = np.linalg.svd(P - c, full_matrices=False)
+    if s[1] < 1e-9 * max(s[0], 1e-300):
+        raise InputError("plane fit: the points are collinear")
+    n = vt[2]
+    target = np.zeros(3) if towards is None else np.asarray(towards, float)
+    if np.dot(target - c, n) < 0:
+        n = -n
+    return PlaneFit(c, n, float(s[2] / np.sqrt(len(P))))
+
+
+def _orient_axis(a: np.ndarray) -> np.ndarray:
+    a = a / np.linalg.norm(a)
+    k = int(np.argmax(np.abs(a)))
+    # Point to +Z when the axis is near Z (the contract), else to the positive dominant axis.
+    return -a if a[2] < 0 or (k != 2 and a[k] < 0 and abs(a[2]) < 1e-12) else a
+
+
+def _circle_fit(xy: np.ndarray) -> tuple[np.ndarray, float]:
+    """Algebraic (Kasa) circle fit: centre and radius."""
+    A = np.column_stack([2 * xy, np.ones(len(xy))])
+    b = np.sum(xy ** 2, axis=1)
+    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    centre = sol[:2]
+    return centre, float(np.sqrt(sol[2] + centre @ centre))
+
+
+def _basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    helper = np.array([1.0, 0, 0]) if abs(axis[0]) < 0.9 else np.array([0, 1.0, 0])
+    e1 = np.cross(axis, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(axis, e1)
+
+
+def fit_cylinder(points: np.ndarray, axis_guess: np.ndarray | None = None) -> CylinderFit:
+    """Least-squares circular cylinder (orthogonal distances).
+
+    The starting axis is ``axis_guess`` or, if none, the cloud's best direction from
+    point-pair geometry: surface normals of a cylinder are all perpendicular to its
+    axis, so the axis is the direction least represented in local plane normals.
+    """
+    P = _finite(points, 6, "cylinder fit")
+    c = P.mean(axis=0)
+    if axis_guess is None:
+        axis0 = _axis_from_normals(P)
+    else:
+        axis0 = np.asarray(axis_guess, float) / np.linalg.norm(axis_guess)
+    e1, e2 = _basis(axis0)
+    centre, r = _circle_fit(np.column_stack([(P - c) @ e1, (P - c) @ e2]))
+    p0 = c + centre[0] * e1 + centre[1] * e2
+
+    def residual(q):
+        tilt = q[0] * e1 + q[1] * e2
+        a = axis0 + tilt
+        a /= np.linalg.norm(a)
+        foot = p0 + q[2] * e1 + q[3] * e2
+        d = P - foot
+        return np.linalg.norm(d - np.outer(d @ a, a), axis=1) - q[4]
+
+    sol = least_squares(residual, [0, 0, 0, 0, r], method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    q = sol.x
+    a = _orient_axis(axis0 + q[0] * e1 + q[1] * e2)
+    foot = p0 + q[2] * e1 + q[3] * e2
+    foot = foot + a * np.dot(c - foot, a)
+    return CylinderFit(foot, a, float(abs(q[4])), float(np.sqrt(np.mean(sol.fun ** 2))))
+
+
+def _axis_from_normals(P: np.ndarray, k: int = 12) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    k = min(k, len(P))
+    _, nn = cKDTree(P).query(P, k=k)
+    nbh = P[nn] - P[nn].mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nbh, nbh)
+    _, vecs = np.linalg.eigh(cov)
+    normals = vecs[:, :, 0]
+    _, v = np.linalg.eigh(normals.T @ normals)
+    return _orient_axis(v[:, 0])
+
+
+def unroll(points: np.ndarray, cyl: CylinderFit) -> np.ndarray:
+    """Cylinder parameter domain (N, 2): arc length r*theta (counter-clockwise about the axis) and axial z."""
+    e1, e2 = _basis(cyl.axis)
+    d = np.asarray(points, float) - cyl.point
+    theta = np.arctan2(d @ e2, d @ e1)
+    # Cut the circle opposite the cloud's mean direction so a partial view never wraps.
+    mean = np.arctan2(np.nanmean(np.sin(theta)), np.nanmean(np.cos(theta)))
+    theta = np.angle(np.exp(1j * (theta - mean)))
+    return np.column_stack([cyl.radius * theta, d @ cyl.axis])
+
+
+def plane_coords(points: np.ndarray, plane: PlaneFit) -> np.ndarray:
+    """Plane parameter domain (N, 2): coordinates along world X and n x X projected into the plane."""
+    x, y = plane_axes(plane.normal)
+    d = np.asarray(points, float) - plane.centroid
+    return np.column_stack([d @ x, d @ y])
+
+
+def plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """In-plane axes for a unit normal n: x = world X projected (world Y if X is near n), y = n x x."""
+    n = np.asarray(normal, float)
+    ex = np.array([1.0, 0, 0])
+    if abs(n @ ex) > 0.99:
+        ex = np.array([0, 1.0, 0])
+    x = ex - (ex @ n) * n
+    x /= np.linalg.norm(x)
+    return x, np.cross(n, x)
