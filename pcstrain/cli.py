@@ -113,6 +113,42 @@ def calibrate_import_cmd(
     _say(f"{output}: {len(rig.cameras)} cameras from {file}" + (f", baseline {rig.baseline():.3f} mm" if len(rig.cameras) > 1 else ""))
 
 
+@app.command("strain")
+def strain_cmd(
+    points: Path = typer.Option(..., help="points.csv (frame,id,X,Y,Z[,zncc,valid]) or a pcstrain .h5 series"),
+    surface: str = typer.Option(..., help="plane or cylinder"),
+    output: Path = typer.Option(..., "-o", "--output", help="strain.csv to write"),
+    spacing: Optional[int] = typer.Option(None, help="triangles from neighbours K spacings away (tyre paper Fig. 38)"),
+    measure: str = typer.Option("stretch", help="stretch (U - I), green, log or small"),
+    axis: str = typer.Option("frame", help="cylinder radial strain about each frame's axis or the reference one"),
+    normal: Optional[str] = typer.Option(None, help="nx,ny,nz: orientation of the plane normal"),
+    weighting: str = typer.Option("plain", help="plain or area average of the triangles at a point"),
+) -> None:
+    """Constant-strain-triangle strains per point and frame, relative to frame 0."""
+    import numpy as np
+
+    from pcstrain.analysis.strain import surface_strain
+    from pcstrain.io.strain_table import write_strain_csv
+    from pcstrain.series import read_series
+
+    n = None
+    if normal is not None:
+        try:
+            n = np.array([float(v) for v in normal.split(",")])
+            assert n.shape == (3,) and np.linalg.norm(n) > 0
+        except (ValueError, AssertionError):
+            raise InputError(f"--normal {normal!r}: expected three numbers nx,ny,nz, not all zero") from None
+    series = read_series(points)
+    field = surface_strain(series, surface, measure, spacing=spacing, normal=n, axis=axis, weighting=weighting)
+    write_strain_csv(field, series.valid, output)
+    last = field.values[-1]
+    names = ("e_xx", "e_yy", "e_xy") if surface == "plane" else ("e_axial", "e_circ", "e_radial")
+    means = ", ".join(f"{c} {np.nanmean(field[c][-1]):+.6f}" for c in names)
+    lost = int(np.sum(~np.isfinite(last[:, 0])))
+    _say(f"{output}: {series.n_frames} frames x {series.n_points} points, {len(field.mesh.triangles)} triangles; "
+         f"last frame mean {means}; {lost} points without strain there")
+
+
 @app.command("demo")
 def demo_cmd(outdir: Path = typer.Argument(Path("demo_out"), help="folder for the demo's outputs")) -> None:
     """Run the main job on the embedded default data and say where the results are."""

@@ -53,7 +53,8 @@ class PointSeries:
         if valid.shape != (F, N):
             raise InputError(f"valid must have shape ({F}, {N}), got {np.shape(valid)}")
         pos[~valid] = np.nan
-        q = np.full((F, N), np.nan) if quality is None else np.asarray(quality, float).reshape(F, N)
+        q = np.full((F, N), np.nan) if quality is None else np.array(quality, float).reshape(F, N)
+        q[~valid] = np.nan
         return cls(ids, pos, valid, q)
 
     @property

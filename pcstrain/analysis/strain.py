@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pcstrain.errors import InputError
-from pcstrain.mesh.cst import MEASURES, components, strain_tensor, triangle_frames
+from pcstrain.mesh.cst import MEASURES, TriangleFrames, components, strain_tensor, triangle_frames
 from pcstrain.mesh.rigid import RigidMotion, fit_rigid
 from pcstrain.mesh.surfaces import CylinderFit, fit_cylinder, fit_plane, plane_coords, unroll
 from pcstrain.mesh.triangulation import Mesh, delaunay_mesh, star_mesh
@@ -36,6 +36,8 @@ class StrainField:
     positions: np.ndarray
     ids: np.ndarray
     mesh: Mesh
+    frames0: TriangleFrames
+    weights: np.ndarray | None
     rigid: list[RigidMotion] = field(default_factory=list)
     cylinders: list[CylinderFit | None] = field(default_factory=list)
 
@@ -103,7 +105,7 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
             return radial, np.cross(cyl.axis, radial)
         names = ("e_circ", "e_axial", "e_shear", "e_1", "e_2", "e_radial")
 
-    mesh = star_mesh(uv, spacing, ref_valid) if spacing else delaunay_mesh(uv, ref_valid)
+    mesh = star_mesh(uv, spacing, ref_valid) if spacing is not None else delaunay_mesh(uv, ref_valid)
     tri = mesh.triangles
     cent0 = ref[tri].mean(axis=1)
     orient0, xdir0 = axes_for(cent0)
@@ -141,7 +143,8 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
             r0 = _radius(ref, cyl0)
             values[f, :, 5] = np.where(valid, _radial_stretch(_radius(pos, cyl_f), r0, measure), np.nan)
             values[f, ~np.isfinite(values[f, :, 0]), 5] = np.nan
-    return StrainField(surface, measure, names, values, series.positions.copy(), series.ids.copy(), mesh, rigid, cylinders)
+    return StrainField(surface, measure, names, values, series.positions.copy(), series.ids.copy(), mesh, frames0,
+                       weights, rigid, cylinders)
 
 
 def _radius(points: np.ndarray, cyl: CylinderFit) -> np.ndarray:

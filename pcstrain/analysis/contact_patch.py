@@ -1,0 +1,120 @@
+"""Tyre contact patches: strain sections in a band, peaks, force correlation, stiffness.
+
+Coordinates are the plane strain field's own: longitudinal along the local x axis
+(world X projected), lateral along y. Sections take the points whose lateral
+coordinate lies in a band and order them along the longitudinal one.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.signal import find_peaks
+from scipy.stats import linregress
+
+from pcstrain.analysis.smoothing import moving_average
+from pcstrain.errors import InputError
+
+
+@dataclass
+class Section:
+    """Strain along a line: positions ``s`` (mm), raw and smoothed values, point indices."""
+
+    s: np.ndarray
+    raw: np.ndarray
+    smooth: np.ndarray
+    index: np.ndarray
+
+
+@dataclass
+class Peak:
+    s: float
+    value: float
+    prominence: float
+    kind: str  # "max" or "min"
+
+
+def section(coords: np.ndarray, values: np.ndarray, band: tuple[float, float], smooth: int = 5,
+            lateral_axis: int = 1) -> Section:
+    """Values of the points with ``band[0] <= coords[:, lateral_axis] <= band[1]``, ordered along the other axis."""
+    coords = np.asarray(coords, float)
+    lat = coords[:, lateral_axis]
+    lon = coords[:, 1 - lateral_axis]
+    pick = np.flatnonzero((lat >= band[0]) & (lat <= band[1]) & np.isfinite(lon))
+    if len(pick) == 0:
+        raise InputError(f"section: no points with lateral coordinate in [{band[0]}, {band[1]}] mm")
+    order = pick[np.argsort(lon[pick], kind="stable")]
+    raw = np.asarray(values, float)[order]
+    return Section(lon[order], raw, moving_average(raw, smooth), order)
+
+
+def find_section_peaks(sec: Section, prominence: float) -> list[Peak]:
+    """Maxima and minima of the smoothed section standing out by at least ``prominence``."""
+    y = sec.smooth
+    ok = np.isfinite(y)
+    idx = np.flatnonzero(ok)
+    peaks = []
+    for sign, kind in ((1, "max"), (-1, "min")):
+        found, props = find_peaks(sign * y[ok], prominence=prominence)
+        for k, prom in zip(found, props["prominences"]):
+            peaks.append(Peak(float(sec.s[idx[k]]), float(y[idx[k]]), float(prom), kind))
+    return sorted(peaks, key=lambda p: p.s)
+
+
+def read_series_csv(path: str | os.PathLike, key: str, value: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Two columns of a CSV (``key`` and a value column, the first other one by default)."""
+    import pandas as pd
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    try:
+        df = pd.read_csv(path, skipinitialspace=True)
+    except (pd.errors.EmptyDataError, pd.errors.ParserError):
+        raise InputError(f"{path}: not a CSV file") from None
+    if key not in df.columns:
+        raise InputError(f"{path}: missing column {key}")
+    value = value or next((c for c in df.columns if c != key), None)
+    if value is None or value not in df.columns:
+        raise InputError(f"{path}: missing column {value}")
+    k = pd.to_numeric(df[key], errors="coerce").to_numpy(float)
+    v = pd.to_numeric(df[value], errors="coerce").to_numpy(float)
+    bad = ~np.isfinite(k) | ~np.isfinite(v)
+    if bad.any():
+        raise InputError(f"{path}: line {int(np.flatnonzero(bad)[0]) + 2}: {key} and {value} must be numbers")
+    return k, v
+
+
+@dataclass
+class Correlation:
+    slope: float
+    intercept: float
+    r2: float
+    n: int
+
+
+def correlate(strain: np.ndarray, strain_samples: np.ndarray, force: np.ndarray, force_samples: np.ndarray) -> Correlation:
+    """Linear fit of force against strain, matching the two series by sample number."""
+    common, i, j = np.intersect1d(np.asarray(strain_samples, int), np.asarray(force_samples, int), return_indices=True)
+    x, y = np.asarray(strain, float)[i], np.asarray(force, float)[j]
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.sum() < 3:
+        raise InputError(f"correlation: {int(ok.sum())} samples common to strain and force, need at least 3")
+    fit = linregress(x[ok], y[ok])
+    return Correlation(float(fit.slope), float(fit.intercept), float(fit.rvalue ** 2), int(ok.sum()))
+
+
+def vertical_stiffness(load: np.ndarray, deflection: np.ndarray, d1: float, d2: float) -> float:
+    """Secant stiffness (load units per mm) between deflections d1 and d2 of a load-deflection curve."""
+    d = np.asarray(deflection, float)
+    F = np.asarray(load, float)
+    order = np.argsort(d)
+    d, F = d[order], F[order]
+    for v in (d1, d2):
+        if not d[0] <= v <= d[-1]:
+            raise InputError(f"stiffness: deflection {v} mm is outside the measured {d[0]}..{d[-1]} mm")
+    if d1 == d2:
+        raise InputError("stiffness: the two deflections must differ")
+    return float((np.interp(d2, d, F) - np.interp(d1, d, F)) / (d2 - d1))

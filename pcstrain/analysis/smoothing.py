@@ -1,0 +1,38 @@
+"""Moving averages over frames or along sections, and the precision they buy."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import uniform_filter1d
+
+from pcstrain.errors import InputError
+
+
+def moving_average(values: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
+    """Centred N-point moving average; NaNs are skipped and the ends average what is there.
+
+    A sample whose window holds no finite value stays NaN.
+    """
+    if n < 1:
+        raise InputError(f"moving average: window must be >= 1, got {n}")
+    v = np.asarray(values, float)
+    finite = np.isfinite(v)
+    total = uniform_filter1d(np.where(finite, v, 0.0), n, axis=axis, mode="constant", cval=0.0)
+    count = uniform_filter1d(finite.astype(float), n, axis=axis, mode="constant", cval=0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = total / count
+    out[count < 0.5 / n] = np.nan
+    return out
+
+
+def noise_level(values: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Noise standard deviation of a smooth signal from its second differences: std(d2) / sqrt(6).
+
+    For white noise on a locally linear trend, the second difference has variance 6 sigma^2.
+    """
+    d2 = np.diff(np.asarray(values, float), n=2, axis=axis)
+    return np.sqrt(np.nanmean(d2 ** 2, axis=axis) / 6.0)
+
+
+def averaged_precision(noise: np.ndarray | float, n: int) -> np.ndarray:
+    """Standard deviation left after an N-point moving average of white noise: sigma / sqrt(N)."""
+    return np.asarray(noise, float) / np.sqrt(n)
