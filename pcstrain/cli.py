@@ -113,6 +113,43 @@ def calibrate_import_cmd(
     _say(f"{output}: {len(rig.cameras)} cameras from {file}" + (f", baseline {rig.baseline():.3f} mm" if len(rig.cameras) > 1 else ""))
 
 
+@app.command("dic")
+def dic_cmd(
+    ref: Path = typer.Argument(..., help="reference image"),
+    cur: Path = typer.Argument(..., help="current (deformed) image"),
+    output: Path = typer.Option(..., "-o", "--output", help="CSV to write: x,y,u,v,exx,eyy,exy,zncc,valid"),
+    subset: int = typer.Option(31, help="subset size in px (odd)"),
+    step: int = typer.Option(10, help="grid step in px"),
+    roi: Optional[str] = typer.Option(None, help="x0,y0,x1,y1 rectangle, inclusive"),
+    order: int = typer.Option(1, help="shape function order: 1 or 2"),
+    mask: Optional[Path] = typer.Option(None, help="mask image: non-zero pixels are in the region of interest"),
+    zncc_min: float = typer.Option(0.9, help="points correlating worse are invalid"),
+) -> None:
+    """2-D subset DIC between two greyscale images."""
+    import numpy as np
+
+    from pcstrain.dic.engine import DICSettings, correlate
+    from pcstrain.dic.roi import roi_mask
+    from pcstrain.io.dic_table import write_dic_csv
+    from pcstrain.io.images import read_grey
+
+    a, b = read_grey(ref), read_grey(cur)
+    if a.shape != b.shape:
+        raise InputError(f"{cur}: image is {b.shape[1]}x{b.shape[0]}, the reference {ref} is {a.shape[1]}x{a.shape[0]}")
+    rect = None
+    if roi is not None:
+        try:
+            rect = tuple(int(v) for v in roi.split(","))
+            assert len(rect) == 4
+        except (ValueError, AssertionError):
+            raise InputError(f"--roi {roi!r}: expected x0,y0,x1,y1") from None
+    m = read_grey(mask) if mask is not None else None
+    region = roi_mask(a.shape, rect=rect, mask=m)
+    result = correlate(a, b, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min), roi=region)
+    write_dic_csv(result, output)
+    _say(f"{output}: {result.summary()}; median ZNCC {np.nanmedian(result.zncc[result.valid]) if result.valid.any() else float('nan'):.4f}")
+
+
 @app.command("strain")
 def strain_cmd(
     points: Path = typer.Option(..., help="points.csv (frame,id,X,Y,Z[,zncc,valid]) or a pcstrain .h5 series"),

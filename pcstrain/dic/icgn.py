@@ -17,12 +17,11 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from pcstrain.dic.interpolation import cubic_weights, quintic_weights
 
 #: Status codes per point.
-OK, NOT_CONVERGED, OUT_OF_IMAGE, NO_TEXTURE, SINGULAR = 0, 1, 2, 3, 4
+OK, NOT_CONVERGED, OUT_OF_IMAGE, NO_TEXTURE, SINGULAR, NOT_REACHED = 0, 1, 2, 3, 4, 5
 STATUS_TEXT = {OK: "ok", NOT_CONVERGED: "did not converge", OUT_OF_IMAGE: "left the image",
-               NO_TEXTURE: "no texture", SINGULAR: "singular system"}
+               NO_TEXTURE: "no texture", SINGULAR: "singular system", NOT_REACHED: "not reached"}
 
 #: Subsets whose intensity spread is below this (grey levels RMS) have no usable texture.
 MIN_TEXTURE = 0.5
@@ -41,31 +40,81 @@ def quadratic_projector(half: int) -> np.ndarray:
     return np.ascontiguousarray(np.linalg.pinv(B))
 
 
-@numba.njit(cache=True, inline="always")
-def _sample(coef, order, x, y, wx, wy):
+# Fast-math without the no-NaN assumption: NaN marks samples outside the image.
+_FAST = {"contract", "arcp", "reassoc", "afn"}
+
+
+@numba.njit(cache=True, inline="always", fastmath=_FAST)
+def _sample3(coef, x, y):
     h, w = coef.shape
     ix = int(np.floor(x))
     iy = int(np.floor(y))
-    if order == 3:
-        lo, taps = 1, 4
-        if ix < 1 or iy < 1 or ix + 2 >= w or iy + 2 >= h:
-            return np.nan
-        cubic_weights(x - ix, wx)
-        cubic_weights(y - iy, wy)
-    else:
-        lo, taps = 2, 6
-        if ix < 2 or iy < 2 or ix + 3 >= w or iy + 3 >= h:
-            return np.nan
-        quintic_weights(x - ix, wx)
-        quintic_weights(y - iy, wy)
+    if ix < 1 or iy < 1 or ix + 2 >= w or iy + 2 >= h:
+        return np.nan
+    t = x - ix
+    s = 1.0 - t
+    t2 = t * t
+    a0 = s * s * s / 6.0
+    a1 = (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0
+    a2 = (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0
+    a3 = t2 * t / 6.0
+    t = y - iy
+    s = 1.0 - t
+    t2 = t * t
+    b0 = s * s * s / 6.0
+    b1 = (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0
+    b2 = (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0
+    b3 = t2 * t / 6.0
     acc = 0.0
-    for j in range(taps):
-        row = iy - lo + j
-        r = 0.0
-        for i in range(taps):
-            r += wx[i] * coef[row, ix - lo + i]
-        acc += wy[j] * r
+    r = coef[iy - 1]
+    acc += b0 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
+    r = coef[iy]
+    acc += b1 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
+    r = coef[iy + 1]
+    acc += b2 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
+    r = coef[iy + 2]
+    acc += b3 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
     return acc
+
+
+@numba.njit(cache=True, inline="always", fastmath=_FAST)
+def _quintic(t, w):
+    # Quintic B-spline weights for taps i-2 .. i+3 at fraction t (closed form).
+    s = 1.0 - t
+    t2 = t * t
+    t3 = t2 * t
+    t4 = t3 * t
+    t5 = t4 * t
+    w[0] = s ** 5 / 120.0
+    w[1] = (26.0 - 50.0 * t + 20.0 * t2 + 20.0 * t3 - 20.0 * t4 + 5.0 * t5) / 120.0
+    w[2] = (66.0 - 60.0 * t2 + 30.0 * t4 - 10.0 * t5) / 120.0
+    w[3] = (26.0 + 50.0 * t + 20.0 * t2 - 20.0 * t3 - 20.0 * t4 + 10.0 * t5) / 120.0
+    w[4] = (1.0 + 5.0 * t + 10.0 * t2 + 10.0 * t3 + 5.0 * t4 - 5.0 * t5) / 120.0
+    w[5] = t5 / 120.0
+
+
+@numba.njit(cache=True, inline="always", fastmath=_FAST)
+def _sample5(coef, x, y, wx, wy):
+    h, w = coef.shape
+    ix = int(np.floor(x))
+    iy = int(np.floor(y))
+    if ix < 2 or iy < 2 or ix + 3 >= w or iy + 3 >= h:
+        return np.nan
+    _quintic(x - ix, wx)
+    _quintic(y - iy, wy)
+    acc = 0.0
+    for j in range(6):
+        r = coef[iy - 2 + j]
+        acc += wy[j] * (wx[0] * r[ix - 2] + wx[1] * r[ix - 1] + wx[2] * r[ix] + wx[3] * r[ix + 1]
+                        + wx[4] * r[ix + 2] + wx[5] * r[ix + 3])
+    return acc
+
+
+@numba.njit(cache=True, inline="always")
+def _sample(coef, order, x, y, wx, wy):
+    if order == 3:
+        return _sample3(coef, x, y)
+    return _sample5(coef, x, y, wx, wy)
 
 
 @numba.njit(cache=True)
@@ -98,7 +147,7 @@ def _solve(H, b, out):
     return True
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, fastmath=_FAST)
 def icgn(ref, gx, gy, coef, interp_order, centres, p0, half, shape_order, max_iter, tol, projector,
          p_out, zncc_out, iter_out, status_out):
     """Solve every subset in ``centres`` (n, 2) integer (x, y), starting from ``p0``."""
@@ -106,25 +155,27 @@ def icgn(ref, gx, gy, coef, interp_order, centres, p0, half, shape_order, max_it
     side = 2 * half + 1
     m = side * side
     npar = 6 if shape_order == 1 else 12
+    dxs = np.empty(m)
+    dys = np.empty(m)
+    idx = 0
+    for j in range(-half, half + 1):
+        for i in range(-half, half + 1):
+            dxs[idx] = i
+            dys[idx] = j
+            idx += 1
     for k in numba.prange(n):
         cx = centres[k, 0]
         cy = centres[k, 1]
         f = np.empty(m)
         J = np.empty((m, npar))
-        dxs = np.empty(m)
-        dys = np.empty(m)
+        g = np.empty(m)
         wx = np.empty(6)
         wy = np.empty(6)
         # Reference subset, its zero-mean form and the steepest-descent images.
-        idx = 0
         fsum = 0.0
-        for j in range(-half, half + 1):
-            for i in range(-half, half + 1):
-                f[idx] = ref[cy + j, cx + i]
-                fsum += f[idx]
-                dxs[idx] = i
-                dys[idx] = j
-                idx += 1
+        for q in range(m):
+            f[q] = ref[cy + int(dys[q]), cx + int(dxs[q])]
+            fsum += f[q]
         fm = fsum / m
         ss = 0.0
         for q in range(m):
@@ -172,7 +223,6 @@ def icgn(ref, gx, gy, coef, interp_order, centres, p0, half, shape_order, max_it
         for a in range(npar):
             for b in range(a):
                 H[b, a] = H[a, b]
-        g = np.empty(m)
         bvec = np.empty(npar)
         dp = np.zeros(npar)
         status = NOT_CONVERGED

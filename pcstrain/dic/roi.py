@@ -1,0 +1,75 @@
+"""Regions of interest and the grid of subset centres inside them."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from pcstrain.errors import InputError
+
+
+def roi_mask(shape: tuple[int, int], rect: tuple[int, int, int, int] | None = None,
+             polygon: np.ndarray | None = None, mask: np.ndarray | None = None) -> np.ndarray:
+    """Boolean mask (H, W) from a rectangle x0,y0,x1,y1 (inclusive), a polygon (K, 2) or a mask image."""
+    h, w = shape
+    out = np.ones((h, w), bool)
+    if rect is not None:
+        x0, y0, x1, y1 = (int(v) for v in rect)
+        if not (0 <= x0 < x1 < w and 0 <= y0 < y1 < h):
+            raise InputError(f"--roi {x0},{y0},{x1},{y1} is not inside the {w}x{h} image")
+        r = np.zeros((h, w), bool)
+        r[y0:y1 + 1, x0:x1 + 1] = True
+        out &= r
+    if polygon is not None:
+        poly = np.asarray(polygon, float).reshape(-1, 2)
+        if len(poly) < 3:
+            raise InputError("ROI polygon needs at least 3 vertices")
+        p = np.zeros((h, w), np.uint8)
+        cv2.fillPoly(p, [np.round(poly).astype(np.int32)], 1)
+        out &= p.astype(bool)
+    if mask is not None:
+        m = np.asarray(mask)
+        if m.shape != (h, w):
+            raise InputError(f"ROI mask is {m.shape[1]}x{m.shape[0]}, the image is {w}x{h}")
+        out &= m > 0
+    return out
+
+
+@dataclass
+class Grid:
+    """Subset centres (n, 2) integer (x, y) on a regular grid, with their (row, col) grid indices."""
+
+    centres: np.ndarray
+    rows: np.ndarray
+    cols: np.ndarray
+    shape: tuple[int, int]
+
+    def index_map(self) -> np.ndarray:
+        """(grid rows, grid cols) array of point indices, -1 where the grid has no point."""
+        m = np.full(self.shape, -1, np.int64)
+        m[self.rows, self.cols] = np.arange(len(self.rows))
+        return m
+
+
+def subset_grid(mask: np.ndarray, subset: int, step: int, margin: int = 3) -> Grid:
+    """Grid points whose whole subset lies inside ``mask`` and ``margin`` px inside the image."""
+    if subset < 5 or subset % 2 == 0:
+        raise InputError(f"--subset {subset}: must be an odd number >= 5")
+    if step < 1:
+        raise InputError(f"--step {step}: must be >= 1")
+    h, w = mask.shape
+    half = subset // 2
+    lo = half + margin
+    if w - 1 - lo < lo or h - 1 - lo < lo:
+        raise InputError(f"--subset {subset} does not fit in the {w}x{h} image")
+    xs = np.arange(lo, w - lo, step)
+    ys = np.arange(lo, h - lo, step)
+    # A subset is usable when no pixel of it is outside the mask: erode the mask by the subset.
+    inside = cv2.erode(mask.astype(np.uint8), np.ones((subset, subset), np.uint8), borderValue=0).astype(bool)
+    gy, gx = np.meshgrid(np.arange(len(ys)), np.arange(len(xs)), indexing="ij")
+    ok = inside[ys[gy], xs[gx]]
+    if not ok.any():
+        raise InputError(f"--subset {subset} is larger than the region of interest: no subset fits inside it")
+    rows, cols = gy[ok], gx[ok]
+    return Grid(np.column_stack([xs[cols], ys[rows]]).astype(np.int64), rows, cols, (len(ys), len(xs)))

@@ -1,0 +1,165 @@
+"""2-D DIC accuracy on analytic speckle (1024 x 1024, blobs ~3 px, noise 1 grey level, subset 31, step 10)."""
+import numpy as np
+import pytest
+
+from pcstrain.dic.engine import DICSettings, Reference, correlate
+from pcstrain.dic.icgn import NO_TEXTURE, NOT_REACHED
+from pcstrain.dic.interpolation import BSplineImage
+from pcstrain.dic.roi import roi_mask
+from pcstrain.errors import InputError
+from pcstrain.io.images import read_grey
+from pcstrain.synth.speckle import Speckle, render_speckle
+
+from conftest import shared
+
+SIZE = 1024
+NOISE = 1.0
+
+
+@pytest.fixture(scope="module")
+def speckle():
+    return Speckle.random(SIZE, SIZE, radius=1.5, density=0.5, seed=11)
+
+
+@pytest.fixture(scope="module")
+def reference(speckle):
+    return render_speckle(speckle, SIZE, SIZE, noise=NOISE, rng=np.random.default_rng(0)).astype(float)
+
+
+def _current(speckle, inverse, seed=1):
+    return render_speckle(speckle, SIZE, SIZE, inverse, noise=NOISE, rng=np.random.default_rng(seed)).astype(float)
+
+
+def noise_floor(image: np.ndarray, subset: int, sigma: float, axis: int) -> float:
+    """sigma_u = sqrt(2) sigma / (sqrt(N) rms dI/dx): both images noisy, N pixels per subset."""
+    g = BSplineImage.from_image(image, 5).gradients_at_pixels()[axis]
+    return float(np.sqrt(2) * sigma / (subset * np.sqrt(np.mean(g[40:-40, 40:-40] ** 2))))
+
+
+def test_translation_bias_and_noise_floor(speckle, reference):
+    u0, v0 = 0.37, -0.21
+    res = correlate(reference, _current(speckle, lambda x, y: (x - u0, y - v0)))
+    assert res.valid.all()
+    assert abs(np.mean(res.u) - u0) <= 0.0015 and abs(np.mean(res.v) - v0) <= 0.0015
+    for values, axis in ((res.u, 0), (res.v, 1)):
+        floor = noise_floor(reference, 31, NOISE, axis)
+        assert 0.0005 < floor < 0.003
+        assert np.std(values) <= 1.3 * floor
+
+
+@pytest.mark.parametrize("stretch, tolerance", [(0.01, 20e-6), (0.08, 100e-6)])
+def test_uniform_stretch(speckle, reference, stretch, tolerance):
+    c = SIZE / 2
+    res = correlate(reference, _current(speckle, lambda x, y: ((x - c) / (1 + stretch) + c, y)))
+    assert res.valid.mean() > 0.85
+    assert abs(np.nanmean(res.exx) - stretch) <= tolerance
+    assert abs(np.nanmean(res.eyy)) <= tolerance
+    # Points whose subsets leave the image are invalid, never extrapolated.
+    assert np.all(np.isnan(res.u[~res.valid]))
+
+
+def test_rotation_two_degrees(speckle, reference):
+    th = np.radians(2.0)
+    c = SIZE / 2
+
+    def inverse(x, y):
+        dx, dy = x - c, y - c
+        return c + np.cos(th) * dx + np.sin(th) * dy, c - np.sin(th) * dx + np.cos(th) * dy
+
+    res = correlate(reference, _current(speckle, inverse))
+    X, Y = res.centres[:, 0] - c, res.centres[:, 1] - c
+    u_true = np.cos(th) * X - np.sin(th) * Y - X
+    v_true = np.sin(th) * X + np.cos(th) * Y - Y
+    ok = res.valid
+    assert ok.mean() > 0.9
+    assert np.sqrt(np.mean((res.u[ok] - u_true[ok]) ** 2 + (res.v[ok] - v_true[ok]) ** 2)) < 0.005
+    angle = np.degrees(np.arctan2(np.nanmean(res.params[ok, 4] - res.params[ok, 2]) / 2, 1 + np.nanmean(res.exx)))
+    assert angle == pytest.approx(2.0, abs=0.005)
+
+
+def _sinusoid(amplitude, period):
+    k = 2 * np.pi / period
+
+    def inverse(x, y):
+        X = x.copy()
+        for _ in range(30):  # x = X + A sin(kX): Newton for X
+            X -= (X + amplitude * np.sin(k * X) - x) / (1 + amplitude * k * np.cos(k * X))
+        return X, y
+    return inverse
+
+
+def test_sinusoidal_displacement_needs_second_order(speckle, reference):
+    A, P = 1.0, 128.0
+    cur = _current(speckle, _sinusoid(A, P))
+    errors = {}
+    for order in (1, 2):
+        res = correlate(reference, cur, DICSettings(order=order))
+        X = res.centres[:, 0].astype(float)
+        ok = res.valid
+        truth = A * np.sin(2 * np.pi * X / P)
+        errors[order] = np.sqrt(np.mean((res.u[ok] - truth[ok]) ** 2))
+        assert ok.mean() > 0.95
+    assert errors[2] < 0.02 * A
+    assert errors[2] < 0.5 * errors[1]
+
+
+def test_blank_region_points_are_all_invalid(speckle, reference):
+    cur = _current(speckle, lambda x, y: (x - 1.2, y + 0.7))
+    ref = reference.copy()
+    ref[300:600, 200:500] = 128.0
+    cur[300:600, 200:500] = 128.0
+    res = correlate(ref, cur)
+    half = 15
+    x, y = res.centres[:, 0], res.centres[:, 1]
+    touches = (x + half >= 200) & (x - half < 500) & (y + half >= 300) & (y - half < 600)
+    inside = (x - half >= 200) & (x + half < 500) & (y - half >= 300) & (y + half < 600)
+    assert inside.sum() > 50
+    assert not res.valid[inside].any() and np.all(np.isin(res.status[inside], (NO_TEXTURE, NOT_REACHED)))
+    assert np.all(np.isnan(res.u[inside]))
+    # Subsets only partly blank still hold texture; what is reported there is right.
+    good = res.valid & touches
+    assert np.all(np.abs(res.u[good] - 1.2) < 0.05)
+    assert res.valid[~touches].all()
+
+
+def test_reference_prepared_once_matches_many(speckle, reference):
+    ref = Reference.prepare(reference, DICSettings(step=20))
+    first = ref.match(_current(speckle, lambda x, y: (x - 2.0, y)))
+    second = ref.match(_current(speckle, lambda x, y: (x - 2.3, y), seed=2), guess=first.params)
+    assert np.allclose(np.nanmean(first.u), 2.0, atol=0.002) and np.allclose(np.nanmean(second.u), 2.3, atol=0.002)
+    assert second.iterations.mean() < 4
+
+
+def test_roi_polygon_and_mask(reference):
+    mask = roi_mask(reference.shape, polygon=np.array([[100, 100], [900, 150], [500, 900]]))
+    res = correlate(reference, reference, DICSettings(step=25), roi=mask)
+    assert len(res.centres) > 50
+    x, y = res.centres.T
+    assert mask[y, x].all() and np.allclose(res.u[res.valid], 0, atol=1e-3)
+
+
+def test_bad_input(reference, speckle):
+    with pytest.raises(InputError, match="reference is 1024x1024 but current is 1000x1024"):
+        correlate(reference, reference[:, :1000])
+    with pytest.raises(InputError, match="not inside"):
+        roi_mask(reference.shape, rect=(10, 10, 2000, 50))
+    with pytest.raises(InputError, match="larger than the region of interest"):
+        correlate(reference, reference, roi=roi_mask(reference.shape, rect=(10, 10, 30, 30)))
+    other = render_speckle(Speckle.random(SIZE, SIZE, seed=99), SIZE, SIZE, rng=np.random.default_rng(5)).astype(float)
+    with pytest.raises(InputError, match=r"no seed found: tried 5 subsets \(\(\d+,\d+\) ZNCC"):
+        correlate(reference, other, DICSettings(step=50))
+
+
+def test_dic_challenge_sample_14():
+    """Averaged u profile against command.csv; DICe's criterion: ||avg - command|| <= 0.06 px."""
+    folder = shared("dic_challenge_sample14")
+    ref = read_grey(folder / "images" / "Sample14 Reference.tif")
+    command = np.loadtxt(folder / "command.csv", delimiter=",")
+    report = {}
+    for level, col in (("L1", 1), ("L3", 3), ("L5", 5)):
+        cur = read_grey(folder / "images" / f"Sample14 {level} Amp0.1b.tif")
+        res = correlate(ref, cur, DICSettings(subset=35, step=25, order=2))
+        xs = np.unique(res.centres[:, 0])
+        avg = np.array([np.nanmean(res.u[res.centres[:, 0] == x]) for x in xs])
+        report[level] = float(np.linalg.norm(avg - command[xs, col]))
+    assert all(v <= 0.06 for v in report.values()), report
