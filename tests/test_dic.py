@@ -104,10 +104,11 @@ def test_sinusoidal_displacement_needs_second_order(speckle, reference):
 
 
 def test_blank_region_points_are_all_invalid(speckle, reference):
-    cur = _current(speckle, lambda x, y: (x - 1.2, y + 0.7))
+    # An unpainted patch of the surface: blank in material coordinates, so it moves too.
+    cur = _current(speckle, lambda x, y: (x - 2.0, y + 1.0))
     ref = reference.copy()
     ref[300:600, 200:500] = 128.0
-    cur[300:600, 200:500] = 128.0
+    cur[299:599, 202:502] = 128.0
     res = correlate(ref, cur)
     half = 15
     x, y = res.centres[:, 0], res.centres[:, 1]
@@ -116,9 +117,11 @@ def test_blank_region_points_are_all_invalid(speckle, reference):
     assert inside.sum() > 50
     assert not res.valid[inside].any() and np.all(np.isin(res.status[inside], (NO_TEXTURE, NOT_REACHED)))
     assert np.all(np.isnan(res.u[inside]))
-    # Subsets only partly blank still hold texture; what is reported there is right.
+    # Subsets only partly blank still hold texture: less precise (a few textured rows
+    # carry the whole estimate) but measured, not invented.
     good = res.valid & touches
-    assert np.all(np.abs(res.u[good] - 1.2) < 0.05)
+    err = np.abs(res.u[good] - 2.0)
+    assert good.sum() > 50 and np.median(err) < 0.005 and err.max() < 0.1
     assert res.valid[~touches].all()
 
 
