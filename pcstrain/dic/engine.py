@@ -124,23 +124,19 @@ class Reference:
 
     @classmethod
     def prepare(cls, image: np.ndarray, settings: DICSettings = DICSettings(), roi: np.ndarray | None = None,
-                centres: np.ndarray | None = None) -> "Reference":
-        """``roi``: boolean mask; ``centres``: explicit integer subset centres instead of a grid."""
+                grid: Grid | None = None) -> "Reference":
+        """``roi``: boolean mask for a new grid; ``grid``: explicit subset centres with their
+        grid topology (e.g. material points carried over from an earlier reference)."""
         img = _prepare_image(image, settings)
         gx, gy = BSplineImage.from_image(img, settings.interpolation).gradients_at_pixels()
-        if centres is None:
+        if grid is None:
             mask = np.ones(img.shape, bool) if roi is None else roi
             grid = subset_grid(mask, settings.subset, settings.step, MARGIN[settings.interpolation] + 1)
-        else:
-            c = np.asarray(centres, np.int64).reshape(-1, 2)
-            grid = Grid(c, np.arange(len(c)), np.zeros(len(c), np.int64), (len(c), 1))
-        h = settings.half
         # Subset standard deviation: the texture that seeds are chosen by.
         mean = cv2.boxFilter(img, -1, (settings.subset, settings.subset), normalize=True)
         sq = cv2.boxFilter(img * img, -1, (settings.subset, settings.subset), normalize=True)
         std = np.sqrt(np.clip(sq - mean * mean, 0, None))
         texture = std[grid.centres[:, 1], grid.centres[:, 0]]
-        del h
         return cls(img, gx, gy, grid, settings, texture)
 
     def match(self, current: np.ndarray, guess: np.ndarray | None = None, seeds: np.ndarray | None = None) -> DICResult:

@@ -1,0 +1,108 @@
+"""PTV-DIC hybrid tracking of target dots (the triaxial paper, sections 2.3-2.4).
+
+Targets are found in frame 0 as binary blobs (Otsu threshold, connected components)
+with sub-pixel centroids, and labelled by row and column. In each later frame every
+target is predicted from its last motion, matched to the nearest blob, and the blob
+centroid's displacement guides a sub-pixel DIC solve on the grey levels; the DIC
+result is accepted only within +-1 px of that guide. Where no blob is found (lost in
+a wrinkle), DIC alone continues from the previous position, and the point says so.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from pcstrain.dic.engine import DICSettings, Reference
+from pcstrain.dic.icgn import n_params
+from pcstrain.dic.roi import Grid
+from pcstrain.errors import InputError
+from pcstrain.imaging.blobs import detect_dots
+from pcstrain.imaging.grid import label_grid
+
+#: Per-point tracking mode in a frame.
+LOST, PTV_DIC, DIC_ONLY = 0, 1, 2
+MODE_TEXT = {LOST: "lost", PTV_DIC: "blob + DIC", DIC_ONLY: "DIC only (no blob)"}
+
+#: The DIC result must stay within this distance (px) of the blob centroid guide.
+GUIDE_WINDOW = 1.0
+
+
+@dataclass
+class Targets:
+    """Targets of frame 0: centroids (n, 2) px and grid labels (n, 2) (column, row)."""
+
+    centroids: np.ndarray
+    labels: np.ndarray
+    pitch_px: float
+
+
+def find_targets(image: np.ndarray, seed: tuple[float, float] | None = None, min_area: float = 6.0) -> Targets:
+    """Dots of frame 0 with (column, row) labels relative to the dot nearest ``seed`` (default: image centre)."""
+    blobs = detect_dots(image, min_area=min_area)
+    if len(blobs.areas) < 5:
+        raise InputError(f"PTV: found {len(blobs.areas)} target dots, need at least 5")
+    h, w = np.shape(image)
+    seed_xy = np.array([w / 2, h / 2]) if seed is None else np.asarray(seed, float)
+    k = int(np.argmin(np.linalg.norm(blobs.centroids - seed_xy, axis=1)))
+    labels, reached = label_grid(blobs.centroids, k)
+    d, _ = cKDTree(blobs.centroids).query(blobs.centroids, k=2)
+    return Targets(blobs.centroids[reached], labels[reached], float(np.median(d[:, 1])))
+
+
+@dataclass
+class PTVFrame:
+    positions: np.ndarray  # (n, 2), NaN where lost
+    mode: np.ndarray  # (n,) LOST / PTV_DIC / DIC_ONLY
+    zncc: np.ndarray
+
+
+def track_targets(frames: list[np.ndarray], targets: Targets, settings: DICSettings | None = None,
+                  capture: float = 0.3) -> list[PTVFrame]:
+    """Track ``targets`` (found in ``frames[0]``) through the frames, frame 0 as the DIC reference."""
+    settings = settings or DICSettings(subset=max(11, int(2 * targets.pitch_px) | 1))
+    ref_img = np.asarray(frames[0], float)
+    n = len(targets.centroids)
+    centres = np.round(targets.centroids).astype(np.int64)
+    offset = targets.centroids - centres
+    grid = Grid(centres, targets.labels[:, 1] - targets.labels[:, 1].min(), targets.labels[:, 0] - targets.labels[:, 0].min(),
+                (int(np.ptp(targets.labels[:, 1])) + 1, int(np.ptp(targets.labels[:, 0])) + 1))
+    ref = Reference.prepare(ref_img, settings, grid=grid)
+    npar = n_params(settings.order)
+    vi = 3 if settings.order == 1 else 6
+    out = [PTVFrame(targets.centroids.copy(), np.full(n, PTV_DIC), np.ones(n))]
+    last = targets.centroids.copy()
+    velocity = np.zeros((n, 2))
+    prev_params = np.zeros((n, npar))
+    for f, img in enumerate(frames[1:], start=1):
+        img = np.asarray(img, float)
+        blobs = detect_dots(img)
+        predicted = last + velocity
+        guess = prev_params.copy()
+        mode = np.full(n, DIC_ONLY)
+        if len(blobs.areas):
+            d, j = cKDTree(blobs.centroids).query(np.nan_to_num(predicted, nan=-1e9))
+            hit = d <= capture * targets.pitch_px
+            shift = blobs.centroids[j[hit]] - targets.centroids[hit]
+            guess[hit] = 0.0
+            guess[hit, 0] = shift[:, 0]
+            guess[hit, vi] = shift[:, 1]
+            mode[hit] = PTV_DIC
+        alive = np.all(np.isfinite(last), axis=1)
+        res = ref.match(img, guess=guess)
+        p = res.params
+        u = p[:, 0] + p[:, 1] * offset[:, 0] + p[:, 2] * offset[:, 1]
+        v = p[:, vi] + p[:, vi + 1] * offset[:, 0] + p[:, vi + 2] * offset[:, 1]
+        pos = targets.centroids + np.column_stack([u, v])
+        guided = mode == PTV_DIC
+        off_guide = np.zeros(n, bool)
+        off_guide[guided] = np.linalg.norm(np.column_stack([u, v])[guided] - (guess[guided][:, [0, vi]]), axis=1) > GUIDE_WINDOW
+        ok = res.valid & alive & ~off_guide
+        mode[~ok] = LOST
+        pos[~ok] = np.nan
+        velocity = np.where(ok[:, None], pos - last, 0.0)
+        last = np.where(ok[:, None], pos, np.nan)
+        prev_params = np.where(ok[:, None], p, 0.0)
+        out.append(PTVFrame(pos, mode, np.where(ok, res.zncc, np.nan)))
+    return out

@@ -1,0 +1,120 @@
+"""Series tracking with reference updating, PTV-DIC hybrid, preprocessing and speckle rating."""
+import numpy as np
+import pytest
+
+from pcstrain.camera.model import Camera
+from pcstrain.dic.engine import DICSettings, correlate
+from pcstrain.dic.preprocess import local_contrast
+from pcstrain.dic.ptv import DIC_ONLY, LOST, PTV_DIC, find_targets, track_targets
+from pcstrain.dic.series import track_series
+from pcstrain.dic.speckle_quality import assess_speckle
+from pcstrain.errors import InputError
+from pcstrain.synth.boards import dot_pattern
+from pcstrain.synth.render import Plane, render
+from pcstrain.synth.speckle import Speckle, render_speckle
+
+N = 384
+C = N / 2
+
+
+@pytest.fixture(scope="module")
+def stretched_frames():
+    """A speckle stretched to 25 % in x (and -7.5 % in y) over 11 frames."""
+    sp = Speckle.random(N, N, seed=3)
+    steps = np.linspace(0, 0.25, 11)
+    frames = [render_speckle(sp, N, N, (lambda e: lambda x, y: ((x - C) / (1 + e) + C, (y - C) / (1 - 0.3 * e) + C))(e),
+                             rng=np.random.default_rng(i)).astype(float) for i, e in enumerate(steps)]
+    return steps, frames
+
+
+@pytest.mark.parametrize("mode", ["first", "previous"])
+def test_large_stretch_tracked_and_accumulated(stretched_frames, mode):
+    steps, frames = stretched_frames
+    res = track_series(frames, DICSettings(step=16), reference=mode)
+    assert [r.reference_frame for r in res][-1] == (0 if mode == "first" else 9)
+    for r, e in zip(res, steps):
+        ok = r.valid
+        assert ok.sum() > 100
+        assert np.nanmean(r.gradient[ok, 0, 0]) == pytest.approx(e, abs=3e-4)
+        assert np.nanmean(r.gradient[ok, 1, 1]) == pytest.approx(-0.3 * e, abs=3e-4)
+        truth = (r.origin[ok] - C) * [e, -0.3 * e]
+        assert np.sqrt(np.mean(np.sum((r.displacement[ok] - truth) ** 2, axis=1))) < 0.02
+    # Once lost, a point stays lost.
+    for a, b in zip(res, res[1:]):
+        assert not np.any(b.valid & ~a.valid)
+
+
+def test_auto_reference_switches_when_correlation_drops(stretched_frames):
+    _, frames = stretched_frames
+    res = track_series(frames[:5], DICSettings(step=24), reference="auto", auto_zncc=0.99999)
+    assert res[-1].reference_frame > 0
+    assert np.nanmean(res[-1].gradient[:, 0, 0]) == pytest.approx(0.1, abs=3e-4)
+
+
+def test_series_bad_input(stretched_frames):
+    _, frames = stretched_frames
+    with pytest.raises(InputError, match="frame 2: image is"):
+        track_series([frames[0], frames[1], frames[2][:-8]], DICSettings(step=32))
+    with pytest.raises(InputError, match="--reference"):
+        track_series(frames, reference="last")
+
+
+def _dot_frames():
+    cam = Camera(K=[[2000, 0, 319.5], [0, 2000, 239.5], [0, 0, 1]], image_size=(640, 480))
+    j, i = np.mgrid[0:14, 0:18]
+    cent = np.column_stack([i.ravel() * 3.0, j.ravel() * 3.0])
+    cent -= cent.mean(axis=0)
+    frames, truth = [], []
+    for k, e in enumerate((0.0, 0.01, 0.03, 0.06)):
+        pts = cent * [1 + e, 1 - 0.4 * e]
+        t = np.array([2.0 * e, 0.0, 400.0])
+        img = render(cam, Plane(np.eye(3), t), dot_pattern(pts, np.full(len(pts), 1.2), (-40, -30), (40, 30)),
+                     rng=np.random.default_rng(k), noise=1.0).astype(float)
+        frames.append(img)
+        truth.append(cam.project(np.column_stack([pts, np.zeros(len(pts))]) + t))
+    return frames, truth
+
+
+def test_ptv_dic_hybrid_with_blobs_lost_in_a_wrinkle():
+    frames, truth = _dot_frames()
+    # A fold washes out some dots in the last frame (contrast down to 20 % at its centre,
+    # smoothly): too faint to threshold, still textured enough to correlate.
+    f = frames[3]
+    white = np.percentile(f, 99)
+    yy, xx = np.mgrid[0:f.shape[0], 0:f.shape[1]]
+    contrast = 1 - 0.8 * np.exp(-((xx - 330) ** 2 + (yy - 220) ** 2) / (2 * 30.0 ** 2))
+    frames[3] = white - contrast * (white - f)
+    targets = find_targets(frames[0])
+    assert len(targets.centroids) == 14 * 18
+    res = track_targets(frames, targets)
+    for k in range(4):
+        d = np.linalg.norm(res[k].positions[:, None] - truth[k][None], axis=2)
+        err = np.nanmin(d, axis=1)
+        assert np.nanmedian(err) < 0.05 and np.nanmax(err) < 0.2
+    last = res[3]
+    assert np.sum(last.mode == DIC_ONLY) >= 4 and np.sum(last.mode == LOST) == 0
+    assert np.sum(last.mode == PTV_DIC) > 200
+
+
+def test_local_contrast_rescaling_equalises_lighting():
+    sp = Speckle.random(256, 256, seed=4)
+    img = render_speckle(sp, 256, 256, rng=np.random.default_rng(0)).astype(float)
+    ramp = np.linspace(0.3, 1.0, 256)[None, :]
+    dim = img * ramp
+    out = local_contrast(dim, 31)
+    left, right = out[:, 20:60], out[:, 200:240]
+    assert abs(left.std() - right.std()) < 0.1 * right.std()
+    res = correlate(dim, dim, DICSettings(step=32, contrast_window=31))
+    assert res.valid.all()
+
+
+def test_speckle_rating_orders_patterns():
+    sizes, floors = [], []
+    for radius in (0.7, 1.5, 3.0):
+        img = render_speckle(Speckle.random(256, 256, radius=radius, seed=1), 256, 256, rng=np.random.default_rng(0))
+        rep = assess_speckle(img)
+        sizes.append(rep.speckle_size_px)
+        floors.append(rep.noise_floor_px)
+        assert rep.speckle_size_px == pytest.approx(2.5 * radius, rel=0.3)
+    assert "too small" in assess_speckle(render_speckle(Speckle.random(256, 256, radius=0.7, seed=1), 256, 256)).verdict
+    assert floors[0] < floors[1] < floors[2]
