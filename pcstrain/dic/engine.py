@@ -201,20 +201,10 @@ class Reference:
             if self.texture[k] <= 0:
                 break
             cx, cy = self.grid.centres[k]
-            tpl = self.image[cy - h:cy + h + 1, cx - h:cx + h + 1].astype(np.float32)
-            if s.search is None:
-                x0, y0, x1, y1 = 0, 0, cur.shape[1], cur.shape[0]
-            else:
-                x0, y0 = max(cx - h - s.search, 0), max(cy - h - s.search, 0)
-                x1, y1 = min(cx + h + s.search + 1, cur.shape[1]), min(cy + h + s.search + 1, cur.shape[0])
-            win = cur[y0:y1, x0:x1].astype(np.float32)
-            if win.shape[0] < tpl.shape[0] or win.shape[1] < tpl.shape[1]:
-                continue
-            score = cv2.matchTemplate(win, tpl, cv2.TM_CCOEFF_NORMED)
-            _, best, _, (i, j) = cv2.minMaxLoc(score)
+            dx, dy, best = self._search(cur, int(cx), int(cy))
             p0 = np.zeros((1, n_params(s.order)))
-            p0[0, 0] = x0 + i + h - cx
-            p0[0, 3 if s.order == 1 else 6] = y0 + j + h - cy
+            p0[0, 0] = dx
+            p0[0, 3 if s.order == 1 else 6] = dy
             solver.solve(np.array([k]), p0, state)
             tried.append((int(cx), int(cy), float(state.zncc[k]) if np.isfinite(state.zncc[k]) else float(best)))
             if state.status[k] == OK and state.zncc[k] >= s.zncc_min:
@@ -222,6 +212,39 @@ class Reference:
                 return
         where = "; ".join(f"({x},{y}) ZNCC {z:.2f}" for x, y, z in tried[:3]) or "no textured subset"
         raise InputError(f"no seed found: tried {len(tried)} subsets ({where}); need ZNCC >= {s.zncc_min}")
+
+    def _search(self, cur: np.ndarray, cx: int, cy: int) -> tuple[float, float, float]:
+        """Integer displacement of the subset at (cx, cy) by normalised cross-correlation.
+
+        Nearby first (most motions are small); if nothing there correlates, over the
+        whole search area on a 2x reduced image, refined at full resolution.
+        """
+        s = self.settings
+        h = s.half
+        H, W = cur.shape
+        tpl = self.image[cy - h:cy + h + 1, cx - h:cx + h + 1].astype(np.float32)
+
+        def match(x0, y0, x1, y1, level=1):
+            x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
+            if x1 - x0 < s.subset or y1 - y0 < s.subset:
+                return 0, 0, -1.0
+            win = cur[y0:y1, x0:x1].astype(np.float32)
+            t = tpl
+            if level > 1:
+                win = cv2.resize(win, None, fx=1 / level, fy=1 / level, interpolation=cv2.INTER_AREA)
+                t = cv2.resize(tpl, None, fx=1 / level, fy=1 / level, interpolation=cv2.INTER_AREA)
+            score = cv2.matchTemplate(win, t, cv2.TM_CCOEFF_NORMED)
+            _, best, _, (i, j) = cv2.minMaxLoc(score)
+            return x0 + i * level, y0 + j * level, float(best)
+
+        reach = s.subset if s.search is None else min(s.search, s.subset)
+        x, y, best = match(cx - h - reach, cy - h - reach, cx + h + reach + 1, cy + h + reach + 1)
+        if best < 0.7 and (s.search is None or s.search > reach):
+            r = s.search
+            area = (0, 0, W, H) if r is None else (cx - h - r, cy - h - r, cx + h + r + 1, cy + h + r + 1)
+            x, y, _ = match(*area, level=2)
+            x, y, best = match(x - 3, y - 3, x + s.subset + 3, y + s.subset + 3)
+        return float(x + h - cx), float(y + h - cy), best
 
     def _propagate(self, solver: "_Solver", state: "_State") -> None:
         s = self.settings

@@ -1,7 +1,7 @@
 """B-spline image interpolation: prefilter once, sample values and gradients many times.
 
-Coefficients come from ``scipy.ndimage.spline_filter`` (mirror boundary), so the
-interpolant passes exactly through the pixel values; gradients are the interpolant's
+Coefficients come from the recursive prefilter (Unser's poles, mirror boundary, in
+numba over rows and columns), so the interpolant passes exactly through the pixel values; gradients are the interpolant's
 own derivatives, consistent with the values (what IC-GN needs for unbiased sub-pixel
 estimates). Cubic by default, quintic on request.
 """
@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numba
 import numpy as np
-from scipy.ndimage import correlate1d, spline_filter
 
 from pcstrain.errors import InputError
 
@@ -30,8 +30,12 @@ class BSplineImage:
     def from_image(cls, image: np.ndarray, order: int = 3) -> "BSplineImage":
         if order not in MARGIN:
             raise InputError(f"interpolation order {order}: choose 3 (cubic) or 5 (quintic)")
-        img = np.ascontiguousarray(image, dtype=np.float64)
-        return cls(np.ascontiguousarray(spline_filter(img, order=order, mode="mirror")), order)
+        img = np.array(image, dtype=np.float64, order="C")
+        poles = _POLES[order]
+        _prefilter_rows(img, poles)
+        cols = np.ascontiguousarray(img.T)
+        _prefilter_rows(cols, poles)
+        return cls(np.ascontiguousarray(cols.T), order)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -53,9 +57,43 @@ class BSplineImage:
             smooth = np.array([1, 26, 66, 26, 1]) / 120.0
             deriv = np.array([-1, -10, 0, 10, 1]) / 24.0
         c = self.coef
-        gx = correlate1d(correlate1d(c, deriv, axis=1, mode="mirror"), smooth, axis=0, mode="mirror")
-        gy = correlate1d(correlate1d(c, deriv, axis=0, mode="mirror"), smooth, axis=1, mode="mirror")
+        # Separable filters; OpenCV's REFLECT_101 border is scipy's "mirror".
+        gx = cv2.sepFilter2D(c, cv2.CV_64F, deriv, smooth, borderType=cv2.BORDER_REFLECT_101)
+        gy = cv2.sepFilter2D(c, cv2.CV_64F, smooth, deriv, borderType=cv2.BORDER_REFLECT_101)
         return np.ascontiguousarray(gx), np.ascontiguousarray(gy)
+
+
+#: Poles of the B-spline interpolation prefilters (Unser, 1999).
+_POLES = {3: np.array([np.sqrt(3.0) - 2.0]),
+          5: np.array([np.sqrt(135.0 / 2.0 - np.sqrt(17745.0 / 4.0)) + np.sqrt(105.0 / 4.0) - 6.5,
+                       np.sqrt(135.0 / 2.0 + np.sqrt(17745.0 / 4.0)) - np.sqrt(105.0 / 4.0) - 6.5])}
+
+
+@numba.njit(parallel=True, cache=True)
+def _prefilter_rows(a: np.ndarray, poles: np.ndarray) -> None:
+    """In-place recursive B-spline prefilter along each row, mirror boundaries."""
+    rows, n = a.shape
+    gain = 1.0
+    for z in poles:
+        gain *= (1.0 - z) * (1.0 - 1.0 / z)
+    for r in numba.prange(rows):
+        c = a[r]
+        for k in range(n):
+            c[k] *= gain
+        for z in poles:
+            # Causal initial value: the mirrored signal's sum, truncated where z^k is negligible.
+            horizon = min(n, int(np.ceil(np.log(1e-16) / np.log(abs(z)))) + 1)
+            zk = z
+            s0 = c[0]
+            for k in range(1, horizon):
+                s0 += zk * c[k]
+                zk *= z
+            c[0] = s0
+            for k in range(1, n):
+                c[k] += z * c[k - 1]
+            c[n - 1] = (z / (z * z - 1.0)) * (c[n - 1] + z * c[n - 2])
+            for k in range(n - 2, -1, -1):
+                c[k] = z * (c[k + 1] - c[k])
 
 
 @numba.njit(cache=True, inline="always")

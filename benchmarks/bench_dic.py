@@ -1,0 +1,76 @@
+"""2-D DIC throughput and accuracy on a 2048 x 2048 analytic speckle pair, beside OpenCV's
+pyramidal Lucas-Kanade (translation-only windows, the way py3dic uses it).
+
+    python benchmarks/bench_dic.py [--size 2048] [--step 10] [--subset 31]
+
+Prints points per second (and per core) for first- and second-order IC-GN, with the
+bias and scatter of the recovered shift (0.37, -0.21) px and of a 1 % stretch.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import cv2
+import numba
+import numpy as np
+
+from pcstrain.dic.engine import DICSettings, correlate
+from pcstrain.synth.speckle import Speckle, render_speckle
+
+
+def _best_of(fn, repeat: int = 3):
+    fn()  # compile / warm caches
+    best, out = np.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--size", type=int, default=2048)
+    ap.add_argument("--step", type=int, default=10)
+    ap.add_argument("--subset", type=int, default=31)
+    args = ap.parse_args()
+    n = args.size
+    cores = numba.get_num_threads()
+    sp = Speckle.random(n, n, radius=1.5, density=0.5, seed=1)
+    ref = render_speckle(sp, n, n, noise=1.0, rng=np.random.default_rng(0)).astype(float)
+    u0, v0 = 0.37, -0.21
+    cur = render_speckle(sp, n, n, lambda x, y: (x - u0, y - v0), noise=1.0, rng=np.random.default_rng(1)).astype(float)
+    print(f"{n}x{n} speckle, subset {args.subset}, step {args.step}, {cores} threads (machine has {os.cpu_count()} cores)")
+    for order in (1, 2):
+        settings = DICSettings(subset=args.subset, step=args.step, order=order)
+        dt, res = _best_of(lambda: correlate(ref, cur, settings))
+        npts = len(res.u)
+        print(f"pcstrain IC-GN order {order}: {npts} points in {dt:.2f} s = {npts / dt:8.0f} points/s "
+              f"({npts / dt / cores:7.0f} per core); bias ({np.nanmean(res.u) - u0:+.4f}, {np.nanmean(res.v) - v0:+.4f}) px, "
+              f"std ({np.nanstd(res.u):.4f}, {np.nanstd(res.v):.4f}) px")
+    # OpenCV pyramidal LK on the same points and window.
+    settings = DICSettings(subset=args.subset, step=args.step)
+    res = correlate(ref, cur, settings)
+    pts = res.centres.astype(np.float32).reshape(-1, 1, 2)
+    a, b = ref.astype(np.uint8), cur.astype(np.uint8)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-4)
+
+    def lk():
+        return cv2.calcOpticalFlowPyrLK(a, b, pts, None, winSize=(args.subset, args.subset), maxLevel=2, criteria=crit)
+
+    dt, (nxt, st, _) = _best_of(lk)
+    d = (nxt - pts).reshape(-1, 2)[st.ravel() == 1]
+    print(f"OpenCV pyramidal LK    : {len(pts)} points in {dt:.2f} s = {len(pts) / dt:8.0f} points/s; "
+          f"bias ({d[:, 0].mean() - u0:+.4f}, {d[:, 1].mean() - v0:+.4f}) px, std ({d[:, 0].std():.4f}, {d[:, 1].std():.4f}) px, no strain")
+    c = n / 2
+    cur1 = render_speckle(sp, n, n, lambda x, y: ((x - c) / 1.01 + c, y), noise=1.0, rng=np.random.default_rng(2)).astype(float)
+    res = correlate(ref, cur1, settings)
+    print(f"1 % stretch: mean exx error {1e6 * (np.nanmean(res.exx) - 0.01):+.1f} microstrain, "
+          f"std {1e6 * np.nanstd(res.exx):.0f} microstrain")
+    print("Other Python DIC packages (sun-dic, al-dic, spam, ...) are not run by this script yet.")
+
+
+if __name__ == "__main__":
+    main()
