@@ -186,6 +186,35 @@ def strain_cmd(
          f"last frame mean {means}; {lost} points without strain there")
 
 
+@app.command("cad-compare")
+def cad_compare_cmd(
+    points: Path = typer.Option(..., help="measured cloud: PLY, PCD, CSV with X,Y,Z, or points.csv"),
+    mesh: Path = typer.Option(..., help="CAD mesh: STL, OBJ or PLY"),
+    output: Path = typer.Option(..., "-o", "--output", help="report.json to write"),
+    init: Optional[Path] = typer.Option(None, help="4x4 initial transform (cloud to CAD), text"),
+    frame: int = typer.Option(0, help="frame of a points.csv to use"),
+    robust: bool = typer.Option(True, help="Tukey-weighted ICP (outliers do not pull the fit)"),
+) -> None:
+    """Register a measured cloud to a CAD mesh (ICP) and report point-to-mesh distances."""
+    import numpy as np
+
+    from pcstrain.cad.compare import compare, read_transform, write_report
+    from pcstrain.cad.meshes import load_mesh
+    from pcstrain.io.clouds import read_cloud, write_scalar_cloud
+
+    cloud = read_cloud(points, frame)
+    cad = load_mesh(mesh)
+    T0 = read_transform(init) if init is not None else None
+    report, d, reg = compare(cloud, cad, T0, robust)
+    write_report(report, output)
+    vtp = output.with_name(output.stem + "_distances.vtp")
+    write_scalar_cloud(reg.apply(cloud[np.all(np.isfinite(cloud), axis=1)]), {"distance_mm": d}, vtp)
+    for w in report["warnings"]:
+        typer.echo(f"pcstrain: warning: {w}", err=True)
+    _say(f"{output}: {report['n_points']} points, RMSE {report['rmse_mm']:.4f} mm, p99 {report['p99_mm']:.4f} mm, "
+         f"{report['n_inliers']} inliers; distance-coloured cloud {vtp}")
+
+
 @app.command("demo")
 def demo_cmd(outdir: Path = typer.Argument(Path("demo_out"), help="folder for the demo's outputs")) -> None:
     """Run the main job on the embedded default data and say where the results are."""

@@ -1,0 +1,1 @@
+"""CAD accuracy comparison: register a measured cloud to a CAD mesh, measure point-to-mesh error."""
