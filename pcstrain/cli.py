@@ -150,6 +150,68 @@ def dic_cmd(
     _say(f"{output}: {result.summary()}; median ZNCC {np.nanmedian(result.zncc[result.valid]) if result.valid.any() else float('nan'):.4f}")
 
 
+@app.command("reconstruct")
+def reconstruct_cmd(
+    calibration: Path = typer.Option(..., help="calibration.json"),
+    left: str = typer.Option(..., help="glob of the reference (first) camera's images"),
+    right: str = typer.Option(..., help="glob of the second camera's images"),
+    output: Path = typer.Option(..., "-o", "--output", help="output folder"),
+    image: List[str] = typer.Option([], help="CAMERA=GLOB for any further camera in calibration.json"),
+    subset: int = typer.Option(31, help="subset size in px (odd)"),
+    step: int = typer.Option(10, help="grid step in px"),
+    roi: Optional[str] = typer.Option(None, help="x0,y0,x1,y1 in the reference camera's image"),
+    mode: str = typer.Option("dic", help="dic (ptv and hybrid are not available yet)"),
+    reference: str = typer.Option("first", help="first (previous is not available for stereo yet)"),
+    order: int = typer.Option(2, help="shape function order (2 absorbs wide-baseline perspective)"),
+    workers: int = typer.Option(1, help="parallel frames (dask processes)"),
+    scheduler: Optional[str] = typer.Option(None, help="address of a dask distributed scheduler"),
+) -> None:
+    """Calibrated images to a time series of 3-D points (points.csv, series.h5, VTP/PVD, PLY)."""
+    import numpy as np
+
+    from pcstrain.dic.engine import DICSettings
+    from pcstrain.dic.roi import roi_mask
+    from pcstrain.io.calibration import load_rig
+    from pcstrain.io.images import expand_glob
+    from pcstrain.stereo.series import reconstruct_series
+
+    if mode != "dic":
+        raise InputError(f"--mode {mode}: only dic is available in reconstruct so far")
+    if reference != "first":
+        raise InputError(f"--reference {reference}: only first is available in reconstruct so far")
+    rig = load_rig(calibration)
+    if len(rig.cameras) < 2:
+        raise InputError(f"{calibration}: reconstruction needs at least two cameras")
+    globs = {rig.names[0]: left, rig.names[1]: right}
+    for item in image:
+        name, sep, pattern = item.partition("=")
+        if not sep or name not in rig.cameras:
+            raise InputError(f"--image {item!r}: expected CAMERA=GLOB with a camera of {calibration}")
+        globs[name] = pattern
+    missing = [n for n in rig.names if n not in globs]
+    if missing:
+        raise InputError(f"camera {missing[0]} of {calibration} has no images (give --image {missing[0]}=GLOB)")
+    files = {n: expand_glob(globs[n], f"images for camera {n}") for n in rig.names}
+    counts = {n: len(f) for n, f in files.items()}
+    if len(set(counts.values())) != 1:
+        raise InputError("the globs have different frame counts: " + ", ".join(f"{n} {c}" for n, c in counts.items()))
+    frames = [[files[n][k] for n in rig.names] for k in range(counts[rig.names[0]])]
+    rect = None
+    if roi is not None:
+        try:
+            rect = tuple(int(v) for v in roi.split(","))
+            assert len(rect) == 4
+        except (ValueError, AssertionError):
+            raise InputError(f"--roi {roi!r}: expected x0,y0,x1,y1") from None
+    w, h = rig.reference.image_size
+    region = roi_mask((h, w), rect=rect)
+    series = reconstruct_series(rig, frames, output, DICSettings(subset=subset, step=step, order=order), region,
+                                workers, scheduler)
+    valid = series.valid.sum(axis=1)
+    _say(f"{output / 'points.csv'}: {series.n_frames} frames, {series.n_points} points, "
+         f"valid per frame {int(valid.min())}..{int(valid.max())}")
+
+
 @app.command("strain")
 def strain_cmd(
     points: Path = typer.Option(..., help="points.csv (frame,id,X,Y,Z[,zncc,valid]) or a pcstrain .h5 series"),

@@ -139,13 +139,15 @@ class Reference:
         texture = std[grid.centres[:, 1], grid.centres[:, 0]]
         return cls(img, gx, gy, grid, settings, texture)
 
-    def match(self, current: np.ndarray, guess: np.ndarray | None = None, seeds: np.ndarray | None = None) -> DICResult:
+    def match(self, current: np.ndarray, guess: np.ndarray | None = None, seeds: np.ndarray | None = None,
+              initial: tuple[np.ndarray, np.ndarray] | None = None) -> DICResult:
         """Correlate ``current`` against this reference.
 
         ``guess`` (n, n_params) starts every point there (e.g. the previous frame's
         result) and propagation only fills the points that fail; regions still
         unsolved are seeded by search (``seeds``: indices of points to try first) and
-        the field propagated from there.
+        the field propagated from there. ``initial`` = (indices, params) gives a few
+        points known starting guesses (e.g. from feature matches) to seed from instead.
         """
         s = self.settings
         cur = _prepare_image(current, s)
@@ -163,6 +165,11 @@ class Reference:
                 raise InputError(f"initial guess must have shape ({n}, {npar}), got {guess.shape}")
             solver.solve(np.arange(n), guess, state)
             self._propagate(solver, state)
+        if initial is not None:
+            idx, params = initial
+            if len(idx):
+                solver.solve(np.asarray(idx, np.int64), np.asarray(params, float), state)
+                self._propagate(solver, state)
         # Every connected part of the grid that nothing has reached gets its own seed.
         labels = self._components()
         regions = np.unique(labels)

@@ -1,0 +1,1 @@
+"""Optics between camera and specimen: refraction through the triaxial cell wall."""

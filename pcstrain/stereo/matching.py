@@ -1,0 +1,60 @@
+"""Correspondences between cameras: feature-matched seeds, then subset DIC.
+
+Wide baselines and refraction make one camera's subset look stretched and sheared in
+the other, so seeds come from SIFT features: around a subset, the local affine map
+between the images (RANSAC over nearby matches) gives a first-order starting guess,
+from which IC-GN and reliability-guided propagation take over.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from pcstrain.dic.engine import Reference
+from pcstrain.dic.icgn import n_params
+
+
+def _u8(img: np.ndarray) -> np.ndarray:
+    a = np.asarray(img, float)
+    lo, hi = np.percentile(a, [0.5, 99.5])
+    return np.clip((a - lo) * 255.0 / max(hi - lo, 1e-9), 0, 255).astype(np.uint8)
+
+
+def feature_seeds(reference: Reference, other: np.ndarray, n_seeds: int = 12,
+                  ratio: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
+    """Starting guesses (indices, params) for up to ``n_seeds`` subsets from SIFT matches."""
+    sift = cv2.SIFT_create(nfeatures=8000)
+    ka, da = sift.detectAndCompute(_u8(reference.image), None)
+    kb, db = sift.detectAndCompute(_u8(other), None)
+    if da is None or db is None or len(ka) < 8 or len(kb) < 8:
+        return np.zeros(0, np.int64), np.zeros((0, n_params(reference.settings.order)))
+    pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(da, db, k=2)
+    good = [m for m, n2 in (p for p in pairs if len(p) == 2) if m.distance < ratio * n2.distance]
+    if len(good) < 8:
+        return np.zeros(0, np.int64), np.zeros((0, n_params(reference.settings.order)))
+    pa = np.array([ka[m.queryIdx].pt for m in good])
+    pb = np.array([kb[m.trainIdx].pt for m in good])
+    centres = reference.grid.centres.astype(float)
+    order = np.argsort(-reference.texture)
+    s = reference.settings
+    radius = 3.0 * s.subset
+    idx, params = [], []
+    npar = n_params(s.order)
+    vi = 3 if s.order == 1 else 6
+    for k in order[:: max(1, len(order) // (8 * n_seeds))]:
+        near = np.linalg.norm(pa - centres[k], axis=1) < radius
+        if near.sum() < 6:
+            continue
+        A, inl = cv2.estimateAffine2D(pa[near], pb[near], ransacReprojThreshold=2.0)
+        if A is None or inl.sum() < 6:
+            continue
+        c = centres[k]
+        mapped = A[:, :2] @ c + A[:, 2]
+        p = np.zeros(npar)
+        p[0], p[1], p[2] = mapped[0] - c[0], A[0, 0] - 1, A[0, 1]
+        p[vi], p[vi + 1], p[vi + 2] = mapped[1] - c[1], A[1, 0], A[1, 1] - 1
+        idx.append(k)
+        params.append(p)
+        if len(idx) >= n_seeds:
+            break
+    return np.array(idx, np.int64), np.array(params).reshape(-1, npar)

@@ -1,0 +1,108 @@
+"""Images of a calibrated rig to 3-D points, frame by frame (the tyre paper's four-image matching).
+
+The reference camera's frame-0 image holds the subsets (material points). Each is
+matched to every other camera's frame-0 image (stereo), and in each later frame to
+every camera's current image (the reference camera's own included); the matched
+pixels are turned into rays, refracted through the cell when the rig has one, and
+intersected by least squares. A point is valid in a frame only if every match
+and the intersection succeeded.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pcstrain.camera.rig import Rig
+from pcstrain.dic.engine import DICResult, DICSettings, Reference
+from pcstrain.errors import InputError
+from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
+from pcstrain.stereo.matching import feature_seeds
+from pcstrain.stereo.triangulate import intersect_rays
+
+#: Points whose rays pass further apart than this (RMS, mm) are not an intersection.
+MAX_RAY_GAP_MM = 0.5
+
+
+@dataclass
+class StereoFrame:
+    """One frame: points (n, 3) mm, validity, worst ZNCC over the matches, ray gap (mm), pixels per camera."""
+
+    points: np.ndarray
+    valid: np.ndarray
+    zncc: np.ndarray
+    ray_gap: np.ndarray
+    pixels: np.ndarray  # (cameras, n, 2)
+
+
+def _pixels(res: DICResult) -> np.ndarray:
+    return res.centres + np.column_stack([res.u, res.v])
+
+
+def triangulate_pixels(rig: Rig, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least-squares intersection of every camera's (refracted) ray: points, RMS ray gap, ok mask."""
+    origins, dirs, ok = [], [], np.ones(pixels.shape[1], bool)
+    for cam, uv in zip(rig.cameras.values(), pixels):
+        rays = camera_fluid_rays(cam, rig.cell, uv)
+        ok &= rays.status == RAY_OK
+        origins.append(rays.origins)
+        dirs.append(rays.directions)
+    X, gap = intersect_rays(np.stack(origins), np.stack(dirs))
+    ok &= np.all(np.isfinite(X), axis=1) & (gap < MAX_RAY_GAP_MM)
+    return X, gap, ok
+
+
+class StereoReconstructor:
+    """Prepared on frame 0 (reference subsets, stereo matches); reconstructs any later frame."""
+
+    def __init__(self, rig: Rig, images0: list[np.ndarray], settings: DICSettings = DICSettings(),
+                 roi: np.ndarray | None = None) -> None:
+        if len(images0) != len(rig.cameras):
+            raise InputError(f"{len(images0)} images for {len(rig.cameras)} cameras")
+        for name, cam, img in zip(rig.names, rig.cameras.values(), images0):
+            h, w = np.shape(img)
+            if (w, h) != cam.image_size:
+                raise InputError(f"camera {name}: images are {w}x{h} but calibration.json says "
+                                 f"{cam.image_size[0]}x{cam.image_size[1]}")
+        self.rig = rig
+        self.settings = settings
+        self.reference = Reference.prepare(images0[0], settings, roi)
+        self.stereo = [self._match(img, None, features=True) for img in images0[1:]]
+        self.frame0 = self._assemble([None] + self.stereo, own=None)
+
+    def _match(self, image: np.ndarray, guess: np.ndarray | None, features: bool = False) -> DICResult:
+        if guess is not None:
+            return self.reference.match(image, guess=guess)
+        if not features:
+            return self.reference.match(image)
+        seeds = feature_seeds(self.reference, image)
+        return self.reference.match(image, initial=seeds if len(seeds[0]) else None)
+
+    def _assemble(self, matches: list[DICResult | None], own: DICResult | None) -> StereoFrame:
+        centres = self.reference.grid.centres.astype(float)
+        pix = [centres if own is None else _pixels(own)] + [_pixels(m) for m in matches[1:]]
+        pixels = np.stack(pix)
+        valid = np.ones(len(centres), bool)
+        zn = np.ones(len(centres))
+        for m in ([own] if own is not None else []) + matches[1:]:
+            valid &= m.valid
+            zn = np.fmin(zn, np.where(m.valid, m.zncc, np.nan))
+        X, gap, ok = triangulate_pixels(self.rig, np.where(valid[None, :, None], pixels, np.nan))
+        valid &= ok
+        X[~valid] = np.nan
+        return StereoFrame(X, valid, np.where(valid, zn, np.nan), np.where(valid, gap, np.nan), pixels)
+
+    def frame(self, images: list[np.ndarray], previous: list[DICResult] | None = None) -> tuple[StereoFrame, list[DICResult]]:
+        """Reconstruct one frame; ``previous`` (this frame's predecessor's matches) seeds the search."""
+        if len(images) != len(self.rig.cameras):
+            raise InputError(f"{len(images)} images for {len(self.rig.cameras)} cameras")
+        if previous is not None:
+            guesses = [m.params for m in previous]
+        else:
+            guesses = [None] + [m.params for m in self.stereo]
+        matches = [self._match(img, g) for img, g in zip(images, guesses)]
+        for k in range(1, len(images)):
+            # A large motion defeats the guess from the stereo match: seed from features instead.
+            if matches[k].valid.sum() < 0.5 * self.stereo[k - 1].valid.sum():
+                matches[k] = self._match(images[k], None, features=True)
+        return self._assemble([None] + matches[1:], own=matches[0]), matches

@@ -1,0 +1,144 @@
+"""A series of frames to a point-cloud series, with per-frame files that make reruns resume.
+
+Each finished frame is written atomically to ``OUTDIR/frames/frame_NNNNN.npz``; a rerun
+skips the frames already there (after checking they belong to the same reference),
+so an interrupted test costs nothing. Frames are processed in order (each starts from
+its predecessor's matches), or in parallel by dask workers, each frame then starting
+from the stereo matches of frame 0.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from pcstrain.camera.rig import Rig
+from pcstrain.dic.engine import DICSettings
+from pcstrain.errors import InputError
+from pcstrain.io.atomic import atomic_open, atomic_path
+from pcstrain.io.images import read_grey
+from pcstrain.series import PointSeries, write_points_csv, write_series_h5
+from pcstrain.stereo.reconstruct import StereoFrame, StereoReconstructor
+
+log = logging.getLogger(__name__)
+
+
+def _fingerprint(frames: list[list[Path]], settings: DICSettings, rig: Rig) -> str:
+    h = hashlib.sha256()
+    for cams in frames[:1]:
+        for p in cams:
+            h.update(Path(p).read_bytes())
+    h.update(repr(settings).encode())
+    h.update(json.dumps({n: c.K.tolist() + c.R.tolist() + c.t.tolist() for n, c in rig.cameras.items()}).encode())
+    return h.hexdigest()[:16]
+
+
+def _save_frame(path: Path, frame: StereoFrame, key: str) -> None:
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, points=frame.points, valid=frame.valid, zncc=frame.zncc, ray_gap=frame.ray_gap,
+                     pixels=frame.pixels, key=np.array(key))
+
+
+def _load_frame(path: Path, key: str) -> StereoFrame | None:
+    try:
+        with np.load(path) as z:
+            if str(z["key"]) != key:
+                return None
+            return StereoFrame(z["points"], z["valid"], z["zncc"], z["ray_gap"], z["pixels"])
+    except (OSError, ValueError, KeyError):
+        return None  # a damaged file is simply redone
+
+
+def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, settings: DICSettings = DICSettings(order=2),
+                       roi: np.ndarray | None = None, workers: int = 1, scheduler: str | None = None,
+                       progress: Callable[[int, int], None] | None = None) -> PointSeries:
+    """Reconstruct every frame (``frames[k]`` = one image path per camera) and write the outputs."""
+    outdir = Path(outdir)
+    try:
+        (outdir / "frames").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{outdir}: cannot create the output folder ({exc.strerror})") from None
+    images0 = [read_grey(p) for p in frames[0]]
+    recon = StereoReconstructor(rig, images0, settings, roi)
+    key = _fingerprint(frames, settings, rig)
+    results: dict[int, StereoFrame] = {0: recon.frame0}
+    _save_frame(outdir / "frames" / "frame_00000.npz", recon.frame0, key)
+    todo = []
+    for k in range(1, len(frames)):
+        done = _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", key)
+        if done is not None:
+            results[k] = done
+        else:
+            todo.append(k)
+    if len(todo) < len(frames) - 1:
+        log.warning("resuming: %d of %d frames already done", len(frames) - 1 - len(todo), len(frames) - 1)
+
+    def run(k: int, previous=None):
+        imgs = [read_grey(p) for p in frames[k]]
+        for p, img, first in zip(frames[k], imgs, images0):
+            if img.shape != first.shape:
+                raise InputError(f"{p}: image is {img.shape[1]}x{img.shape[0]}, frame 0 of this camera is "
+                                 f"{first.shape[1]}x{first.shape[0]}")
+        return recon.frame(imgs, previous)
+
+    if workers > 1 or scheduler:
+        import dask
+        from dask import delayed
+
+        def one(k):
+            frame, _ = run(k)
+            _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
+            return k, frame
+
+        tasks = [delayed(one)(k) for k in todo]
+        if scheduler:
+            from distributed import Client
+
+            with Client(scheduler) as client:
+                out = client.compute(tasks, sync=True)
+        else:
+            out = dask.compute(*tasks, scheduler="processes", num_workers=workers)
+        results.update(dict(out))
+    else:
+        previous = None
+        for k in todo:
+            frame, previous = run(k, previous)
+            _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
+            results[k] = frame
+            if progress:
+                progress(k, len(frames) - 1)
+    ordered = [results[k] for k in range(len(frames))]
+    series = PointSeries.from_arrays(np.stack([f.points for f in ordered]), ids=np.arange(len(recon.frame0.valid)),
+                                     valid=np.stack([f.valid for f in ordered]), quality=np.stack([f.zncc for f in ordered]))
+    write_outputs(series, ordered, rig, outdir)
+    return series
+
+
+def write_outputs(series: PointSeries, frames: list[StereoFrame], rig: Rig, outdir: Path) -> None:
+    """points.csv, series.h5 (with pixels per camera and ray gaps), per-frame VTP with a PVD index, and PLY."""
+    import pyvista as pv
+
+    write_points_csv(series, outdir / "points.csv")
+    write_series_h5(series, outdir / "series.h5", displacements=series.displacements(),
+                    pixels=np.stack([f.pixels for f in frames]), ray_gap=np.stack([f.ray_gap for f in frames]),
+                    cameras=np.array(rig.names, dtype="S"))
+    entries = []
+    for k, f in enumerate(frames):
+        ok = f.valid
+        cloud = pv.PolyData(np.ascontiguousarray(np.nan_to_num(f.points[ok])))
+        cloud.point_data["id"] = series.ids[ok]
+        cloud.point_data["zncc"] = f.zncc[ok]
+        cloud.point_data["displacement_mm"] = np.nan_to_num(series.displacements()[k][ok])
+        for suffix in ("vtp", "ply"):
+            with atomic_path(outdir / "frames" / f"frame_{k:05d}.{suffix}") as tmp:
+                cloud.save(str(tmp))
+        entries.append(f'    <DataSet timestep="{k}" file="frames/frame_{k:05d}.vtp"/>')
+    with atomic_open(outdir / "points.pvd") as fh:
+        fh.write('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
+                 + "\n".join(entries) + "\n  </Collection>\n</VTKFile>\n")
