@@ -1,9 +1,12 @@
-"""The demo: the most complete job pcstrain runs today, on data it renders itself.
+"""The demo: the whole pipeline on data pcstrain renders itself, checked against the truth.
 
-It renders a stereo pair's chessboard views and a triaxial cell's wrapped target
-sheet from known cameras (``pcstrain.synth.rigs``), writes the images, calibrates
-from the image files exactly as a user would, and reports each estimate against
-the truth that rendered it.
+A triaxial cell (water-filled acrylic wall) with a speckled cylindrical specimen is
+seen by two cameras. Each camera is calibrated from one image of a dot sheet wrapped
+on the cell wall; the specimen is then compressed axially in steps (with Poisson
+bulging), every frame is ray-traced through the wall, reconstructed in 3-D with
+refraction, and turned into axial, circumferential and radial strain, zone averages
+over H and H/3, and a secant modulus. Every figure printed is compared with the
+deformation that rendered the images.
 """
 from __future__ import annotations
 
@@ -14,89 +17,118 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from pcstrain.camera.boards import calibrate_stereo, parse_board
-from pcstrain.camera.model import Camera
+from pcstrain.analysis.cylinder import secant_modulus, zone_strains
+from pcstrain.analysis.strain import surface_strain
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.camera.sheet import calibrate_sheet_image, sheet_from_dict
+from pcstrain.dic.engine import DICSettings
+from pcstrain.dic.roi import roi_mask
 from pcstrain.errors import InputError
 from pcstrain.io.atomic import atomic_open
 from pcstrain.io.calibration import save_rig
-from pcstrain.io.images import expand_glob, read_grey, read_grey_u8
-from pcstrain.synth.rigs import CELL_SHEET, board_views, sheet_images, stereo_board_rig, triaxial_rig
+from pcstrain.io.images import read_grey
+from pcstrain.io.strain_table import write_strain_csv
+from pcstrain.mesh.surfaces import unroll
+from pcstrain.render.plots import modulus_plot, unrolled_map
+from pcstrain.stereo.series import reconstruct_series
+from pcstrain.synth.rigs import CELL_SHEET, sheet_images, triaxial_rig
+from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_speckle
 
-BOARD = "chessboard:11:8:15"
-N_VIEWS = 12
-
-
-def _compare(name: str, est: Camera, true: Camera) -> dict:
-    return {
-        "camera": name,
-        "fx_error_pct": 100 * (est.K[0, 0] / true.K[0, 0] - 1),
-        "fy_error_pct": 100 * (est.K[1, 1] / true.K[1, 1] - 1),
-        "principal_point_error_px": float(np.linalg.norm(est.K[:2, 2] - true.K[:2, 2])),
-        "centre_error_mm": float(np.linalg.norm(est.center - true.center)),
-    }
-
-
-def _write_images(folder: Path, prefix: str, images: list[np.ndarray]) -> None:
-    folder.mkdir(parents=True, exist_ok=True)
-    for k, img in enumerate(images):
-        if not cv2.imwrite(str(folder / f"{prefix}_{k:02d}.png"), img):
-            raise InputError(f"{folder}: cannot write images here")
+CELL = Cell(r_inner=70.0, r_outer=80.0, n_wall=1.49, n_inside=1.33)
+AXIAL_STEPS = (0.0, -0.002, -0.005, -0.01)
+POISSON = 0.3
+MODULUS_KPA = 60_000.0
 
 
 def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
-    """Render, calibrate and report; returns the report written to ``outdir/report.json``."""
     outdir = Path(outdir)
     try:
-        outdir.mkdir(parents=True, exist_ok=True)
+        (outdir / "images").mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{outdir}: cannot create the output folder ({exc.strerror})") from None
+    truth = triaxial_rig()
     report: dict = {}
 
-    say(f"rendering {N_VIEWS} stereo chessboard views from a known rig ...")
-    truth = stereo_board_rig()
-    spec = parse_board(BOARD)
-    left, right = board_views(truth, spec, N_VIEWS)
-    _write_images(outdir / "stereo_board", "left", left)
-    _write_images(outdir / "stereo_board", "right", right)
-    lf = expand_glob(str(outdir / "stereo_board" / "left_*.png"))
-    rf = expand_glob(str(outdir / "stereo_board" / "right_*.png"))
-    rig, cal = calibrate_stereo(spec, [read_grey_u8(f) for f in lf], [read_grey_u8(f) for f in rf],
-                                [f.name for f in lf])
-    save_rig(rig, outdir / "stereo_calibration.json")
-    report["stereo"] = {
-        "rms_px": cal.rms_px, "views": len(cal.view_names), "rejected": cal.rejected,
-        "baseline_error_pct": 100 * (rig.baseline() / truth.baseline() - 1),
-        "cameras": [_compare(n, rig.cameras[n], truth.cameras[n]) for n in truth.names],
-    }
-    say(f"  stereo RMS {cal.rms_px:.4f} px; baseline {rig.baseline():.3f} mm "
-        f"(true {truth.baseline():.3f}, error {report['stereo']['baseline_error_pct']:+.4f} %)")
-    for c in report["stereo"]["cameras"]:
-        say(f"  {c['camera']}: fx error {c['fx_error_pct']:+.4f} %, principal point off by {c['principal_point_error_px']:.3f} px")
-
-    say("rendering the triaxial cell's wrapped target sheet into two cameras ...")
-    cell_truth = triaxial_rig()
+    say("1/4 calibrating both cameras from the dot sheet wrapped on the cell wall ...")
     sheet = sheet_from_dict(CELL_SHEET)
-    images = sheet_images(cell_truth, sheet)
-    (outdir / "cell_sheet").mkdir(exist_ok=True)
-    with atomic_open(outdir / "cell_sheet" / "sheet.json") as fh:
+    with atomic_open(outdir / "sheet.json") as fh:
         json.dump(CELL_SHEET, fh, indent=2)
-    cams, rows = {}, []
-    for name, img in images.items():
-        path = outdir / "cell_sheet" / f"{name}.png"
+    cams = {}
+    for name, img in sheet_images(truth, sheet).items():
+        path = outdir / "images" / f"sheet_{name}.png"
         cv2.imwrite(str(path), img)
         fit, det = calibrate_sheet_image(sheet, read_grey(path), name=str(path))
         cams[name] = fit.camera
-        row = _compare(name, fit.camera, cell_truth.cameras[name]) | {"targets": det.n, "rms_px": fit.rms_px}
-        rows.append(row)
-        say(f"  {name}: {det.n} targets, RMS {fit.rms_px:.4f} px, fx error {row['fx_error_pct']:+.4f} %, "
-            f"camera centre off by {row['centre_error_mm']:.4f} mm")
-    save_rig(Rig(cams, rms_px=max(r["rms_px"] for r in rows), cell=Cell(r_inner=70.0, r_outer=80.0)),
-             outdir / "cell_calibration.json")
-    report["sheet"] = rows
+        err = np.linalg.norm(fit.camera.center - truth.cameras[name].center)
+        report[f"calibration_{name}"] = {"targets": det.n, "rms_px": fit.rms_px, "centre_error_mm": float(err)}
+        say(f"    {name}: {det.n} targets, RMS {fit.rms_px:.4f} px, camera centre within {err:.4f} mm of the truth")
+    rig = Rig(cams, rms_px=max(v["rms_px"] for k, v in report.items()), cell=CELL)
+    save_rig(rig, outdir / "calibration.json")
 
+    say(f"2/4 ray-tracing {len(AXIAL_STEPS)} frames of axial compression through the cell wall ...")
+    specimen = CylinderSpecimen()
+    speckle = specimen_speckle(specimen, 0.4, seed=3)
+    rng = np.random.default_rng(0)
+    frames = []
+    for k, ea in enumerate(AXIAL_STEPS):
+        state = specimen.deformed(axial=ea, radial=-POISSON * ea)
+        paths = []
+        for name, cam in truth.cameras.items():
+            p = outdir / "images" / f"{name}_{k:02d}.png"
+            cv2.imwrite(str(p), render_specimen(cam, state, speckle, CELL, rng=rng))
+            paths.append(p)
+        frames.append(paths)
+
+    say("3/4 reconstructing the 3-D surface of every frame (stereo DIC, refraction) ...")
+    region = roi_mask((1024, 1280), rect=(380, 60, 900, 960))
+    series = reconstruct_series(rig, frames, outdir, DICSettings(step=14, order=2), region)
+    say(f"    {series.n_points} points, {int(series.valid[0].sum())} valid in frame 0")
+
+    say("4/4 strains: CST on the cylinder, zones H and H/3, secant modulus ...")
+    field = surface_strain(series, "cylinder")
+    write_strain_csv(field, series.valid, outdir / "strain.csv")
+    zones = zone_strains(field)
+    stress = -MODULUS_KPA * np.array(AXIAL_STEPS)  # a linear material, compression positive
+    rows = []
+    moduli, axials = {}, {}
+    for name, z in zones.items():
+        E, nu = secant_modulus(stress, z.axial, z.radial)
+        moduli[name], axials[name] = E, z.axial
+        for k, ea in enumerate(AXIAL_STEPS):
+            rows.append({"zone": name, "frame": k, "true_axial": ea, "axial": float(z.axial[k]),
+                         "axial_gauge": float(z.axial_gauge[k]), "radial": float(z.radial[k]),
+                         "true_radial": -POISSON * ea, "E_sec_kPa": float(E[k]), "nu": float(nu[k])})
+    report["zones"] = rows
+    worst = max(abs(r["axial"] - r["true_axial"]) for r in rows)
+    worst_r = max(abs(r["radial"] - r["true_radial"]) for r in rows)
+    report["max_axial_error"] = worst
+    report["max_radial_error"] = worst_r
+
+    cyl = field.cylinders[0]
+    ar = unroll(series.reference, cyl)
+    last = len(AXIAL_STEPS) - 1
+    for comp in ("e_axial", "e_circ", "e_radial"):
+        unrolled_map(ar[:, 0], ar[:, 1], field[comp][last], outdir / f"map_{comp}.png", comp,
+                     title=f"frame {last}: axial {100 * AXIAL_STEPS[last]:.1f} % applied")
+    modulus_plot(axials, moduli, outdir / "modulus.png")
+
+    lines = ["# pcstrain demo: triaxial specimen through a water-filled cell", "",
+             "| zone | frame | true axial | measured axial | gauge axial | true radial | measured radial | E_sec (MPa) | nu |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['zone']} | {r['frame']} | {r['true_axial']:+.5f} | {r['axial']:+.5f} | {r['axial_gauge']:+.5f} | "
+                     f"{r['true_radial']:+.5f} | {r['radial']:+.5f} | {r['E_sec_kPa'] / 1000:.2f} | {r['nu']:.3f} |")
+    lines += ["", f"Largest axial strain error {worst:.2e}, radial {worst_r:.2e} (true modulus {MODULUS_KPA / 1000:.0f} MPa, "
+              f"nu {POISSON}).", "", "![axial](map_e_axial.png) ![radial](map_e_radial.png) ![modulus](modulus.png)", ""]
+    with atomic_open(outdir / "report.md") as fh:
+        fh.write("\n".join(lines))
     with atomic_open(outdir / "report.json") as fh:
         json.dump(report, fh, indent=2)
-    say(f"wrote {outdir / 'stereo_calibration.json'}, {outdir / 'cell_calibration.json'} and {outdir / 'report.json'}")
+    for r in rows:
+        if r["frame"] == last:
+            say(f"    {r['zone']:4s}: axial {r['axial']:+.5f} (true {r['true_axial']:+.5f}), radial {r['radial']:+.5f} "
+                f"(true {r['true_radial']:+.5f}), E_sec {r['E_sec_kPa'] / 1000:.1f} MPa, nu {r['nu']:.3f}")
+    say(f"largest strain error: axial {worst:.1e}, radial {worst_r:.1e}")
+    say(f"wrote {outdir / 'report.md'}, strain maps map_*.png, modulus.png, points.csv, strain.csv, series.h5, "
+        f"points.pvd (ParaView) in {outdir}")
     return report

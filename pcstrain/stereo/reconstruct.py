@@ -92,14 +92,12 @@ class StereoReconstructor:
         X[~valid] = np.nan
         return StereoFrame(X, valid, np.where(valid, zn, np.nan), np.where(valid, gap, np.nan), pixels)
 
-    def frame(self, images: list[np.ndarray], previous: list[DICResult] | None = None) -> tuple[StereoFrame, list[DICResult]]:
-        """Reconstruct one frame; ``previous`` (this frame's predecessor's matches) seeds the search."""
+    def frame(self, images: list[np.ndarray]) -> tuple[StereoFrame, list[DICResult]]:
+        """Reconstruct one frame from frame 0's matches alone, so every frame is independent:
+        the same result in any order, on any worker, after any resume."""
         if len(images) != len(self.rig.cameras):
             raise InputError(f"{len(images)} images for {len(self.rig.cameras)} cameras")
-        if previous is not None:
-            guesses = [m.params for m in previous]
-        else:
-            guesses = [None] + [m.params for m in self.stereo]
+        guesses = [None] + [m.params for m in self.stereo]
         matches = [self._match(img, g) for img, g in zip(images, guesses)]
         for k in range(1, len(images)):
             # A large motion defeats the guess from the stereo match: seed from features instead.

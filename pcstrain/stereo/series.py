@@ -2,9 +2,9 @@
 
 Each finished frame is written atomically to ``OUTDIR/frames/frame_NNNNN.npz``; a rerun
 skips the frames already there (after checking they belong to the same reference),
-so an interrupted test costs nothing. Frames are processed in order (each starts from
-its predecessor's matches), or in parallel by dask workers, each frame then starting
-from the stereo matches of frame 0.
+so an interrupted test costs nothing. Every frame starts from frame 0's matches only,
+so frames are independent: processed in order or in parallel by dask workers, the
+results are the same.
 """
 from __future__ import annotations
 
@@ -79,13 +79,13 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
     if len(todo) < len(frames) - 1:
         log.warning("resuming: %d of %d frames already done", len(frames) - 1 - len(todo), len(frames) - 1)
 
-    def run(k: int, previous=None):
+    def run(k: int):
         imgs = [read_grey(p) for p in frames[k]]
         for p, img, first in zip(frames[k], imgs, images0):
             if img.shape != first.shape:
                 raise InputError(f"{p}: image is {img.shape[1]}x{img.shape[0]}, frame 0 of this camera is "
                                  f"{first.shape[1]}x{first.shape[0]}")
-        return recon.frame(imgs, previous)
+        return recon.frame(imgs)
 
     if workers > 1 or scheduler:
         import dask
@@ -106,9 +106,8 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
             out = dask.compute(*tasks, scheduler="processes", num_workers=workers)
         results.update(dict(out))
     else:
-        previous = None
         for k in todo:
-            frame, previous = run(k, previous)
+            frame, _ = run(k)
             _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
             results[k] = frame
             if progress:

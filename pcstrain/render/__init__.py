@@ -1,0 +1,1 @@
+"""Figures: strain maps and plots, written off screen."""

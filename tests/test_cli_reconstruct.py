@@ -1,0 +1,88 @@
+"""pcstrain reconstruct on files: outputs, resume after an interruption, and bad input."""
+import json
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from pcstrain.io.calibration import save_rig
+from pcstrain.series import read_series
+
+from test_cli_calibrate import _assert_one_line_error, _run
+from test_stereo_tyre import tyre_rig  # noqa: F401 - fixture
+from pcstrain.synth.render import Plane, render
+from pcstrain.synth.speckle import Speckle
+
+
+@pytest.fixture(scope="module")
+def tyre_files(tmp_path_factory, tyre_rig):  # noqa: F811
+    rig, R0, t0 = tyre_rig
+    folder = tmp_path_factory.mktemp("tyre")
+    speckle = Speckle.random(120, 100, radius=0.35, density=0.5, seed=5)
+    plane_t = R0 @ np.array([-60.0, -50.0, 0.0]) + t0
+    rng = np.random.default_rng(0)
+    for k, shift in enumerate((0.0, 0.1, 0.2)):
+        for name, cam in rig.cameras.items():
+            img = render(cam, Plane(R0, plane_t + R0 @ [shift, 0, 0]), speckle.evaluate, rng=rng, supersample=2)
+            cv2.imwrite(str(folder / f"{name}_{k}.png"), img)
+    save_rig(rig, folder / "calibration.json")
+    return folder, R0
+
+
+def _args(folder, out):
+    return ["reconstruct", "--calibration", str(folder / "calibration.json"), "--left", str(folder / "left_*.png"),
+            "--right", str(folder / "right_*.png"), "-o", str(out), "--step", "24"]
+
+
+def test_reconstruct_outputs_and_resume(tyre_files, tmp_path, capsys, caplog):
+    folder, R0 = tyre_files
+    out = tmp_path / "run"
+    code, stdout, err = _run(_args(folder, out), capsys)
+    assert code == 0, err
+    df = pd.read_csv(out / "points.csv")
+    assert list(df.columns) == ["frame", "id", "X", "Y", "Z", "zncc", "valid"]
+    series = read_series(out / "series.h5")
+    assert series.n_frames == 3 and (out / "points.pvd").is_file() and (out / "frames" / "frame_00002.ply").is_file()
+    ok = series.valid[0] & series.valid[2]
+    d = series.positions[2, ok] - series.positions[0, ok]
+    assert np.allclose(d, R0 @ [0.2, 0, 0], atol=0.005)
+    first = (out / "points.csv").read_bytes()
+    # Interrupted after frame 1: frame 2's file is gone; a rerun redoes only that and ends identical.
+    (out / "frames" / "frame_00002.npz").unlink()
+    (out / "points.csv").unlink()
+    code, _, err = _run(_args(folder, out), capsys)
+    assert code == 0 and "resuming: 1 of 2 frames already done" in caplog.text
+    assert (out / "points.csv").read_bytes() == first
+
+
+def test_reconstruct_bad_input(tyre_files, tmp_path, capsys):
+    folder, _ = tyre_files
+    out = tmp_path / "bad"
+    args = _args(folder, out)
+    args[args.index("--right") + 1] = str(folder / "right_[01].png")
+    code, _, err = _run(args, capsys)
+    _assert_one_line_error(code, err, "different frame counts")
+    cal = json.loads((folder / "calibration.json").read_text())
+    cal["cameras"]["third"] = cal["cameras"]["left"]
+    (tmp_path / "three.json").write_text(json.dumps(cal))
+    args = _args(folder, out)
+    args[args.index("--calibration") + 1] = str(tmp_path / "three.json")
+    code, _, err = _run(args, capsys)
+    _assert_one_line_error(code, err, "camera third", "no images")
+    cal = json.loads((folder / "calibration.json").read_text())
+    cal["cell"] = {"r_inner": 80, "r_outer": 70, "n_wall": 1.49, "n_inside": 1.33}
+    (tmp_path / "cell.json").write_text(json.dumps(cal))
+    args = _args(folder, out)
+    args[args.index("--calibration") + 1] = str(tmp_path / "cell.json")
+    code, _, err = _run(args, capsys)
+    _assert_one_line_error(code, err, "r_inner < r_outer")
+    assert not (out / "points.csv").exists()
+
+
+def test_two_workers_give_identical_results(tyre_files, tmp_path, capsys):
+    folder, _ = tyre_files
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert _run(_args(folder, one), capsys)[0] == 0
+    assert _run(_args(folder, two) + ["--workers", "2"], capsys)[0] == 0
+    assert (one / "points.csv").read_bytes() == (two / "points.csv").read_bytes()

@@ -1,0 +1,29 @@
+"""The demo end to end: every stage runs, the strains match the rendered truth, the figures are pictures."""
+import json
+
+import cv2
+import numpy as np
+
+from pcstrain.demo import AXIAL_STEPS, POISSON, run_demo
+
+
+def test_demo_pipeline(tmp_path):
+    lines = []
+    report = run_demo(tmp_path, say=lines.append)
+    assert any("report.md" in line for line in lines)
+    for name in ("calibration.json", "points.csv", "strain.csv", "series.h5", "points.pvd", "report.md", "report.json"):
+        assert (tmp_path / name).is_file(), name
+    assert report["max_axial_error"] < 2e-4 and report["max_radial_error"] < 5e-4
+    last = [r for r in report["zones"] if r["frame"] == len(AXIAL_STEPS) - 1]
+    for r in last:
+        assert abs(r["nu"] - POISSON) < 0.03
+    for png in ("map_e_axial.png", "map_e_radial.png", "modulus.png"):
+        img = cv2.imread(str(tmp_path / png))
+        assert img is not None and img.shape[0] > 300 and img.shape[1] > 400
+        assert img.std() > 20  # a real picture, not a blank canvas
+        # The colour bar of a map holds many distinct colours.
+        if png.startswith("map"):
+            right = img[:, int(img.shape[1] * 0.75):]
+            assert len(np.unique(right.reshape(-1, 3), axis=0)) > 50
+    assert json.loads((tmp_path / "report.json").read_text())["zones"]
+    assert not list(tmp_path.glob("**/*.part*"))
