@@ -38,7 +38,7 @@ class DICSettings:
     step: int = 10
     order: int = 1
     interpolation: int = 5
-    max_iterations: int = 50
+    max_iterations: int = 40
     tolerance: float = 1e-4
     zncc_min: float = 0.9
     prefilter_sigma: float = 0.0
@@ -332,7 +332,7 @@ class _Solver:
         st = np.empty(n, np.int64)
         icgn(self.ref.image, self.ref.gx, self.ref.gy, self.coef, s.interpolation,
              np.ascontiguousarray(self.ref.grid.centres[idx]), np.ascontiguousarray(guess, float), s.half, s.order,
-             s.max_iterations, s.tolerance, self.projector, p, z, it, st)
+             s.max_iterations, s.tolerance, self.projector, s.zncc_min - 0.5, p, z, it, st)
         state.params[idx] = p
         state.zncc[idx] = z
         state.iters[idx] = it

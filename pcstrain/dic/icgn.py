@@ -148,9 +148,12 @@ def _solve(H, b, out):
 
 
 @numba.njit(parallel=True, cache=True, fastmath=_FAST)
-def icgn(ref, gx, gy, coef, interp_order, centres, p0, half, shape_order, max_iter, tol, projector,
+def icgn(ref, gx, gy, coef, interp_order, centres, p0, half, shape_order, max_iter, tol, projector, zncc_floor,
          p_out, zncc_out, iter_out, status_out):
-    """Solve every subset in ``centres`` (n, 2) integer (x, y), starting from ``p0``."""
+    """Solve every subset in ``centres`` (n, 2) integer (x, y), starting from ``p0``.
+
+    A subset still correlating below ``zncc_floor`` after a few iterations is given up.
+    """
     n = centres.shape[0]
     side = 2 * half + 1
     m = side * side
@@ -269,6 +272,8 @@ def icgn(ref, gx, gy, coef, interp_order, centres, p0, half, shape_order, max_it
                 for a in range(npar):
                     bvec[a] += J[q, a] * r
             zn = 1.0 - 0.5 * znssd
+            if it > 10 and zn < zncc_floor:
+                break  # hopeless: not converging towards a match, stop spending iterations
             if not _solve(H, bvec, dp):
                 status = SINGULAR
                 break

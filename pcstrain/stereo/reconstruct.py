@@ -20,6 +20,8 @@ from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.stereo.matching import feature_seeds
 from pcstrain.stereo.triangulate import intersect_rays
 
+#: How many of frame 0's best stereo matches seed each later frame's match in that camera.
+SEEDS_FROM_STEREO = 20
 #: Points whose rays pass further apart than this (RMS, mm) are not an intersection.
 MAX_RAY_GAP_MM = 0.5
 
@@ -97,8 +99,13 @@ class StereoReconstructor:
         the same result in any order, on any worker, after any resume."""
         if len(images) != len(self.rig.cameras):
             raise InputError(f"{len(images)} images for {len(self.rig.cameras)} cameras")
-        guesses = [None] + [m.params for m in self.stereo]
-        matches = [self._match(img, g) for img, g in zip(images, guesses)]
+        matches = [self._match(images[0], None)]
+        for k, stereo in enumerate(self.stereo, start=1):
+            # Seed from frame 0's stereo match at its most reliable points and propagate:
+            # neighbours' solutions are better guesses than the stereo match far from them.
+            good = np.flatnonzero(stereo.valid)
+            best = good[np.argsort(-stereo.zncc[good])[:SEEDS_FROM_STEREO]]
+            matches.append(self.reference.match(images[k], initial=(best, stereo.params[best])))
         for k in range(1, len(images)):
             # A large motion defeats the guess from the stereo match: seed from features instead.
             if matches[k].valid.sum() < 0.5 * self.stereo[k - 1].valid.sum():
