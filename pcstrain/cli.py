@@ -32,6 +32,18 @@ def _parse_size(text: Optional[str]) -> Optional[tuple[int, int]]:
     return w, h
 
 
+def _parse_roi(text: Optional[str]) -> Optional[tuple[int, int, int, int]]:
+    if text is None:
+        return None
+    try:
+        rect = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        rect = ()
+    if len(rect) != 4:
+        raise InputError(f"--roi {text!r}: expected x0,y0,x1,y1")
+    return rect
+
+
 @calibrate_app.command("stereo")
 def calibrate_stereo_cmd(
     board: str = typer.Option(..., help="chessboard:COLS:ROWS:SQUARE_MM, circles:..., acircles:... or charuco:COLS:ROWS:SQUARE_MM:MARKER_MM[:DICT]"),
@@ -136,13 +148,7 @@ def dic_cmd(
     a, b = read_grey(ref), read_grey(cur)
     if a.shape != b.shape:
         raise InputError(f"{cur}: image is {b.shape[1]}x{b.shape[0]}, the reference {ref} is {a.shape[1]}x{a.shape[0]}")
-    rect = None
-    if roi is not None:
-        try:
-            rect = tuple(int(v) for v in roi.split(","))
-            assert len(rect) == 4
-        except (ValueError, AssertionError):
-            raise InputError(f"--roi {roi!r}: expected x0,y0,x1,y1") from None
+    rect = _parse_roi(roi)
     m = read_grey(mask) if mask is not None else None
     region = roi_mask(a.shape, rect=rect, mask=m)
     result = correlate(a, b, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min), roi=region)
@@ -196,13 +202,7 @@ def reconstruct_cmd(
     if len(set(counts.values())) != 1:
         raise InputError("the globs have different frame counts: " + ", ".join(f"{n} {c}" for n, c in counts.items()))
     frames = [[files[n][k] for n in rig.names] for k in range(counts[rig.names[0]])]
-    rect = None
-    if roi is not None:
-        try:
-            rect = tuple(int(v) for v in roi.split(","))
-            assert len(rect) == 4
-        except (ValueError, AssertionError):
-            raise InputError(f"--roi {roi!r}: expected x0,y0,x1,y1") from None
+    rect = _parse_roi(roi)
     w, h = rig.reference.image_size
     region = roi_mask((h, w), rect=rect)
     series = reconstruct_series(rig, frames, output, DICSettings(subset=subset, step=step, order=order), region,

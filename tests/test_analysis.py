@@ -2,11 +2,12 @@
 import numpy as np
 import pytest
 
-from pcstrain.analysis.contact_patch import correlate, find_section_peaks, read_series_csv, section, vertical_stiffness
+from pcstrain.analysis.contact_patch import correlate, find_section_peaks, section, vertical_stiffness
 from pcstrain.analysis.cylinder import read_stress_csv, secant_modulus, zone_strains
 from pcstrain.analysis.smoothing import averaged_precision, moving_average, noise_level
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.errors import InputError
+from pcstrain.io.tables import read_columns
 from pcstrain.series import PointSeries
 
 
@@ -50,7 +51,7 @@ def test_stress_csv(tmp_path):
     with pytest.raises(InputError, match="no stress for frame 3"):
         read_stress_csv(path, 4)
     path.write_text("frame,q_kpa\n0,0\n1,x\n")
-    with pytest.raises(InputError, match="line 3"):
+    with pytest.raises(InputError, match="line 3: frame and q_kpa must be numbers"):
         read_stress_csv(path, 2)
 
 
@@ -79,7 +80,7 @@ def test_section_peaks_and_force_correlation(tmp_path):
     e = 1e-3 * frames
     force = 2.0e5 * e + 150.0
     (tmp_path / "force.csv").write_text("sample,Fz_N\n" + "".join(f"{f},{v}\n" for f, v in zip(frames, force)))
-    samples, fz = read_series_csv(tmp_path / "force.csv", "sample")
+    samples, fz = read_columns(tmp_path / "force.csv", "sample")
     fit = correlate(e, frames, fz, samples)
     assert fit.slope == pytest.approx(2.0e5) and fit.intercept == pytest.approx(150.0) and fit.r2 == pytest.approx(1.0)
     assert vertical_stiffness([0, 1000, 2500, 4500], [0, 5, 10, 15], 5, 15) == pytest.approx(350.0)

@@ -6,9 +6,7 @@ coordinate lies in a band and order them along the longitudinal one.
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from scipy.signal import find_peaks
@@ -61,30 +59,6 @@ def find_section_peaks(sec: Section, prominence: float) -> list[Peak]:
         for k, prom in zip(found, props["prominences"]):
             peaks.append(Peak(float(sec.s[idx[k]]), float(y[idx[k]]), float(prom), kind))
     return sorted(peaks, key=lambda p: p.s)
-
-
-def read_series_csv(path: str | os.PathLike, key: str, value: str | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Two columns of a CSV (``key`` and a value column, the first other one by default)."""
-    import pandas as pd
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such file")
-    try:
-        df = pd.read_csv(path, skipinitialspace=True)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError):
-        raise InputError(f"{path}: not a CSV file") from None
-    if key not in df.columns:
-        raise InputError(f"{path}: missing column {key}")
-    value = value or next((c for c in df.columns if c != key), None)
-    if value is None or value not in df.columns:
-        raise InputError(f"{path}: missing column {value}")
-    k = pd.to_numeric(df[key], errors="coerce").to_numpy(float)
-    v = pd.to_numeric(df[value], errors="coerce").to_numpy(float)
-    bad = ~np.isfinite(k) | ~np.isfinite(v)
-    if bad.any():
-        raise InputError(f"{path}: line {int(np.flatnonzero(bad)[0]) + 2}: {key} and {value} must be numbers")
-    return k, v
 
 
 @dataclass

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from pcstrain.analysis.strain import StrainField
 from pcstrain.errors import InputError
+from pcstrain.io.tables import read_columns
 
 ZONES = {"H": (0.0, 1.0), "H/3": (1.0 / 3.0, 2.0 / 3.0)}
 
@@ -88,29 +88,11 @@ def read_stress_csv(path: str | os.PathLike, n_frames: int, column: str | None =
 
     Every frame of the strain series must have a stress value.
     """
-    import pandas as pd
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such stress file")
-    try:
-        df = pd.read_csv(path, skipinitialspace=True)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError):
-        raise InputError(f"{path}: not a CSV file") from None
-    if "frame" not in df.columns:
-        raise InputError(f"{path}: missing column frame")
-    col = column or next((c for c in df.columns if c != "frame"), None)
-    if col is None or col not in df.columns:
-        raise InputError(f"{path}: missing stress column {column or '(any besides frame)'}")
-    frames = pd.to_numeric(df["frame"], errors="coerce")
-    stress = pd.to_numeric(df[col], errors="coerce")
-    if frames.isna().any() or stress.isna().any():
-        line = int(np.flatnonzero((frames.isna() | stress.isna()).to_numpy())[0]) + 2
-        raise InputError(f"{path}: line {line}: frame and {col} must be numbers")
+    frames, stress = read_columns(path, "frame", column)
     out = np.full(n_frames, np.nan)
-    f = frames.to_numpy(int)
+    f = frames.astype(int)
     ok = (f >= 0) & (f < n_frames)
-    out[f[ok]] = stress.to_numpy(float)[ok]
+    out[f[ok]] = stress[ok]
     if np.isnan(out).any():
         raise InputError(f"{path}: no stress for frame {int(np.flatnonzero(np.isnan(out))[0])}")
     return out

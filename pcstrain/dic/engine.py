@@ -164,6 +164,8 @@ class Reference:
             if guess.shape != (n, npar):
                 raise InputError(f"initial guess must have shape ({n}, {npar}), got {guess.shape}")
             solver.solve(np.arange(n), guess, state)
+            # Points the guess did not bring home get another try from solved neighbours.
+            state.tried &= state.good(s.zncc_min)
             self._propagate(solver, state)
         if initial is not None:
             idx, params = initial

@@ -17,6 +17,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from pcstrain.dic.interpolation import FAST as _FAST
+from pcstrain.dic.interpolation import sample as _sample
+
 
 #: Status codes per point.
 OK, NOT_CONVERGED, OUT_OF_IMAGE, NO_TEXTURE, SINGULAR, NOT_REACHED = 0, 1, 2, 3, 4, 5
@@ -38,83 +41,6 @@ def quadratic_projector(half: int) -> np.ndarray:
     B = np.column_stack([np.ones(dx.size), dx.ravel(), dy.ravel(), 0.5 * dx.ravel() ** 2,
                          (dx * dy).ravel(), 0.5 * dy.ravel() ** 2])
     return np.ascontiguousarray(np.linalg.pinv(B))
-
-
-# Fast-math without the no-NaN assumption: NaN marks samples outside the image.
-_FAST = {"contract", "arcp", "reassoc", "afn"}
-
-
-@numba.njit(cache=True, inline="always", fastmath=_FAST)
-def _sample3(coef, x, y):
-    h, w = coef.shape
-    ix = int(np.floor(x))
-    iy = int(np.floor(y))
-    if ix < 1 or iy < 1 or ix + 2 >= w or iy + 2 >= h:
-        return np.nan
-    t = x - ix
-    s = 1.0 - t
-    t2 = t * t
-    a0 = s * s * s / 6.0
-    a1 = (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0
-    a2 = (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0
-    a3 = t2 * t / 6.0
-    t = y - iy
-    s = 1.0 - t
-    t2 = t * t
-    b0 = s * s * s / 6.0
-    b1 = (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0
-    b2 = (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0
-    b3 = t2 * t / 6.0
-    acc = 0.0
-    r = coef[iy - 1]
-    acc += b0 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
-    r = coef[iy]
-    acc += b1 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
-    r = coef[iy + 1]
-    acc += b2 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
-    r = coef[iy + 2]
-    acc += b3 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
-    return acc
-
-
-@numba.njit(cache=True, inline="always", fastmath=_FAST)
-def _quintic(t, w):
-    # Quintic B-spline weights for taps i-2 .. i+3 at fraction t (closed form).
-    s = 1.0 - t
-    t2 = t * t
-    t3 = t2 * t
-    t4 = t3 * t
-    t5 = t4 * t
-    w[0] = s ** 5 / 120.0
-    w[1] = (26.0 - 50.0 * t + 20.0 * t2 + 20.0 * t3 - 20.0 * t4 + 5.0 * t5) / 120.0
-    w[2] = (66.0 - 60.0 * t2 + 30.0 * t4 - 10.0 * t5) / 120.0
-    w[3] = (26.0 + 50.0 * t + 20.0 * t2 - 20.0 * t3 - 20.0 * t4 + 10.0 * t5) / 120.0
-    w[4] = (1.0 + 5.0 * t + 10.0 * t2 + 10.0 * t3 + 5.0 * t4 - 5.0 * t5) / 120.0
-    w[5] = t5 / 120.0
-
-
-@numba.njit(cache=True, inline="always", fastmath=_FAST)
-def _sample5(coef, x, y, wx, wy):
-    h, w = coef.shape
-    ix = int(np.floor(x))
-    iy = int(np.floor(y))
-    if ix < 2 or iy < 2 or ix + 3 >= w or iy + 3 >= h:
-        return np.nan
-    _quintic(x - ix, wx)
-    _quintic(y - iy, wy)
-    acc = 0.0
-    for j in range(6):
-        r = coef[iy - 2 + j]
-        acc += wy[j] * (wx[0] * r[ix - 2] + wx[1] * r[ix - 1] + wx[2] * r[ix] + wx[3] * r[ix + 1]
-                        + wx[4] * r[ix + 2] + wx[5] * r[ix + 3])
-    return acc
-
-
-@numba.njit(cache=True, inline="always")
-def _sample(coef, order, x, y, wx, wy):
-    if order == 3:
-        return _sample3(coef, x, y)
-    return _sample5(coef, x, y, wx, wy)
 
 
 @numba.njit(cache=True)

@@ -96,58 +96,81 @@ def _prefilter_rows(a: np.ndarray, poles: np.ndarray) -> None:
                 c[k] = z * (c[k + 1] - c[k])
 
 
-@numba.njit(cache=True, inline="always")
-def cubic_weights(t: float, w: np.ndarray) -> None:
-    s = 1.0 - t
-    t2 = t * t
-    w[0] = s * s * s / 6.0
-    w[1] = (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0
-    w[2] = (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0
-    w[3] = t2 * t / 6.0
+# Fast-math without the no-NaN assumption: NaN marks samples outside the image.
+FAST = {"contract", "arcp", "reassoc", "afn"}
 
 
-@numba.njit(cache=True, inline="always")
-def quintic_weights(t: float, w: np.ndarray) -> None:
-    # Quintic B-spline at offsets t+2, t+1, t, t-1, t-2, t-3 (taps i-2 .. i+3).
-    for j in range(6):
-        x = t + 2.0 - j
-        # beta5(x) = 1/120 sum_k (-1)^k C(6,k) (x + 3 - k)_+^5
-        acc = 0.0
-        c = 1.0
-        for k in range(7):
-            v = x + 3.0 - k
-            if v > 0:
-                acc += c * v ** 5
-            c = -c * (6 - k) / (k + 1)
-        w[j] = acc / 120.0
-
-
-@numba.njit(cache=True)
-def sample_one(coef: np.ndarray, order: int, x: float, y: float, wx: np.ndarray, wy: np.ndarray) -> float:
-    """Interpolated value at (x, y); NaN if any tap would fall outside the coefficients."""
+@numba.njit(cache=True, inline="always", fastmath=FAST)
+def sample3(coef, x, y):
     h, w = coef.shape
     ix = int(np.floor(x))
     iy = int(np.floor(y))
-    if order == 3:
-        lo, taps = 1, 4
-        if ix < 1 or iy < 1 or ix + 2 >= w or iy + 2 >= h:
-            return np.nan
-        cubic_weights(x - ix, wx)
-        cubic_weights(y - iy, wy)
-    else:
-        lo, taps = 2, 6
-        if ix < 2 or iy < 2 or ix + 3 >= w or iy + 3 >= h:
-            return np.nan
-        quintic_weights(x - ix, wx)
-        quintic_weights(y - iy, wy)
+    if ix < 1 or iy < 1 or ix + 2 >= w or iy + 2 >= h:
+        return np.nan
+    t = x - ix
+    s = 1.0 - t
+    t2 = t * t
+    a0 = s * s * s / 6.0
+    a1 = (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0
+    a2 = (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0
+    a3 = t2 * t / 6.0
+    t = y - iy
+    s = 1.0 - t
+    t2 = t * t
+    b0 = s * s * s / 6.0
+    b1 = (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0
+    b2 = (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0
+    b3 = t2 * t / 6.0
     acc = 0.0
-    for j in range(taps):
-        row = iy - lo + j
-        r = 0.0
-        for i in range(taps):
-            r += wx[i] * coef[row, ix - lo + i]
-        acc += wy[j] * r
+    r = coef[iy - 1]
+    acc += b0 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
+    r = coef[iy]
+    acc += b1 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
+    r = coef[iy + 1]
+    acc += b2 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
+    r = coef[iy + 2]
+    acc += b3 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
     return acc
+
+
+@numba.njit(cache=True, inline="always", fastmath=FAST)
+def quintic_weights(t, w):
+    # Quintic B-spline weights for taps i-2 .. i+3 at fraction t (closed form).
+    s = 1.0 - t
+    t2 = t * t
+    t3 = t2 * t
+    t4 = t3 * t
+    t5 = t4 * t
+    w[0] = s ** 5 / 120.0
+    w[1] = (26.0 - 50.0 * t + 20.0 * t2 + 20.0 * t3 - 20.0 * t4 + 5.0 * t5) / 120.0
+    w[2] = (66.0 - 60.0 * t2 + 30.0 * t4 - 10.0 * t5) / 120.0
+    w[3] = (26.0 + 50.0 * t + 20.0 * t2 - 20.0 * t3 - 20.0 * t4 + 10.0 * t5) / 120.0
+    w[4] = (1.0 + 5.0 * t + 10.0 * t2 + 10.0 * t3 + 5.0 * t4 - 5.0 * t5) / 120.0
+    w[5] = t5 / 120.0
+
+
+@numba.njit(cache=True, inline="always", fastmath=FAST)
+def sample5(coef, x, y, wx, wy):
+    h, w = coef.shape
+    ix = int(np.floor(x))
+    iy = int(np.floor(y))
+    if ix < 2 or iy < 2 or ix + 3 >= w or iy + 3 >= h:
+        return np.nan
+    quintic_weights(x - ix, wx)
+    quintic_weights(y - iy, wy)
+    acc = 0.0
+    for j in range(6):
+        r = coef[iy - 2 + j]
+        acc += wy[j] * (wx[0] * r[ix - 2] + wx[1] * r[ix - 1] + wx[2] * r[ix] + wx[3] * r[ix + 1]
+                        + wx[4] * r[ix + 2] + wx[5] * r[ix + 3])
+    return acc
+
+
+@numba.njit(cache=True, inline="always")
+def sample(coef, order, x, y, wx, wy):
+    if order == 3:
+        return sample3(coef, x, y)
+    return sample5(coef, x, y, wx, wy)
 
 
 @numba.njit(parallel=True, cache=True)
@@ -155,4 +178,4 @@ def _sample_many(coef, order, x, y, out):
     for k in numba.prange(x.size):
         wx = np.empty(6)
         wy = np.empty(6)
-        out[k] = sample_one(coef, order, x[k], y[k], wx, wy)
+        out[k] = sample(coef, order, x[k], y[k], wx, wy)

@@ -20,8 +20,9 @@ from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.stereo.matching import feature_seeds
 from pcstrain.stereo.triangulate import intersect_rays
 
-#: How many of frame 0's best stereo matches seed each later frame's match in that camera.
-SEEDS_FROM_STEREO = 20
+#: A match whose ZNCC deficit (1 - ZNCC) exceeds this many times the field's median deficit
+#: is a shape-function misfit (grazing views, occlusion edges), not a measurement.
+MISFIT_FACTOR = 10.0
 #: Points whose rays pass further apart than this (RMS, mm) are not an intersection.
 MAX_RAY_GAP_MM = 0.5
 
@@ -87,7 +88,9 @@ class StereoReconstructor:
         valid = np.ones(len(centres), bool)
         zn = np.ones(len(centres))
         for m in ([own] if own is not None else []) + matches[1:]:
-            valid &= m.valid
+            deficit = 1.0 - m.zncc
+            typical = np.median(deficit[m.valid]) if m.valid.any() else 0.0
+            valid &= m.valid & (deficit <= MISFIT_FACTOR * typical)
             zn = np.fmin(zn, np.where(m.valid, m.zncc, np.nan))
         X, gap, ok = triangulate_pixels(self.rig, np.where(valid[None, :, None], pixels, np.nan))
         valid &= ok
@@ -101,13 +104,8 @@ class StereoReconstructor:
             raise InputError(f"{len(images)} images for {len(self.rig.cameras)} cameras")
         matches = [self._match(images[0], None)]
         for k, stereo in enumerate(self.stereo, start=1):
-            # Seed from frame 0's stereo match at its most reliable points and propagate:
-            # neighbours' solutions are better guesses than the stereo match far from them.
-            good = np.flatnonzero(stereo.valid)
-            best = good[np.argsort(-stereo.zncc[good])[:SEEDS_FROM_STEREO]]
-            matches.append(self.reference.match(images[k], initial=(best, stereo.params[best])))
-        for k in range(1, len(images)):
+            matches.append(self._match(images[k], stereo.params))
             # A large motion defeats the guess from the stereo match: seed from features instead.
-            if matches[k].valid.sum() < 0.5 * self.stereo[k - 1].valid.sum():
+            if matches[k].valid.sum() < 0.5 * stereo.valid.sum():
                 matches[k] = self._match(images[k], None, features=True)
         return self._assemble([None] + matches[1:], own=matches[0]), matches
