@@ -5,12 +5,15 @@ pyramidal Lucas-Kanade (translation-only windows, the way py3dic uses it).
 
 Prints points per second (and per core) for first- and second-order IC-GN, with the
 bias and scatter of the recovered shift (0.37, -0.21) px and of a 1 % stretch.
+``--peers`` also installs other Python DIC packages into benchmarks/.peers and runs
+them on a 1024 x 1024 pair with the same subset and step, side by side (minutes).
 """
 from __future__ import annotations
 
 import argparse
 import os
 import time
+from pathlib import Path
 
 import cv2
 import numba
@@ -35,6 +38,7 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=2048)
     ap.add_argument("--step", type=int, default=10)
     ap.add_argument("--subset", type=int, default=31)
+    ap.add_argument("--peers", action="store_true", help="also install and run other Python DIC packages (slow)")
     args = ap.parse_args()
     n = args.size
     cores = numba.get_num_threads()
@@ -69,7 +73,48 @@ def main() -> None:
     res = correlate(ref, cur1, settings)
     print(f"1 % stretch: mean exx error {1e6 * (np.nanmean(res.exx) - 0.01):+.1f} microstrain, "
           f"std {1e6 * np.nanstd(res.exx):.0f} microstrain")
-    print("Other Python DIC packages (sun-dic, al-dic, spam, ...) are not run by this script yet.")
+    if args.peers:
+        _peers(sp, u0, v0, args.subset, args.step)
+
+
+PEERS = {"sun-dic": "sundic_runner.py"}
+
+
+def _peers(sp: Speckle, u0: float, v0: float, subset: int, step: int, n: int = 1024) -> None:
+    """Python DIC packages side by side, each installed into benchmarks/.peers (never the project's venv)."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    here = Path(__file__).resolve().parent
+    env = here / ".peers"
+    py = env / "bin" / "python"
+    if not py.exists():
+        subprocess.run([sys.executable, "-m", "venv", str(env)], check=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        ref = render_speckle(sp, n, n, noise=1.0, rng=np.random.default_rng(0))
+        cur = render_speckle(sp, n, n, lambda x, y: (x - u0, y - v0), noise=1.0, rng=np.random.default_rng(1))
+        cv2.imwrite(f"{tmp}/img_0.png", ref)
+        cv2.imwrite(f"{tmp}/img_1.png", cur)
+        dt, res = _best_of(lambda: correlate(ref.astype(float), cur.astype(float), DICSettings(subset=subset, step=step)), 1)
+        print(f"\n{n}x{n} pair, side by side (peers in {env}):")
+        print(f"  pcstrain : {len(res.u) / dt:8.0f} points/s, bias ({np.nanmean(res.u) - u0:+.4f}, {np.nanmean(res.v) - v0:+.4f}) px")
+        for name, runner in PEERS.items():
+            inst = subprocess.run([str(py), "-m", "pip", "install", "-q", name], capture_output=True, text=True)
+            if inst.returncode:
+                print(f"  {name:9s}: does not install here ({inst.stderr.strip().splitlines()[-1] if inst.stderr else '?'})")
+                continue
+            out = subprocess.run([str(py), str(here / "peers" / runner), tmp, str(subset), str(step)],
+                                 capture_output=True, text=True, cwd=tmp)
+            line = out.stdout.strip().splitlines()[-1] if out.stdout.strip() else ""
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                print(f"  {name:9s}: failed ({(out.stderr.strip().splitlines() or ['?'])[-1]})")
+                continue
+            print(f"  {name:9s}: {r['points'] / r['seconds']:8.0f} points/s, bias ({r['mean_u'] - u0:+.4f}, "
+                  f"{r['mean_v'] - v0:+.4f}) px, std ({r['std_u']:.4f}, {r['std_v']:.4f}) px")
 
 
 if __name__ == "__main__":
