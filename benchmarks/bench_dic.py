@@ -74,10 +74,10 @@ def main() -> None:
     print(f"1 % stretch: mean exx error {1e6 * (np.nanmean(res.exx) - 0.01):+.1f} microstrain, "
           f"std {1e6 * np.nanstd(res.exx):.0f} microstrain")
     if args.peers:
-        _peers(sp, u0, v0, args.subset, args.step)
+        _peers(sp, u0, v0, args.subset, 8)  # step 8: AL-DIC takes powers of two only
 
 
-PEERS = {"sun-dic": "sundic_runner.py"}
+PEERS = {"sun-dic": "sundic_runner.py", "al-dic": "aldic_runner.py"}
 
 
 def _peers(sp: Speckle, u0: float, v0: float, subset: int, step: int, n: int = 1024) -> None:
