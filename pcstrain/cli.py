@@ -173,8 +173,6 @@ def reconstruct_cmd(
     scheduler: Optional[str] = typer.Option(None, help="address of a dask distributed scheduler"),
 ) -> None:
     """Calibrated images to a time series of 3-D points (points.csv, series.h5, VTP/PVD, PLY)."""
-    import numpy as np
-
     from pcstrain.dic.engine import DICSettings
     from pcstrain.dic.roi import roi_mask
     from pcstrain.io.calibration import load_rig

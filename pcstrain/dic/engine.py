@@ -203,7 +203,6 @@ class Reference:
     def _seed(self, cur: np.ndarray, solver: "_Solver", state: "_State", members: np.ndarray) -> None:
         """Search the best-textured points of ``members`` in ``cur`` until one correlates."""
         s = self.settings
-        h = s.half
         candidates = members[np.argsort(-self.texture[members])]
         tried = []
         for k in candidates[: s.seeds]:
