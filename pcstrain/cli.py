@@ -32,6 +32,13 @@ def _parse_size(text: Optional[str]) -> Optional[tuple[int, int]]:
     return w, h
 
 
+def _progress(total: int, unit: str):
+    """A progress bar on stderr when it is a terminal (silent in pipes, logs and CI)."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, disable=not sys.stderr.isatty(), leave=False)
+
+
 def _parse_roi(text: Optional[str]) -> Optional[tuple[int, int, int, int]]:
     if text is None:
         return None
@@ -203,8 +210,9 @@ def reconstruct_cmd(
     rect = _parse_roi(roi)
     w, h = rig.reference.image_size
     region = roi_mask((h, w), rect=rect)
-    series = reconstruct_series(rig, frames, output, DICSettings(subset=subset, step=step, order=order), region,
-                                workers, scheduler)
+    with _progress(len(frames) - 1, "frames") as bar:
+        series = reconstruct_series(rig, frames, output, DICSettings(subset=subset, step=step, order=order), region,
+                                    workers, scheduler, progress=lambda k, n: bar.update(1))
     valid = series.valid.sum(axis=1)
     _say(f"{output / 'points.csv'}: {series.n_frames} frames, {series.n_points} points, "
          f"valid per frame {int(valid.min())}..{int(valid.max())}")
