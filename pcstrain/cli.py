@@ -234,6 +234,7 @@ def strain_cmd(
 
     from pcstrain.analysis.strain import surface_strain
     from pcstrain.io.strain_table import write_strain_csv
+    from pcstrain.render.maps import write_strain_vtk
     from pcstrain.series import read_series
 
     n = None
@@ -246,12 +247,14 @@ def strain_cmd(
     series = read_series(points)
     field = surface_strain(series, surface, measure, spacing=spacing, normal=n, axis=axis, weighting=weighting)
     write_strain_csv(field, series.valid, output)
+    pvd = write_strain_vtk(np.where(series.valid[..., None], field.positions, np.nan), field.mesh.triangles,
+                           {n: field[n] for n in field.names}, output.parent, output.stem)
     last = field.values[-1]
     names = ("e_xx", "e_yy", "e_xy") if surface == "plane" else ("e_axial", "e_circ", "e_radial")
     means = ", ".join(f"{c} {np.nanmean(field[c][-1]):+.6f}" for c in names)
     lost = int(np.sum(~np.isfinite(last[:, 0])))
     _say(f"{output}: {series.n_frames} frames x {series.n_points} points, {len(field.mesh.triangles)} triangles; "
-         f"last frame mean {means}; {lost} points without strain there")
+         f"last frame mean {means}; {lost} points without strain there; ParaView series {pvd}")
 
 
 @app.command("cad-compare")

@@ -29,6 +29,7 @@ from pcstrain.io.calibration import save_rig
 from pcstrain.io.images import read_grey
 from pcstrain.io.strain_table import write_strain_csv
 from pcstrain.mesh.surfaces import unroll
+from pcstrain.render.maps import rendering_available, strain_map, write_strain_vtk
 from pcstrain.render.plots import modulus_plot, unrolled_map
 from pcstrain.stereo.series import reconstruct_series
 from pcstrain.synth.rigs import CELL_SHEET, sheet_images, triaxial_rig
@@ -111,6 +112,13 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
         unrolled_map(ar[:, 0], ar[:, 1], field[comp][last], outdir / f"map_{comp}.png", comp,
                      title=f"frame {last}: axial {100 * AXIAL_STEPS[last]:.1f} % applied")
     modulus_plot(axials, moduli, outdir / "modulus.png")
+    # 3-D map of the deformed surface and a ParaView series of every strain field.
+    tri = field.mesh.triangles
+    write_strain_vtk(field.positions, tri, {n: field[n] for n in field.names}, outdir)
+    if rendering_available():
+        look = np.nanmean(field.positions[last], axis=0) - truth.reference.center
+        strain_map(field.positions[last], tri, field["e_axial"][last], outdir / "map3d_e_axial.png", "e_axial",
+                   view=(look, (0.0, 0.0, 1.0)), title=f"axial strain, frame {last}")
 
     lines = ["# pcstrain demo: triaxial specimen through a water-filled cell", "",
              "| zone | frame | true axial | measured axial | gauge axial | true radial | measured radial | E_sec (MPa) | nu |",
@@ -129,6 +137,6 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
             say(f"    {r['zone']:4s}: axial {r['axial']:+.5f} (true {r['true_axial']:+.5f}), radial {r['radial']:+.5f} "
                 f"(true {r['true_radial']:+.5f}), E_sec {r['E_sec_kPa'] / 1000:.1f} MPa, nu {r['nu']:.3f}")
     say(f"largest strain error: axial {worst:.1e}, radial {worst_r:.1e}")
-    say(f"wrote {outdir / 'report.md'}, strain maps map_*.png, modulus.png, points.csv, strain.csv, series.h5, "
-        f"points.pvd (ParaView) in {outdir}")
+    say(f"wrote {outdir / 'report.md'}, strain maps map_*.png and map3d_e_axial.png, modulus.png, points.csv, "
+        f"strain.csv, series.h5, points.pvd and strain.pvd (ParaView) in {outdir}")
     return report

@@ -5,6 +5,7 @@ import cv2
 import numpy as np
 
 from pcstrain.demo import AXIAL_STEPS, POISSON, run_demo
+from pcstrain.render.maps import rendering_available
 
 
 def test_demo_pipeline(tmp_path):
@@ -26,4 +27,8 @@ def test_demo_pipeline(tmp_path):
             right = img[:, int(img.shape[1] * 0.75):]
             assert len(np.unique(right.reshape(-1, 3), axis=0)) > 50
     assert json.loads((tmp_path / "report.json").read_text())["zones"]
+    assert (tmp_path / "strain.pvd").is_file() and (tmp_path / "strain_frames" / "frame_00003.vtp").is_file()
+    if rendering_available():
+        img = cv2.imread(str(tmp_path / "map3d_e_axial.png"))
+        assert img is not None and img.std() > 20
     assert not list(tmp_path.glob("**/*.part*"))

@@ -1,0 +1,106 @@
+"""Off-screen 3-D strain maps (pyvista/VTK) and per-frame VTK files for ParaView.
+
+Rendering goes through EGL, never a window, so it works on machines with no display.
+Where no OpenGL back end exists VTK can crash the process outright, so
+:func:`rendering_available` probes it once in a subprocess before anything draws.
+"""
+from __future__ import annotations
+
+import functools
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from pcstrain.errors import InputError
+from pcstrain.io.atomic import atomic_open, atomic_path
+
+os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
+
+_PROBE = ("import pyvista as pv; p = pv.Plotter(off_screen=True, window_size=(32, 32)); "
+          "p.add_mesh(pv.Sphere()); p.screenshot(None); print('ok')")
+
+
+@functools.lru_cache(maxsize=1)
+def rendering_available() -> bool:
+    """True when off-screen OpenGL rendering works here (probed in a child process)."""
+    try:
+        out = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=120,
+                             env={**os.environ})
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return out.returncode == 0 and out.stdout.strip().endswith("ok")
+
+
+def _surface(points: np.ndarray, triangles: np.ndarray, fields: dict[str, np.ndarray]):
+    import pyvista as pv
+
+    P = np.asarray(points, float)
+    # Triangles with a lost corner are not drawn (their corner has no position in this frame).
+    tri = triangles[np.all(np.isfinite(P[triangles]), axis=(1, 2))]
+    faces = np.column_stack([np.full(len(tri), 3), tri]).ravel()
+    mesh = pv.PolyData(np.nan_to_num(P), faces)
+    for name, values in fields.items():
+        mesh.point_data[name] = np.asarray(values, float)
+    return mesh
+
+
+#: Camera presets: view direction (from the camera to the surface) and up vector.
+VIEWS = {"front": ((0, 1, 0), (0, 0, 1)), "rear": ((0, -1, 0), (0, 0, 1)), "inside": ((0, 0, 1), (0, -1, 0)),
+         "cameras": ((0, 0, 1), (0, -1, 0))}
+
+
+def strain_map(points: np.ndarray, triangles: np.ndarray, values: np.ndarray, path: str | os.PathLike, label: str,
+               limits: tuple[float, float] | None = None, view: str | tuple = "cameras",
+               size: tuple[int, int] = (900, 700), title: str = "") -> None:
+    """PNG of a triangulated surface coloured by ``values`` (per point; NaN shown grey), with a scalar bar.
+
+    Pass the same ``limits`` for every frame of a series so colours compare.
+    """
+    import pyvista as pv
+
+    if not rendering_available():
+        raise InputError("no off-screen OpenGL here: install libegl1 or libosmesa6 to render strain maps")
+    mesh = _surface(points, triangles, {label: values})
+    ok = np.isfinite(values)
+    if limits is None:
+        limits = (float(np.nanpercentile(values, 1)), float(np.nanpercentile(values, 99))) if ok.any() else (0.0, 1.0)
+    direction, up = VIEWS[view] if isinstance(view, str) else view
+    plotter = pv.Plotter(off_screen=True, window_size=size)
+    plotter.set_background("white")
+    plotter.add_mesh(mesh, scalars=label, clim=limits, cmap="jet", nan_color="lightgrey",
+                     scalar_bar_args={"title": label, "color": "black", "vertical": True, "fmt": "%.4f"})
+    if title:
+        plotter.add_text(title, font_size=10, color="black")
+    centre = mesh.center
+    dist = 2.5 * mesh.length
+    plotter.camera_position = [tuple(np.asarray(centre) - dist * np.asarray(direction, float)), centre, up]
+    plotter.reset_camera()
+    with atomic_path(path) as tmp:
+        plotter.screenshot(str(tmp))
+    plotter.close()
+
+
+def write_strain_vtk(points: np.ndarray, triangles: np.ndarray, fields: dict[str, np.ndarray], folder: str | os.PathLike,
+                     name: str = "strain") -> Path:
+    """One .vtp per frame (every field as point data) and a .pvd time index; returns the .pvd path.
+
+    ``points`` is (F, N, 3) and every field (F, N).
+    """
+    folder = Path(folder)
+    (folder / f"{name}_frames").mkdir(parents=True, exist_ok=True)
+    entries = []
+    for f in range(len(points)):
+        mesh = _surface(points[f], triangles, {k: v[f] for k, v in fields.items()})
+        rel = f"{name}_frames/frame_{f:05d}.vtp"
+        with atomic_path(folder / rel) as tmp:
+            mesh.save(str(tmp))
+        entries.append(f'    <DataSet timestep="{f}" file="{rel}"/>')
+    pvd = folder / f"{name}.pvd"
+    with atomic_open(pvd) as fh:
+        fh.write('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
+                 + "\n".join(entries) + "\n  </Collection>\n</VTKFile>\n")
+    return pvd
