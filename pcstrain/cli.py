@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import List, Optional
@@ -294,9 +295,20 @@ def demo_cmd(outdir: Path = typer.Argument(Path("demo_out"), help="folder for th
     run_demo(outdir, say=_say)
 
 
+class _Interrupted(BaseException):
+    """Ctrl-C, raised past typer (which would otherwise end a non-standalone run with status 0)."""
+
+
+def _on_sigint(signum, frame) -> None:
+    raise _Interrupted()
+
+
 def main(argv: Optional[list[str]] = None) -> None:
     """Entry point: user errors become one short line and a non-zero exit, never a traceback."""
     logging.basicConfig(level=logging.WARNING, format="pcstrain: warning: %(message)s")
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is signal.default_int_handler:  # respect an inherited "ignore"
+        signal.signal(signal.SIGINT, _on_sigint)
     try:
         app(args=argv, standalone_mode=False, prog_name="pcstrain")
     except InputError as exc:
@@ -310,11 +322,14 @@ def main(argv: Optional[list[str]] = None) -> None:
     except click.exceptions.Abort:
         typer.echo("pcstrain: interrupted", err=True)
         sys.exit(130)
-    except KeyboardInterrupt:
-        typer.echo("pcstrain: interrupted", err=True)
+    except (KeyboardInterrupt, _Interrupted):
+        typer.echo("pcstrain: interrupted (no output is left half-written; reconstruct resumes on rerun)", err=True)
         sys.exit(130)
     except Exception as exc:  # a bug, not a user error: one line unless asked for the traceback
         if os.environ.get("PCSTRAIN_DEBUG"):
             raise
         typer.echo(f"pcstrain: internal error: {type(exc).__name__}: {exc} (set PCSTRAIN_DEBUG=1 for a traceback)", err=True)
         sys.exit(3)
+    finally:
+        if previous is signal.default_int_handler:
+            signal.signal(signal.SIGINT, previous)

@@ -86,3 +86,41 @@ def test_two_workers_give_identical_results(tyre_files, tmp_path, capsys):
     assert _run(_args(folder, one), capsys)[0] == 0
     assert _run(_args(folder, two) + ["--workers", "2"], capsys)[0] == 0
     assert (one / "points.csv").read_bytes() == (two / "points.csv").read_bytes()
+
+
+@pytest.mark.parametrize("sig", ["SIGKILL", "SIGINT"])
+def test_killed_run_resumes_to_identical_results(tyre_files, tmp_path, sig):
+    """Kill a real `pcstrain reconstruct` once a frame is on disk; the rerun finishes identically."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import shutil
+
+    src, _ = tyre_files
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    shutil.copy(src / "calibration.json", folder)
+    for k in range(12):  # a longer series, so the signal lands mid-run
+        for cam in ("left", "right"):
+            shutil.copy(src / f"{cam}_{k % 3}.png", folder / f"{cam}_{k:02d}.png")
+    ref_out, out = tmp_path / "ref", tmp_path / "killed"
+    cmd = [sys.executable, "-m", "pcstrain"] + _args(folder, ref_out)[:-2] + ["--step", "12"]
+    assert subprocess.run(cmd, capture_output=True).returncode == 0
+    cmd_k = [sys.executable, "-m", "pcstrain"] + _args(folder, out)[:-2] + ["--step", "12"]
+    # A job started in the background inherits SIGINT ignored; give the child the usual Ctrl-C.
+    proc = subprocess.Popen(cmd_k, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "frames" / "frame_00001.npz").exists() and proc.poll() is None:
+        time.sleep(0.02)
+    proc.send_signal(getattr(signal, sig))
+    proc.wait(timeout=60)
+    assert proc.returncode != 0, "the run finished before the signal arrived"
+    if sig == "SIGINT":
+        assert proc.returncode == 130 and b"interrupted" in proc.stderr.read()
+    assert not (out / "points.csv").exists()  # nothing that looks complete
+    assert not list(out.glob("**/*.part*")) or sig == "SIGKILL"  # SIGKILL may leave a temp file, never a final one
+    assert subprocess.run(cmd_k, capture_output=True).returncode == 0
+    assert (out / "points.csv").read_bytes() == (ref_out / "points.csv").read_bytes()
