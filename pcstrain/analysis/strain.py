@@ -116,6 +116,7 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
     values = np.full((F, N, len(names)), np.nan)
     rigid: list[RigidMotion] = []
     cylinders: list[CylinderFit | None] = []
+    r0 = _radius(ref, cyl0) if surface == "cylinder" else None
     for f in range(F):
         valid = series.valid[f] & ref_valid
         pos = np.where(valid[:, None], series.positions[f], np.nan)
@@ -125,23 +126,21 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
         rigid.append(motion)
         if remove_rigid:
             pos = motion.remove(pos)
+        # This frame's cylinder, fitted once, where the radial strain or the small-strain axes need it.
+        current = cyl0
+        if surface == "cylinder" and f > 0 and (measure == "small" or axis == "frame"):
+            current = fit_cylinder(pos[valid], axis_guess=cyl0.axis)
         cur = None
         if measure == "small":
             cent = pos[tri].mean(axis=1)
-            if surface == "cylinder":
-                # The current configuration's local axes follow the current cylinder.
-                cyl_f = fit_cylinder(pos[valid], axis_guess=cyl0.axis)
-                orient, xdir = axes_for(cent, cyl_f)
-            else:
-                orient, xdir = axes_for(cent)
+            orient, xdir = axes_for(cent, current) if surface == "cylinder" else axes_for(cent)
             cur = triangle_frames(pos, tri, orient, xdir)
         eps, ok = strain_tensor(frames0, pos, tri, measure, cur)
         values[f, :, :5] = mesh.average(components(eps), ok, weights)
         if surface == "cylinder":
-            cyl_f = cyl0 if (axis == "reference" or f == 0) else fit_cylinder(pos[valid], axis_guess=cyl0.axis)
-            cylinders.append(cyl_f)
-            r0 = _radius(ref, cyl0)
-            values[f, :, 5] = np.where(valid, _radial_stretch(_radius(pos, cyl_f), r0, measure), np.nan)
+            about = cyl0 if axis == "reference" else current
+            cylinders.append(about)
+            values[f, :, 5] = np.where(valid, _radial_stretch(_radius(pos, about), r0, measure), np.nan)
             values[f, ~np.isfinite(values[f, :, 0]), 5] = np.nan
     return StrainField(surface, measure, names, values, series.positions.copy(), series.ids.copy(), mesh, frames0,
                        weights, rigid, cylinders)
