@@ -9,7 +9,8 @@ import pytest
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.dic.engine import DICSettings
 from pcstrain.dic.roi import roi_mask
-from pcstrain.optics.cell import RAY_MISSES_CELL, RAY_OK, camera_fluid_rays, project_through_cell, trace_into_cell
+from pcstrain.optics.cell import (RAY_MISSES_CELL, RAY_OK, camera_fluid_rays, project_through_cell, refract,
+                                  trace_into_cell)
 from pcstrain.stereo.reconstruct import StereoReconstructor
 from pcstrain.synth.rigs import triaxial_rig
 from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_speckle
@@ -48,9 +49,24 @@ def test_snell_and_forward_projection_are_consistent():
     w = X - rays.origins
     gap = np.linalg.norm(w - np.sum(w * rays.directions, 1, keepdims=True) * rays.directions, axis=1)
     assert gap.max() < 1e-9
-    # Snell: n1 sin(i) = n2 sin(t) at the outer wall.
-    o, d = cam.rays(uv[:1])
     assert np.all(np.linalg.norm(cam.project(X) - uv, axis=1) > 1.0)  # refraction moves the image by pixels
+
+
+def test_vector_snell_law():
+    rng = np.random.default_rng(4)
+    n = np.tile([0.0, 0.0, 1.0], (200, 1))
+    d = rng.normal(size=(200, 3))
+    d[:, 2] = -np.abs(d[:, 2]) - 0.2  # travelling into the surface
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    t, tir = refract(d, n, 1.0, 1.49)
+    sin_i = np.linalg.norm(np.cross(d, n), axis=1)
+    sin_t = np.linalg.norm(np.cross(t, n), axis=1)
+    assert not tir.any() and np.allclose(1.0 * sin_i, 1.49 * sin_t)
+    # In-plane: incident ray, normal and refracted ray are coplanar.
+    assert np.allclose(np.einsum("ij,ij->i", np.cross(d, n), t), 0, atol=1e-12)
+    # From water to air beyond the critical angle: total internal reflection, flagged.
+    grazing = np.array([[np.sin(np.radians(60)), 0.0, -np.cos(np.radians(60))]])
+    assert refract(grazing, n[:1], 1.33, 1.0)[1].all()
 
 
 def test_rays_missing_the_cell_are_flagged():

@@ -10,7 +10,7 @@ invalid and seed nothing.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -351,4 +351,4 @@ def correlate(reference: np.ndarray, current: np.ndarray, settings: DICSettings 
     return Reference.prepare(ref, settings, roi).match(cur)
 
 
-__all__ = ["DICResult", "DICSettings", "Reference", "correlate", "roi_mask", "replace"]
+__all__ = ["DICResult", "DICSettings", "Reference", "correlate", "roi_mask"]

@@ -32,9 +32,12 @@ class FluidRays:
     status: np.ndarray
 
 
-def _cylinder_hit(o: np.ndarray, d: np.ndarray, p0: np.ndarray, axis: np.ndarray, r: float, far: bool) -> np.ndarray:
-    """Ray parameter of the near (or far) intersection with a cylinder; NaN where it misses."""
-    rel = o - p0
+def cylinder_hit(o: np.ndarray, d: np.ndarray, p0, axis, r: float, far: bool = False) -> np.ndarray:
+    """Ray parameter of the near (or far) intersection with a cylinder (axis through ``p0``);
+    NaN where the ray misses it. The parameter may be negative (behind the origin)."""
+    o = np.broadcast_to(np.asarray(o, float), np.shape(d))
+    axis = np.asarray(axis, float)
+    rel = o - np.asarray(p0, float)
     rp = rel - np.outer(rel @ axis, axis)
     dp = d - np.outer(d @ axis, axis)
     A = np.sum(dp * dp, axis=1)
@@ -73,12 +76,12 @@ def trace_into_cell(cell: Cell, origin: np.ndarray, directions: np.ndarray) -> F
     p0 = np.asarray(cell.axis_point, float)
     axis = np.asarray(cell.axis_dir, float) / np.linalg.norm(cell.axis_dir)
     status = np.full(len(d), RAY_OK)
-    s1 = _cylinder_hit(o, d, p0, axis, cell.r_outer, far=False)
+    s1 = cylinder_hit(o, d, p0, axis, cell.r_outer, far=False)
     status[~(s1 > 0)] = RAY_MISSES_CELL
     p1 = o + d * s1[:, None]
     n1 = _outward_normal(p1, p0, axis)
     d1, tir1 = refract(d, n1, cell.n_outside, cell.n_wall)
-    s2 = _cylinder_hit(p1, d1, p0, axis, cell.r_inner, far=False)
+    s2 = cylinder_hit(p1, d1, p0, axis, cell.r_inner, far=False)
     status[(status == RAY_OK) & ~(s2 > 0)] = RAY_MISSES_INNER
     p2 = p1 + d1 * s2[:, None]
     n2 = _outward_normal(p2, p0, axis)

@@ -123,7 +123,8 @@ def write_outputs(series: PointSeries, frames: list[StereoFrame], rig: Rig, outd
     import pyvista as pv
 
     write_points_csv(series, outdir / "points.csv")
-    write_series_h5(series, outdir / "series.h5", displacements=series.displacements(),
+    displacements = series.displacements()
+    write_series_h5(series, outdir / "series.h5", displacements=displacements,
                     pixels=np.stack([f.pixels for f in frames]), ray_gap=np.stack([f.ray_gap for f in frames]),
                     cameras=np.array(rig.names, dtype="S"))
     entries = []
@@ -132,7 +133,7 @@ def write_outputs(series: PointSeries, frames: list[StereoFrame], rig: Rig, outd
         cloud = pv.PolyData(np.ascontiguousarray(np.nan_to_num(f.points[ok])))
         cloud.point_data["id"] = series.ids[ok]
         cloud.point_data["zncc"] = f.zncc[ok]
-        cloud.point_data["displacement_mm"] = np.nan_to_num(series.displacements()[k][ok])
+        cloud.point_data["displacement_mm"] = np.nan_to_num(displacements[k][ok])
         for suffix in ("vtp", "ply"):
             with atomic_path(outdir / "frames" / f"frame_{k:05d}.{suffix}") as tmp:
                 cloud.save(str(tmp))

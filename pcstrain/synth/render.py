@@ -12,6 +12,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from pcstrain.camera.model import Camera
+from pcstrain.optics.cell import cylinder_hit
 
 Pattern = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Reflectance in [0, 1] as a function of surface coordinates (a, b) in mm (NaN: off the sheet)."""
@@ -53,19 +54,19 @@ class CylinderSheet:
     z0: float = 0.0
 
     def intersect(self, origin, d):
-        ox, oy = origin[..., 0], origin[..., 1]
-        dx, dy = d[:, 0], d[:, 1]
-        A = dx * dx + dy * dy
-        B = 2 * (ox * dx + oy * dy)
-        C = ox * ox + oy * oy - self.radius ** 2
-        disc = B * B - 4 * A * C
-        with np.errstate(invalid="ignore", divide="ignore"):
-            s = (-B - np.sqrt(disc)) / (2 * A)  # the nearer, outward-facing hit
-        s = np.where((disc > 0) & (s > 0), s, np.nan)
+        s = cylinder_hit(origin, d, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), self.radius)  # the near, outward face
+        s = np.where(s > 0, s, np.nan)
         X = origin + d * s[:, None]
         theta = np.arctan2(X[:, 1], X[:, 0])
         dtheta = np.angle(np.exp(1j * (theta - self.theta0)))
         return s, self.radius * dtheta, X[:, 2] - self.z0
+
+
+def supersample_offsets(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel sample offsets (n*n each) on a rotated grid: every sample has a distinct x
+    and a distinct y, so an edge aligned with the pixels is resolved in 1/n^2 px steps, not 1/n."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n))
+    return ((i + (j + 0.5) / n) / n - 0.5).ravel(), ((j + (i + 0.5) / n) / n - 0.5).ravel()
 
 
 def render(camera: Camera, surface: Surface, pattern: Pattern, *, supersample: int = 3,
@@ -86,17 +87,13 @@ def render(camera: Camera, surface: Surface, pattern: Pattern, *, supersample: i
     """
     rng = np.random.default_rng() if rng is None else rng
     w, h = camera.image_size
-    # A rotated grid: all n*n samples have distinct x and distinct y offsets, so an edge
-    # aligned with the pixel grid is resolved in 1/n^2 px steps instead of 1/n.
-    i, j = np.meshgrid(np.arange(supersample), np.arange(supersample))
-    ox = (i + (j + 0.5) / supersample) / supersample - 0.5
-    oy = (j + (i + 0.5) / supersample) / supersample - 0.5
+    ox, oy = supersample_offsets(supersample)
     out = np.empty((h, w))
     for r0 in range(0, h, rows_per_chunk):
         r1 = min(h, r0 + rows_per_chunk)
         yy, xx = np.mgrid[r0:r1, 0:w].astype(float)
-        u = (xx[..., None] + ox.ravel()).ravel()
-        v = (yy[..., None] + oy.ravel()).ravel()
+        u = (xx[..., None] + ox).ravel()
+        v = (yy[..., None] + oy).ravel()
         origin, d = camera.rays(np.column_stack([u, v]))
         s, a, b = surface.intersect(origin, d)
         with np.errstate(invalid="ignore"):

@@ -14,7 +14,7 @@ import numpy as np
 
 from pcstrain.camera.model import Camera
 from pcstrain.camera.rig import Cell
-from pcstrain.optics.cell import trace_into_cell
+from pcstrain.optics.cell import cylinder_hit, trace_into_cell
 from pcstrain.synth.render import render
 from pcstrain.synth.speckle import Speckle
 
@@ -41,14 +41,8 @@ class CylinderSpecimen:
 
     def intersect(self, origin: np.ndarray, d: np.ndarray):
         o = np.broadcast_to(origin, d.shape) - self.shift
-        r = self.radius * (1 + self.radial)
-        A = d[:, 0] ** 2 + d[:, 1] ** 2
-        B = 2 * (o[:, 0] * d[:, 0] + o[:, 1] * d[:, 1])
-        C = o[:, 0] ** 2 + o[:, 1] ** 2 - r * r
-        disc = B * B - 4 * A * C
-        with np.errstate(invalid="ignore", divide="ignore"):
-            s = (-B - np.sqrt(disc)) / (2 * A)
-        s = np.where((disc > 0) & (s > 0), s, np.nan)
+        s = cylinder_hit(o, d, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), self.radius * (1 + self.radial))
+        s = np.where(s > 0, s, np.nan)
         P = o + d * s[:, None]
         a = self.radius * np.arctan2(P[:, 1], P[:, 0])
         Z = self.z0 + (P[:, 2] - self.z0) / (1 + self.axial)

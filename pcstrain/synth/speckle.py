@@ -12,6 +12,8 @@ from typing import Callable
 import numba
 import numpy as np
 
+from pcstrain.synth.render import supersample_offsets
+
 Mapping = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 """Inverse mapping: current pixel coordinates (x, y) to material coordinates (X, Y)."""
 
@@ -85,9 +87,7 @@ def render_speckle(speckle: Speckle, width: int, height: int, inverse_map: Mappi
                    bits: int = 8, rng: np.random.Generator | None = None) -> np.ndarray:
     """Image (height, width) of the speckle under ``inverse_map`` (identity when None)."""
     rng = np.random.default_rng() if rng is None else rng
-    i, j = np.meshgrid(np.arange(supersample), np.arange(supersample))
-    ox = ((i + (j + 0.5) / supersample) / supersample - 0.5).ravel()
-    oy = ((j + (i + 0.5) / supersample) / supersample - 0.5).ravel()
+    ox, oy = supersample_offsets(supersample)
     out = np.empty((height, width))
     rows = max(1, 2_000_000 // (width * supersample * supersample))
     for r0 in range(0, height, rows):
