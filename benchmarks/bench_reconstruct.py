@@ -41,7 +41,7 @@ def main() -> None:
         return [render(c, Plane(R0, plane_t), pat, rng=rng, supersample=2).astype(float) for c in (left, right)]
 
     t = time.perf_counter()
-    recon = StereoReconstructor(rig, images(0.0), DICSettings(step=9, order=2))
+    recon = StereoReconstructor(rig, images(0.0), DICSettings(step=10))
     t_prep = time.perf_counter() - t
     frame_images = images(0.005)
     recon.frame(frame_images)
@@ -63,7 +63,7 @@ def main() -> None:
         for workers in (1, 2):
             out = tmp / f"out{workers}"
             t = time.perf_counter()
-            reconstruct_series(rig, frames, out, DICSettings(step=9, order=2), workers=workers)
+            reconstruct_series(rig, frames, out, DICSettings(step=10), workers=workers)
             dt = time.perf_counter() - t
             print(f"{args.frames} frames with {workers} worker(s): {dt:.1f} s = {60 * args.frames / dt:.0f} frames/min")
 

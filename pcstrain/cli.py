@@ -176,7 +176,8 @@ def reconstruct_cmd(
     roi: Optional[str] = typer.Option(None, help="x0,y0,x1,y1 in the reference camera's image"),
     mode: str = typer.Option("dic", help="dic (ptv and hybrid are not available yet)"),
     reference: str = typer.Option("first", help="first (previous is not available for stereo yet)"),
-    order: int = typer.Option(2, help="shape function order (2 absorbs wide-baseline perspective)"),
+    order: int = typer.Option(1, help="shape function order of the reference camera's own matches (matches "
+                                      "into the other cameras are always 2nd order)"),
     workers: int = typer.Option(1, help="parallel frames (dask processes)"),
     scheduler: Optional[str] = typer.Option(None, help="address of a dask distributed scheduler"),
 ) -> None:

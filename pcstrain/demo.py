@@ -82,7 +82,7 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
 
     say("3/4 reconstructing the 3-D surface of every frame (stereo DIC, refraction) ...")
     region = roi_mask((1024, 1280), rect=(380, 60, 900, 960))
-    series = reconstruct_series(rig, frames, outdir, DICSettings(step=14, order=2), region)
+    series = reconstruct_series(rig, frames, outdir, DICSettings(step=14), region)
     say(f"    {series.n_points} points, {int(series.valid[0].sum())} valid in frame 0")
 
     say("4/4 strains: CST on the cylinder, zones H and H/3, secant modulus ...")

@@ -36,7 +36,7 @@ def scene():
 @pytest.fixture(scope="module")
 def recon(scene):
     rig, _, images, roi = scene
-    return StereoReconstructor(rig, images["ref"], DICSettings(step=20, order=2), roi)
+    return StereoReconstructor(rig, images["ref"], DICSettings(step=20), roi)
 
 
 def test_snell_and_forward_projection_are_consistent():
@@ -105,7 +105,7 @@ def test_five_mm_move_within_0_1_percent(scene, recon):
 
 def test_ignoring_the_cell_costs_millimetres(scene):
     rig, _, images, roi = scene
-    naive = StereoReconstructor(Rig(rig.cameras), images["ref"], DICSettings(step=40, order=2), roi)
+    naive = StereoReconstructor(Rig(rig.cameras), images["ref"], DICSettings(step=40), roi)
     X = naive.frame0.points[naive.frame0.valid]
     radial = np.hypot(X[:, 0], X[:, 1]) - 37.5
     assert np.sqrt(np.mean(radial ** 2)) > 1.0

@@ -41,7 +41,7 @@ def test_uniform_one_percent_strain_in_3d(tyre_rig):
         return [render(c, Plane(plane_R, plane_t), pattern, rng=rng, noise=1.0, supersample=2).astype(float)
                 for c in rig.cameras.values()]
 
-    recon = StereoReconstructor(rig, images(0.0), DICSettings(step=16, order=2))
+    recon = StereoReconstructor(rig, images(0.0), DICSettings(step=16))
     f1, _ = recon.frame(images(STRAIN))
     f0 = recon.frame0
     ok = f0.valid & f1.valid

@@ -10,12 +10,12 @@ invalid and seed nothing.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 
-from pcstrain.dic.icgn import NOT_REACHED, OK, STATUS_TEXT, icgn, n_params, quadratic_projector
+from pcstrain.dic.icgn import NOT_REACHED, OK, STATUS_TEXT, icgn, n_params, quadratic_projector, subset_hessians
 from pcstrain.dic.interpolation import MARGIN, BSplineImage
 from pcstrain.dic.preprocess import local_contrast, prefilter
 from pcstrain.dic.roi import Grid, roi_mask, subset_grid
@@ -121,6 +121,8 @@ class Reference:
     grid: Grid
     settings: DICSettings
     texture: np.ndarray = field(repr=False)
+    #: Hessian factors per shape-function order, computed on first use and kept for every match.
+    _factors: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def prepare(cls, image: np.ndarray, settings: DICSettings = DICSettings(), roi: np.ndarray | None = None,
@@ -138,6 +140,21 @@ class Reference:
         std = np.sqrt(np.clip(sq - mean * mean, 0, None))
         texture = std[grid.centres[:, 1], grid.centres[:, 0]]
         return cls(img, gx, gy, grid, settings, texture)
+
+    def hessian_factors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Cholesky factors (n, p, p) of the subsets' Gauss-Newton Hessians and their ok flags."""
+        order = self.settings.order
+        if order not in self._factors:
+            n, npar = len(self.grid.centres), n_params(order)
+            L = np.empty((n, npar, npar))
+            ok = np.empty(n, np.bool_)
+            subset_hessians(self.gx, self.gy, np.ascontiguousarray(self.grid.centres), self.settings.half, order, L, ok)
+            self._factors[order] = (L, ok)
+        return self._factors[order]
+
+    def with_order(self, order: int) -> "Reference":
+        """The same prepared reference matched with another shape-function order."""
+        return self if order == self.settings.order else replace(self, settings=replace(self.settings, order=order))
 
     def match(self, current: np.ndarray, guess: np.ndarray | None = None, seeds: np.ndarray | None = None,
               initial: tuple[np.ndarray, np.ndarray] | None = None) -> DICResult:
@@ -184,7 +201,7 @@ class Reference:
             try:
                 self._seed(cur, solver, state, members)
             except InputError:
-                if len(regions) == 1 and guess is None:
+                if len(regions) == 1 and guess is None and initial is None:
                     raise
                 log.warning("a region of %d points found no seed; its points are invalid", len(members))
                 continue
@@ -322,6 +339,7 @@ class _Solver:
         self.ref = ref
         self.coef = coef
         self.projector = quadratic_projector(ref.settings.half)
+        self.chol, self.chol_ok = ref.hessian_factors()
 
     def solve(self, idx: np.ndarray, guess: np.ndarray, state: _State) -> None:
         s = self.ref.settings
@@ -332,7 +350,8 @@ class _Solver:
         it = np.empty(n, np.int64)
         st = np.empty(n, np.int64)
         icgn(self.ref.image, self.ref.gx, self.ref.gy, self.coef, s.interpolation,
-             np.ascontiguousarray(self.ref.grid.centres[idx]), np.ascontiguousarray(guess, float), s.half, s.order,
+             np.ascontiguousarray(self.ref.grid.centres[idx]), self.chol[idx], self.chol_ok[idx],
+             np.ascontiguousarray(guess, float), s.half, s.order,
              s.max_iterations, s.tolerance, self.projector, s.zncc_min - 0.5, p, z, it, st)
         state.params[idx] = p
         state.zncc[idx] = z

@@ -35,19 +35,126 @@ def n_params(order: int) -> int:
 
 
 def quadratic_projector(half: int) -> np.ndarray:
-    """Least-squares projector (6, n) onto (1, dx, dy, dx^2/2, dx dy, dy^2/2) over a subset."""
+    """Least-squares projection (6, 5, 5) of each monomial x^i y^j (i + j <= 4) over a subset
+    onto the quadratic basis (1, dx, dy, dx^2/2, dx dy, dy^2/2)."""
     d = np.arange(-half, half + 1, dtype=float)
-    dy, dx = np.meshgrid(d, d, indexing="ij")
-    B = np.column_stack([np.ones(dx.size), dx.ravel(), dy.ravel(), 0.5 * dx.ravel() ** 2,
-                         (dx * dy).ravel(), 0.5 * dy.ravel() ** 2])
-    return np.ascontiguousarray(np.linalg.pinv(B))
+    dy, dx = (a.ravel() for a in np.meshgrid(d, d, indexing="ij"))
+    B = np.column_stack([np.ones(dx.size), dx, dy, 0.5 * dx ** 2, dx * dy, 0.5 * dy ** 2])
+    pinv = np.linalg.pinv(B)
+    out = np.zeros((6, 5, 5))
+    for i in range(5):
+        for j in range(5 - i):
+            out[:, i, j] = pinv @ (dx ** i * dy ** j)
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _quadratic(c, o, sign, out):
+    """Coefficients out[i, j] of x^i y^j for sign * (c[o] + c[o+1] x + ... + c[o+5] y^2 / 2)."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = 0.0
+    out[0, 0] = sign * c[o]
+    out[1, 0] = sign * c[o + 1]
+    out[0, 1] = sign * c[o + 2]
+    out[2, 0] = sign * 0.5 * c[o + 3]
+    out[1, 1] = sign * c[o + 4]
+    out[0, 2] = sign * 0.5 * c[o + 5]
+
+
+@numba.njit(cache=True, inline="always")
+def _product(a, b, out):
+    for i in range(5):
+        for j in range(5):
+            out[i, j] = 0.0
+    for i in range(3):
+        for j in range(3 - i):
+            for k in range(3):
+                for l in range(3 - k):
+                    out[i + k, j + l] += a[i, j] * b[k, l]
 
 
 @numba.njit(cache=True)
-def _solve(H, b, out):
-    """Solve H out = b by Cholesky (H symmetric positive definite); False if it is not."""
+def _compose_quadratic(p, dp, moments, X, Y, XX, XY, YY, V):
+    """p <- the least-squares quadratic over the subset of the displacement of W(p)(x - d(x)),
+    d the increment: the same fit as sampling it at every pixel, in a few hundred operations."""
+    _quadratic(dp, 0, -1.0, X)
+    _quadratic(dp, 6, -1.0, Y)
+    X[1, 0] += 1.0  # X = x - ddx(x, y)
+    Y[0, 1] += 1.0  # Y = y - ddy(x, y)
+    _product(X, X, XX)
+    _product(X, Y, XY)
+    _product(Y, Y, YY)
+    for c in range(2):
+        o = 6 * c
+        for i in range(5):
+            for j in range(5):
+                V[i, j] = 0.5 * p[o + 3] * XX[i, j] + p[o + 4] * XY[i, j] + 0.5 * p[o + 5] * YY[i, j]
+        for i in range(3):
+            for j in range(3):
+                V[i, j] += p[o + 1] * X[i, j] + p[o + 2] * Y[i, j]
+        V[0, 0] += p[o]
+        # The displacement is W(x) - x: subtract the increment's own displacement d(x).
+        V[0, 0] -= dp[o]
+        V[1, 0] -= dp[o + 1]
+        V[0, 1] -= dp[o + 2]
+        V[2, 0] -= 0.5 * dp[o + 3]
+        V[1, 1] -= dp[o + 4]
+        V[0, 2] -= 0.5 * dp[o + 5]
+        for a in range(6):
+            acc = 0.0
+            for i in range(5):
+                for j in range(5 - i):
+                    acc += moments[a, i, j] * V[i, j]
+            p[o + a] = acc
+
+
+@numba.njit(cache=True, inline="always")
+def _basis(x, y, shape_order, out):
+    """Shape-function basis at offset (x, y): (1, x, y) or (1, x, y, x^2/2, xy, y^2/2)."""
+    out[0] = 1.0
+    out[1] = x
+    out[2] = y
+    if shape_order == 2:
+        out[3] = 0.5 * x * x
+        out[4] = x * y
+        out[5] = 0.5 * y * y
+
+
+@numba.njit(parallel=True, cache=True, fastmath=_FAST)
+def subset_hessians(gx, gy, centres, half, shape_order, L_out, ok_out):
+    """Cholesky factor of every subset's Gauss-Newton Hessian; it depends on the reference alone,
+    so a reference prepared once serves every current image."""
+    n = centres.shape[0]
+    nb = 3 if shape_order == 1 else 6
+    npar = 2 * nb
+    for k in numba.prange(n):
+        cx = centres[k, 0]
+        cy = centres[k, 1]
+        H = np.zeros((npar, npar))
+        phi = np.empty(nb)
+        jq = np.empty(npar)
+        for j in range(-half, half + 1):
+            for i in range(-half, half + 1):
+                fx = gx[cy + j, cx + i]
+                fy = gy[cy + j, cx + i]
+                _basis(float(i), float(j), shape_order, phi)
+                for a in range(nb):
+                    jq[a] = fx * phi[a]
+                    jq[nb + a] = fy * phi[a]
+                for a in range(npar):
+                    for b in range(a + 1):
+                        H[a, b] += jq[a] * jq[b]
+        ok_out[k] = _cholesky(H, L_out[k])
+
+
+@numba.njit(cache=True)
+def _cholesky(H, L):
+    """Lower Cholesky factor of the symmetric H (lower triangle used); False if H is not positive definite."""
     n = H.shape[0]
-    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(n):
+            L[i, j] = 0.0
     for i in range(n):
         for j in range(i + 1):
             s = H[i, j]
@@ -59,7 +166,12 @@ def _solve(H, b, out):
                 L[i, i] = np.sqrt(s)
             else:
                 L[i, j] = s / L[j, j]
-    z = np.empty(n)
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def _cho_solve(L, b, z, out):
+    n = L.shape[0]
     for i in range(n):
         s = b[i]
         for k in range(i):
@@ -70,20 +182,21 @@ def _solve(H, b, out):
         for k in range(i + 1, n):
             s -= L[k, i] * out[k]
         out[i] = s / L[i, i]
-    return True
 
 
 @numba.njit(parallel=True, cache=True, fastmath=_FAST)
-def icgn(ref, gx, gy, coef, interp_order, centres, p0, half, shape_order, max_iter, tol, projector, zncc_floor,
-         p_out, zncc_out, iter_out, status_out):
+def icgn(ref, gx, gy, coef, interp_order, centres, chol, chol_ok, p0, half, shape_order, max_iter, tol, projector,
+         zncc_floor, p_out, zncc_out, iter_out, status_out):
     """Solve every subset in ``centres`` (n, 2) integer (x, y), starting from ``p0``.
 
+    ``chol``, ``chol_ok``: the subsets' Hessian factors from :func:`subset_hessians`.
     A subset still correlating below ``zncc_floor`` after a few iterations is given up.
     """
     n = centres.shape[0]
     side = 2 * half + 1
     m = side * side
-    npar = 6 if shape_order == 1 else 12
+    nb = 3 if shape_order == 1 else 6
+    npar = 2 * nb
     dxs = np.empty(m)
     dys = np.empty(m)
     idx = 0
@@ -96,11 +209,11 @@ def icgn(ref, gx, gy, coef, interp_order, centres, p0, half, shape_order, max_it
         cx = centres[k, 0]
         cy = centres[k, 1]
         f = np.empty(m)
-        J = np.empty((m, npar))
         g = np.empty(m)
         wx = np.empty(6)
         wy = np.empty(6)
-        # Reference subset, its zero-mean form and the steepest-descent images.
+        phi = np.empty(nb)
+        # Reference subset and its zero-mean form.
         fsum = 0.0
         for q in range(m):
             f[q] = ref[cy + int(dys[q]), cx + int(dxs[q])]
@@ -118,41 +231,30 @@ def icgn(ref, gx, gy, coef, interp_order, centres, p0, half, shape_order, max_it
             iter_out[k] = 0
             status_out[k] = NO_TEXTURE
             continue
+        if not chol_ok[k]:
+            p_out[k] = p
+            zncc_out[k] = np.nan
+            iter_out[k] = 0
+            status_out[k] = SINGULAR
+            continue
+        L = chol[k]
+        # Steepest-descent images: gradient times basis, per pixel of the subset.
+        J = np.empty((m, npar))
         for q in range(m):
             fx = gx[cy + int(dys[q]), cx + int(dxs[q])]
             fy = gy[cy + int(dys[q]), cx + int(dxs[q])]
-            x = dxs[q]
-            y = dys[q]
-            if shape_order == 1:
-                J[q, 0] = fx
-                J[q, 1] = fx * x
-                J[q, 2] = fx * y
-                J[q, 3] = fy
-                J[q, 4] = fy * x
-                J[q, 5] = fy * y
-            else:
-                J[q, 0] = fx
-                J[q, 1] = fx * x
-                J[q, 2] = fx * y
-                J[q, 3] = fx * 0.5 * x * x
-                J[q, 4] = fx * x * y
-                J[q, 5] = fx * 0.5 * y * y
-                J[q, 6] = fy
-                J[q, 7] = fy * x
-                J[q, 8] = fy * y
-                J[q, 9] = fy * 0.5 * x * x
-                J[q, 10] = fy * x * y
-                J[q, 11] = fy * 0.5 * y * y
-        H = np.zeros((npar, npar))
-        for q in range(m):
-            for a in range(npar):
-                ja = J[q, a]
-                for b in range(a + 1):
-                    H[a, b] += ja * J[q, b]
-        for a in range(npar):
-            for b in range(a):
-                H[b, a] = H[a, b]
+            _basis(dxs[q], dys[q], shape_order, phi)
+            for a in range(nb):
+                J[q, a] = fx * phi[a]
+                J[q, nb + a] = fy * phi[a]
         bvec = np.empty(npar)
+        zbuf = np.empty(npar)
+        X = np.empty((3, 3))
+        Y = np.empty((3, 3))
+        XX = np.empty((5, 5))
+        XY = np.empty((5, 5))
+        YY = np.empty((5, 5))
+        V = np.empty((5, 5))
         dp = np.zeros(npar)
         status = NOT_CONVERGED
         it = 0
@@ -200,9 +302,7 @@ def icgn(ref, gx, gy, coef, interp_order, centres, p0, half, shape_order, max_it
             zn = 1.0 - 0.5 * znssd
             if it > 10 and zn < zncc_floor:
                 break  # hopeless: not converging towards a match, stop spending iterations
-            if not _solve(H, bvec, dp):
-                status = SINGULAR
-                break
+            _cho_solve(L, bvec, zbuf, dp)
             # dp = -H^-1 J^T (f - ratio g) minimises ||f(W(dp)) - ratio g||; the warp
             # then moves by the inverse of that increment.
             for a in range(npar):
@@ -240,24 +340,9 @@ def icgn(ref, gx, gy, coef, interp_order, centres, p0, half, shape_order, max_it
                 step = (dp[0] * dp[0] + dp[3] * dp[3]
                         + half * half * (dp[1] * dp[1] + dp[2] * dp[2] + dp[4] * dp[4] + dp[5] * dp[5]))
             else:
-                # W_new(x) = W(p)(x - d(x)), d the increment's displacement; refit the quadratic.
-                for c in range(2):
-                    o = 6 * c
-                    acc = np.zeros(6)
-                    for q in range(m):
-                        x = dxs[q]
-                        y = dys[q]
-                        ddx = dp[0] + dp[1] * x + dp[2] * y + 0.5 * dp[3] * x * x + dp[4] * x * y + 0.5 * dp[5] * y * y
-                        ddy = dp[6] + dp[7] * x + dp[8] * y + 0.5 * dp[9] * x * x + dp[10] * x * y + 0.5 * dp[11] * y * y
-                        xs = x - ddx
-                        ys = y - ddy
-                        val = (p[o] + p[o + 1] * xs + p[o + 2] * ys + 0.5 * p[o + 3] * xs * xs + p[o + 4] * xs * ys
-                               + 0.5 * p[o + 5] * ys * ys)
-                        val -= ddx if c == 0 else ddy
-                        for a in range(6):
-                            acc[a] += projector[a, q] * val
-                    for a in range(6):
-                        p[o + a] = acc[a]
+                # W_new(x) = W(p)(x - d(x)), d the increment's displacement: a quartic in
+                # (x, y), refitted onto the quadratic basis through the subset's moments.
+                _compose_quadratic(p, dp, projector, X, Y, XX, XY, YY, V)
                 step = dp[0] * dp[0] + dp[6] * dp[6]
                 for a in (1, 2, 7, 8):
                     step += half * half * dp[a] * dp[a]

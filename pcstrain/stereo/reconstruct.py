@@ -1,8 +1,9 @@
 """Images of a calibrated rig to 3-D points, frame by frame (the tyre paper's four-image matching).
 
 The reference camera's frame-0 image holds the subsets (material points). Each is
-matched to every other camera's frame-0 image (stereo), and in each later frame to
-every camera's current image (the reference camera's own included); the matched
+matched to every other camera's frame-0 image (stereo, second order), and in each
+later frame to every camera's current image: its own with the settings' order, the
+others' second order, starting from a few stereo matches and propagating; the matched
 pixels are turned into rays, refracted through the cell when the rig has one, and
 intersected by least squares. A point is valid in a frame only if every match
 and the intersection succeeded.
@@ -23,6 +24,10 @@ from pcstrain.stereo.triangulate import intersect_rays
 #: A match whose ZNCC deficit (1 - ZNCC) exceeds this many times the field's median deficit
 #: is a shape-function misfit (grazing views, occlusion edges), not a measurement.
 MISFIT_FACTOR = 10.0
+#: Matches into another camera are second order: it absorbs the perspective difference of a wide baseline.
+CROSS_ORDER = 2
+#: Best-textured points whose stereo match starts each later frame's match into that camera.
+N_STEREO_SEEDS = 20
 #: Points whose rays pass further apart than this (RMS, mm) are not an intersection.
 MAX_RAY_GAP_MM = 0.5
 
@@ -70,16 +75,21 @@ class StereoReconstructor:
         self.rig = rig
         self.settings = settings
         self.reference = Reference.prepare(images0[0], settings, roi)
-        self.stereo = [self._match(img, None, features=True) for img in images0[1:]]
+        self.cross = self.reference.with_order(CROSS_ORDER)
+        self.stereo = [self._match(img, features=True) for img in images0[1:]]
         self.frame0 = self._assemble([None] + self.stereo, own=None)
 
-    def _match(self, image: np.ndarray, guess: np.ndarray | None, features: bool = False) -> DICResult:
-        if guess is not None:
-            return self.reference.match(image, guess=guess)
-        if not features:
+    def _match(self, image: np.ndarray, stereo: DICResult | None = None, features: bool = False) -> DICResult:
+        """Own camera: seeds by search. Another camera: from its stereo match's best points, or SIFT features."""
+        if not features and stereo is None:
             return self.reference.match(image)
-        seeds = feature_seeds(self.reference, image)
-        return self.reference.match(image, initial=seeds if len(seeds[0]) else None)
+        if features:
+            seeds = feature_seeds(self.cross, image)
+        else:
+            good = np.flatnonzero(stereo.valid)
+            seeds = good[np.argsort(-self.cross.texture[good])[:N_STEREO_SEEDS]]
+            seeds = (seeds, stereo.params[seeds])
+        return self.cross.match(image, initial=seeds if len(seeds[0]) else None)
 
     def _assemble(self, matches: list[DICResult | None], own: DICResult | None) -> StereoFrame:
         centres = self.reference.grid.centres.astype(float)
@@ -102,10 +112,10 @@ class StereoReconstructor:
         the same result in any order, on any worker, after any resume."""
         if len(images) != len(self.rig.cameras):
             raise InputError(f"{len(images)} images for {len(self.rig.cameras)} cameras")
-        matches = [self._match(images[0], None)]
+        matches = [self._match(images[0])]
         for k, stereo in enumerate(self.stereo, start=1):
-            matches.append(self._match(images[k], stereo.params))
+            matches.append(self._match(images[k], stereo))
             # A large motion defeats the guess from the stereo match: seed from features instead.
             if matches[k].valid.sum() < 0.5 * stereo.valid.sum():
-                matches[k] = self._match(images[k], None, features=True)
+                matches[k] = self._match(images[k], features=True)
         return self._assemble([None] + matches[1:], own=matches[0]), matches

@@ -54,7 +54,7 @@ def _load_frame(path: Path, key: str) -> StereoFrame | None:
         return None  # a damaged file is simply redone
 
 
-def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, settings: DICSettings = DICSettings(order=2),
+def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, settings: DICSettings = DICSettings(),
                        roi: np.ndarray | None = None, workers: int = 1, scheduler: str | None = None,
                        progress: Callable[[int, int], None] | None = None) -> PointSeries:
     """Reconstruct every frame (``frames[k]`` = one image path per camera) and write the outputs."""
