@@ -174,7 +174,8 @@ def reconstruct_cmd(
     subset: int = typer.Option(31, help="subset size in px (odd)"),
     step: int = typer.Option(10, help="grid step in px"),
     roi: Optional[str] = typer.Option(None, help="x0,y0,x1,y1 in the reference camera's image"),
-    mode: str = typer.Option("dic", help="dic (ptv and hybrid are not available yet)"),
+    mode: str = typer.Option("dic", help="dic (speckle subsets), ptv (target dots by blob centroid) or hybrid "
+                                        "(target dots by blob-guided DIC)"),
     reference: str = typer.Option("first", help="first (previous is not available for stereo yet)"),
     order: int = typer.Option(1, help="shape function order of the reference camera's own matches (matches "
                                       "into the other cameras are always 2nd order)"),
@@ -188,8 +189,8 @@ def reconstruct_cmd(
     from pcstrain.io.images import expand_glob
     from pcstrain.stereo.series import reconstruct_series
 
-    if mode != "dic":
-        raise InputError(f"--mode {mode}: only dic is available in reconstruct so far")
+    if mode not in ("dic", "ptv", "hybrid"):
+        raise InputError(f"--mode {mode}: choose dic, ptv or hybrid")
     if reference != "first":
         raise InputError(f"--reference {reference}: only first is available in reconstruct so far")
     rig = load_rig(calibration)
@@ -214,7 +215,7 @@ def reconstruct_cmd(
     region = roi_mask((h, w), rect=rect)
     with _progress(len(frames) - 1, "frames") as bar:
         series = reconstruct_series(rig, frames, output, DICSettings(subset=subset, step=step, order=order), region,
-                                    workers, scheduler, progress=lambda k, n: bar.update(1))
+                                    workers, scheduler, progress=lambda k, n: bar.update(1), mode=mode)
     valid = series.valid.sum(axis=1)
     _say(f"{output / 'points.csv'}: {series.n_frames} frames, {series.n_points} points, "
          f"valid per frame {int(valid.min())}..{int(valid.max())}")

@@ -10,6 +10,7 @@ a wrinkle), DIC alone continues from the previous position, and the point says s
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Iterable
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -22,8 +23,8 @@ from pcstrain.imaging.blobs import detect_dots
 from pcstrain.imaging.grid import label_grid
 
 #: Per-point tracking mode in a frame.
-LOST, PTV_DIC, DIC_ONLY = 0, 1, 2
-MODE_TEXT = {LOST: "lost", PTV_DIC: "blob + DIC", DIC_ONLY: "DIC only (no blob)"}
+LOST, PTV_DIC, DIC_ONLY, PTV_ONLY = 0, 1, 2, 3
+MODE_TEXT = {LOST: "lost", PTV_DIC: "blob + DIC", DIC_ONLY: "DIC only (no blob)", PTV_ONLY: "blob centroid"}
 
 #: The DIC result must stay within this distance (px) of the blob centroid guide.
 GUIDE_WINDOW = 1.0
@@ -58,11 +59,16 @@ class PTVFrame:
     zncc: np.ndarray
 
 
-def track_targets(frames: list[np.ndarray], targets: Targets, settings: DICSettings | None = None,
-                  capture: float = 0.3) -> list[PTVFrame]:
-    """Track ``targets`` (found in ``frames[0]``) through the frames, frame 0 as the DIC reference."""
+def track_targets(frames: Iterable[np.ndarray], targets: Targets, settings: DICSettings | None = None,
+                  capture: float = 0.3, refine: bool = True) -> list[PTVFrame]:
+    """Track ``targets`` (found in the first frame) through the frames, the first as the DIC reference.
+
+    ``refine=False`` is plain PTV: a target is where its blob's centroid is, and lost
+    where no blob is found.
+    """
     settings = settings or DICSettings(subset=max(11, int(2 * targets.pitch_px) | 1))
-    ref_img = np.asarray(frames[0], float)
+    frames = iter(frames)
+    ref_img = np.asarray(next(frames), float)
     n = len(targets.centroids)
     centres = np.round(targets.centroids).astype(np.int64)
     offset = targets.centroids - centres
@@ -75,10 +81,23 @@ def track_targets(frames: list[np.ndarray], targets: Targets, settings: DICSetti
     last = targets.centroids.copy()
     velocity = np.zeros((n, 2))
     prev_params = np.zeros((n, npar))
-    for f, img in enumerate(frames[1:], start=1):
+    for img in frames:
         img = np.asarray(img, float)
         blobs = detect_dots(img)
         predicted = last + velocity
+        alive = np.all(np.isfinite(last), axis=1)
+        if not refine:
+            pos = np.full((n, 2), np.nan)
+            mode = np.full(n, LOST)
+            if len(blobs.areas):
+                d, j = cKDTree(blobs.centroids).query(np.nan_to_num(predicted, nan=-1e9))
+                hit = (d <= capture * targets.pitch_px) & alive
+                pos[hit] = blobs.centroids[j[hit]]
+                mode[hit] = PTV_ONLY
+            velocity = np.where(np.isfinite(pos), pos - last, 0.0)
+            last = pos
+            out.append(PTVFrame(pos, mode, np.full(n, np.nan)))  # no correlation in plain PTV
+            continue
         guess = prev_params.copy()
         mode = np.full(n, DIC_ONLY)
         if len(blobs.areas):
@@ -89,7 +108,6 @@ def track_targets(frames: list[np.ndarray], targets: Targets, settings: DICSetti
             guess[hit, 0] = shift[:, 0]
             guess[hit, vi] = shift[:, 1]
             mode[hit] = PTV_DIC
-        alive = np.all(np.isfinite(last), axis=1)
         res = ref.match(img, guess=guess)
         p = res.params
         u = p[:, 0] + p[:, 1] * offset[:, 0] + p[:, 2] * offset[:, 1]

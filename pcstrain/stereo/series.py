@@ -2,9 +2,10 @@
 
 Each finished frame is written atomically to ``OUTDIR/frames/frame_NNNNN.npz``; a rerun
 skips the frames already there (after checking they belong to the same reference),
-so an interrupted test costs nothing. Every frame starts from frame 0's matches only,
-so frames are independent: processed in order or in parallel by dask workers, the
-results are the same.
+so an interrupted test costs nothing. With subset DIC every frame starts from frame 0's
+matches only, so frames are independent: processed in order or in parallel by dask
+workers, the results are the same. Target dots (``ptv``, ``hybrid``) are tracked
+frame to frame, in order.
 """
 from __future__ import annotations
 
@@ -23,16 +24,17 @@ from pcstrain.io.atomic import atomic_open, atomic_path
 from pcstrain.io.images import read_grey
 from pcstrain.series import PointSeries, write_points_csv, write_series_h5
 from pcstrain.stereo.reconstruct import StereoFrame, StereoReconstructor
+from pcstrain.stereo.targets import reconstruct_targets
 
 log = logging.getLogger(__name__)
 
 
-def _fingerprint(frames: list[list[Path]], settings: DICSettings, rig: Rig) -> str:
+def _fingerprint(frames: list[list[Path]], settings: DICSettings, rig: Rig, mode: str) -> str:
     h = hashlib.sha256()
     for cams in frames[:1]:
         for p in cams:
             h.update(Path(p).read_bytes())
-    h.update(repr(settings).encode())
+    h.update(repr((settings, mode)).encode())
     h.update(json.dumps({n: c.K.tolist() + c.R.tolist() + c.t.tolist() for n, c in rig.cameras.items()}).encode())
     return h.hexdigest()[:16]
 
@@ -56,16 +58,55 @@ def _load_frame(path: Path, key: str) -> StereoFrame | None:
 
 def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, settings: DICSettings = DICSettings(),
                        roi: np.ndarray | None = None, workers: int = 1, scheduler: str | None = None,
-                       progress: Callable[[int, int], None] | None = None) -> PointSeries:
-    """Reconstruct every frame (``frames[k]`` = one image path per camera) and write the outputs."""
+                       progress: Callable[[int, int], None] | None = None, mode: str = "dic") -> PointSeries:
+    """Reconstruct every frame (``frames[k]`` = one image path per camera) and write the outputs.
+
+    ``mode``: ``dic`` (subset DIC on a grid), ``ptv`` (target dots by blob centroid) or
+    ``hybrid`` (target dots by blob-guided DIC), the last two matched between cameras by label.
+    """
     outdir = Path(outdir)
     try:
         (outdir / "frames").mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{outdir}: cannot create the output folder ({exc.strerror})") from None
     images0 = [read_grey(p) for p in frames[0]]
+    key = _fingerprint(frames, settings, rig, mode)
+
+    def read(k: int, c: int) -> np.ndarray:
+        img = read_grey(frames[k][c])
+        if img.shape != images0[c].shape:
+            raise InputError(f"{frames[k][c]}: image is {img.shape[1]}x{img.shape[0]}, frame 0 of this camera is "
+                             f"{images0[c].shape[1]}x{images0[c].shape[0]}")
+        return img
+
+    if mode in ("ptv", "hybrid"):
+        # Dots are tracked frame to frame, so the series runs in order; it is quick and
+        # deterministic, so a rerun simply repeats it.
+        def camera_frames(c: int):
+            yield images0[c]
+            for k in range(1, len(frames)):
+                yield read(k, c)
+
+        series_per_camera = [camera_frames(c) for c in range(len(rig.cameras))]
+        ordered = reconstruct_targets(rig, series_per_camera, images0, refine=mode == "hybrid", roi=roi)
+        for k, frame in enumerate(ordered):
+            _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
+    elif mode == "dic":
+        ordered = _dic_frames(rig, frames, images0, read, outdir, key, settings, roi, workers, scheduler, progress)
+    else:
+        raise InputError(f"--mode {mode}: choose dic, ptv or hybrid")
+    n = len(ordered[0].valid)
+    series = PointSeries.from_arrays(np.stack([f.points for f in ordered]), ids=np.arange(n),
+                                     valid=np.stack([f.valid for f in ordered]), quality=np.stack([f.zncc for f in ordered]))
+    write_outputs(series, ordered, rig, outdir)
+    return series
+
+
+def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], read: Callable[[int, int], np.ndarray],
+                outdir: Path, key: str, settings: DICSettings, roi: np.ndarray | None, workers: int,
+                scheduler: str | None, progress: Callable[[int, int], None] | None) -> list[StereoFrame]:
+    """Subset-DIC frames, each from frame 0's matches alone: skipped when already done, else run in any order."""
     recon = StereoReconstructor(rig, images0, settings, roi)
-    key = _fingerprint(frames, settings, rig)
     results: dict[int, StereoFrame] = {0: recon.frame0}
     _save_frame(outdir / "frames" / "frame_00000.npz", recon.frame0, key)
     todo = []
@@ -79,12 +120,7 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
         log.warning("resuming: %d of %d frames already done", len(frames) - 1 - len(todo), len(frames) - 1)
 
     def run(k: int):
-        imgs = [read_grey(p) for p in frames[k]]
-        for p, img, first in zip(frames[k], imgs, images0):
-            if img.shape != first.shape:
-                raise InputError(f"{p}: image is {img.shape[1]}x{img.shape[0]}, frame 0 of this camera is "
-                                 f"{first.shape[1]}x{first.shape[0]}")
-        return recon.frame(imgs)
+        return recon.frame([read(k, c) for c in range(len(images0))])
 
     if workers > 1 or scheduler:
         import dask
@@ -111,11 +147,7 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
             results[k] = frame
             if progress:
                 progress(k, len(frames) - 1)
-    ordered = [results[k] for k in range(len(frames))]
-    series = PointSeries.from_arrays(np.stack([f.points for f in ordered]), ids=np.arange(len(recon.frame0.valid)),
-                                     valid=np.stack([f.valid for f in ordered]), quality=np.stack([f.zncc for f in ordered]))
-    write_outputs(series, ordered, rig, outdir)
-    return series
+    return [results[k] for k in range(len(frames))]
 
 
 def write_outputs(series: PointSeries, frames: list[StereoFrame], rig: Rig, outdir: Path) -> None:

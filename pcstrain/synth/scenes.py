@@ -3,8 +3,9 @@ by a wide-baseline pair, deformed by known fields, rendered by exact ray tracing
 
 Material coordinates of the cylinder specimen: a = R0 * theta (arc length at the
 undeformed radius, counter-clockwise seen from +Z) and Z (height). Its deformation
-is uniform axial strain, uniform radial strain and a rigid translation, so every
-material point's current position is known exactly.
+is uniform axial strain, radial strain (uniform plus a parabolic barrel, zero at the
+ends) and a rigid translation, so every material point's current position is known
+exactly.
 """
 from __future__ import annotations
 
@@ -29,20 +30,38 @@ class CylinderSpecimen:
     axial: float = 0.0
     radial: float = 0.0
     shift: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    barrel: float = 0.0
 
-    def deformed(self, axial: float = 0.0, radial: float = 0.0, shift=(0.0, 0.0, 0.0)) -> "CylinderSpecimen":
-        return CylinderSpecimen(self.radius, self.height, self.z0, axial, radial, np.asarray(shift, float))
+    def deformed(self, axial: float = 0.0, radial: float = 0.0, shift=(0.0, 0.0, 0.0),
+                 barrel: float = 0.0) -> "CylinderSpecimen":
+        return CylinderSpecimen(self.radius, self.height, self.z0, axial, radial, np.asarray(shift, float), barrel)
+
+    def radial_strain(self, Z: np.ndarray) -> np.ndarray:
+        """Radial strain of the material ring at height Z: uniform part plus the barrel."""
+        xi = 2.0 * (np.asarray(Z, float) - self.z0) / self.height - 1.0
+        return self.radial + self.barrel * (1.0 - xi * xi)
 
     def position(self, a: np.ndarray, Z: np.ndarray) -> np.ndarray:
         """Current 3-D position of material points (a, Z)."""
         th = np.asarray(a, float) / self.radius
-        r = self.radius * (1 + self.radial)
+        r = self.radius * (1 + self.radial_strain(Z))
         return np.column_stack([r * np.cos(th), r * np.sin(th), self.z0 + (np.asarray(Z) - self.z0) * (1 + self.axial)]) + self.shift
 
     def intersect(self, origin: np.ndarray, d: np.ndarray):
         o = np.broadcast_to(origin, d.shape) - self.shift
-        s = cylinder_hit(o, d, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), self.radius * (1 + self.radial))
+        s = cylinder_hit(o, d, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), self.radius * (1 + self.radial + self.barrel))
         s = np.where(s > 0, s, np.nan)
+        if self.barrel:
+            # A surface of revolution: Newton on rho(s) - r(Z(s)) from the widest ring's hit.
+            for _ in range(8):
+                P = o + d * s[:, None]
+                rho = np.hypot(P[:, 0], P[:, 1])
+                Z = self.z0 + (P[:, 2] - self.z0) / (1 + self.axial)
+                xi = 2.0 * (Z - self.z0) / self.height - 1.0
+                g = rho - self.radius * (1 + self.radial_strain(Z))
+                dg = (P[:, 0] * d[:, 0] + P[:, 1] * d[:, 1]) / rho \
+                    + self.radius * self.barrel * 2 * xi * (2.0 / self.height) * d[:, 2] / (1 + self.axial)
+                s = s - g / dg
         P = o + d * s[:, None]
         a = self.radius * np.arctan2(P[:, 1], P[:, 0])
         Z = self.z0 + (P[:, 2] - self.z0) / (1 + self.axial)
@@ -69,6 +88,15 @@ def render_specimen(camera: Camera, specimen: CylinderSpecimen, speckle: Speckle
     """One camera's image of the specimen through the cell (8-bit)."""
     return render(camera, ThroughCell(specimen, cell), speckle.evaluate, supersample=supersample, noise=noise,
                   dark=30.0, bright=220.0, background=15.0, rng=rng)
+
+
+def specimen_dots(specimen: CylinderSpecimen, pitch_mm: float = 4.0, diameter_mm: float = 1.5) -> Speckle:
+    """A membrane of dark target dots on a square grid over (a, Z), ``pitch_mm`` apart."""
+    half = np.pi * specimen.radius
+    a = np.arange(-half + pitch_mm / 2, half, pitch_mm)
+    Z = np.arange(specimen.z0 + pitch_mm / 2, specimen.z0 + specimen.height, pitch_mm)
+    A, ZZ = np.meshgrid(a, Z)
+    return Speckle.from_centres(np.column_stack([A.ravel(), ZZ.ravel()]), diameter_mm / 2)
 
 
 def specimen_speckle(specimen: CylinderSpecimen, size_mm: float = 0.25, seed: int = 0) -> Speckle:

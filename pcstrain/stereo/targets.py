@@ -1,0 +1,96 @@
+"""Stereo reconstruction of target-dot membranes: matched by grid label, not by pattern.
+
+Each camera finds the dots of its first image and labels them (column, row) from the
+dot nearest its image centre; those labels differ between cameras by a lattice
+symmetry and an offset. The one that makes the labelled pairs' rays intersect (the
+smallest median ray gap) is the correspondence, so nothing has to be matched by
+correlation between the views. Each camera then tracks its dots by PTV (``ptv``) or
+PTV-guided DIC (``hybrid``), and every frame is triangulated from the tracked pixels.
+"""
+from __future__ import annotations
+
+from typing import Iterable
+
+import numpy as np
+
+from pcstrain.camera.rig import Rig
+from pcstrain.dic.ptv import LOST, Targets, find_targets, track_targets
+from pcstrain.errors import InputError
+from pcstrain.stereo.reconstruct import StereoFrame, triangulate_pixels
+
+#: The four rotations of a square lattice that keep it right-handed.
+_ROTATIONS = [np.array(m) for m in (((1, 0), (0, 1)), ((0, -1), (1, 0)), ((-1, 0), (0, -1)), ((0, 1), (-1, 0)))]
+#: Largest label offset searched between cameras, in pitches.
+MAX_OFFSET = 12
+#: Fewest labelled pairs for a correspondence to count.
+MIN_PAIRS = 12
+
+
+def _pairs(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (ia, ib) of equal (column, row) labels in a and b."""
+    key = lambda lab: lab[:, 0] * (1 << 20) + lab[:, 1]  # noqa: E731
+    _, ia, ib = np.intersect1d(key(a), key(b), return_indices=True)
+    return ia, ib
+
+
+def match_labels(rig: Rig, targets: list[Targets]) -> np.ndarray:
+    """(cameras, n) indices into each camera's targets for the n dots every camera sees.
+
+    The reference camera's labels are kept; each other camera's labels are mapped by
+    the rotation and offset whose pairs triangulate with the smallest median ray gap.
+    """
+    ref = targets[0]
+    out = [np.arange(len(ref.labels))]
+    for k, other in enumerate(targets[1:], start=1):
+        best = (np.inf, None)
+        pair = Rig({n: rig.cameras[n] for n in (rig.names[0], rig.names[k])}, cell=rig.cell)
+        for rot in _ROTATIONS:
+            lab = other.labels @ rot.T
+            for dc in range(-MAX_OFFSET, MAX_OFFSET + 1):
+                for dr in range(-MAX_OFFSET, MAX_OFFSET + 1):
+                    ia, ib = _pairs(ref.labels, lab + (dc, dr))
+                    if len(ia) < MIN_PAIRS:
+                        continue
+                    sample = slice(None, None, max(1, len(ia) // 40))
+                    pix = np.stack([ref.centroids[ia[sample]], other.centroids[ib[sample]]])
+                    _, gap, _ = triangulate_pixels(pair, pix)
+                    score = np.nanmedian(gap) if np.isfinite(gap).any() else np.inf
+                    if score < best[0]:
+                        best = (score, (rot, dc, dr))
+        if best[1] is None:
+            raise InputError(f"camera {rig.names[k]}: its dots share no labelled pairs with camera {rig.names[0]}")
+        rot, dc, dr = best[1]
+        mapped = np.full(len(ref.labels), -1)
+        ia, ib = _pairs(ref.labels, other.labels @ rot.T + (dc, dr))
+        mapped[ia] = ib
+        out.append(mapped)
+    index = np.stack(out)
+    return index[:, np.all(index >= 0, axis=0)]
+
+
+def reconstruct_targets(rig: Rig, image_series: list[Iterable[np.ndarray]], first_images: list[np.ndarray],
+                        refine: bool = True, roi: np.ndarray | None = None) -> list[StereoFrame]:
+    """Every frame's 3-D dots: ``image_series[c]`` iterates camera c's frames (its first image included).
+
+    ``roi``: mask of the reference camera's image; dots outside it are not tracked.
+    """
+    targets = [find_targets(img) for img in first_images]
+    if roi is not None:
+        c = np.round(targets[0].centroids).astype(int)
+        inside = roi[c[:, 1], c[:, 0]]
+        targets[0] = Targets(targets[0].centroids[inside], targets[0].labels[inside], targets[0].pitch_px)
+    index = match_labels(rig, targets)
+    tracks = []
+    for c, (frames, t) in enumerate(zip(image_series, targets)):
+        tracks.append(track_targets(frames, Targets(t.centroids[index[c]], t.labels[index[c]], t.pitch_px),
+                                    refine=refine))
+    out = []
+    for k in range(len(tracks[0])):
+        pixels = np.stack([tr[k].positions for tr in tracks])
+        valid = np.all([tr[k].mode != LOST for tr in tracks], axis=0)
+        X, gap, ok = triangulate_pixels(rig, np.where(valid[None, :, None], pixels, np.nan))
+        valid &= ok
+        X[~valid] = np.nan
+        zn = np.fmin.reduce(np.stack([tr[k].zncc for tr in tracks]), axis=0)
+        out.append(StereoFrame(X, valid, np.where(valid, zn, np.nan), np.where(valid, gap, np.nan), pixels))
+    return out
