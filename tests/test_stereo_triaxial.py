@@ -11,7 +11,7 @@ from pcstrain.dic.engine import DICSettings
 from pcstrain.dic.roi import roi_mask
 from pcstrain.optics.cell import (RAY_MISSES_CELL, RAY_OK, camera_fluid_rays, project_through_cell, refract,
                                   trace_into_cell)
-from pcstrain.stereo.reconstruct import StereoReconstructor
+from pcstrain.stereo.reconstruct import StereoReconstructor, triangulate_pixels
 from pcstrain.synth.rigs import triaxial_rig
 from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_speckle
 
@@ -109,3 +109,21 @@ def test_ignoring_the_cell_costs_millimetres(scene):
     X = naive.frame0.points[naive.frame0.valid]
     radial = np.hypot(X[:, 0], X[:, 1]) - 37.5
     assert np.sqrt(np.mean(radial ** 2)) > 1.0
+
+
+def test_reprojection_residual_is_the_pixel_error_through_the_wall():
+    rig = Rig(triaxial_rig().cameras, cell=CELL)
+    rng = np.random.default_rng(5)
+    th = np.radians(rng.uniform(30, 80, 500))
+    X = np.column_stack([37.5 * np.cos(th), 37.5 * np.sin(th), rng.uniform(20, 140, 500)])
+    pixels = np.stack([project_through_cell(c, CELL, X)[0] for c in rig.cameras.values()])
+    exact, _, reproj, ok = triangulate_pixels(rig, pixels)
+    assert ok.all() and np.abs(exact - X).max() < 1e-9 and reproj.max() < 1e-4
+    noisy = pixels + rng.normal(0, 0.05, pixels.shape)
+    Xn, _, reproj, ok = triangulate_pixels(rig, noisy)
+    # The closed-form residual equals the one found by projecting the point back through the wall.
+    back = np.stack([project_through_cell(c, CELL, Xn)[0] for c in rig.cameras.values()])
+    actual = np.sqrt(np.mean(np.sum((back - noisy) ** 2, axis=2), axis=0))
+    assert np.allclose(reproj, actual, rtol=0.05, atol=1e-4)
+    # Two cameras leave one degree of freedom: E[residual^2] = sigma^2 / 2.
+    assert 0.8 < np.sqrt(np.mean(reproj ** 2)) / (0.05 / np.sqrt(2)) < 1.2

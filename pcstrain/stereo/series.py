@@ -43,7 +43,7 @@ def _save_frame(path: Path, frame: StereoFrame, key: str) -> None:
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, points=frame.points, valid=frame.valid, zncc=frame.zncc, ray_gap=frame.ray_gap,
-                     pixels=frame.pixels, key=np.array(key))
+                     reproj_px=frame.reproj_px, pixels=frame.pixels, key=np.array(key))
 
 
 def _load_frame(path: Path, key: str) -> StereoFrame | None:
@@ -51,7 +51,7 @@ def _load_frame(path: Path, key: str) -> StereoFrame | None:
         with np.load(path) as z:
             if str(z["key"]) != key:
                 return None
-            return StereoFrame(z["points"], z["valid"], z["zncc"], z["ray_gap"], z["pixels"])
+            return StereoFrame(z["points"], z["valid"], z["zncc"], z["ray_gap"], z["reproj_px"], z["pixels"])
     except (OSError, ValueError, KeyError):
         return None  # a damaged file is simply redone
 
@@ -158,6 +158,7 @@ def write_outputs(series: PointSeries, frames: list[StereoFrame], rig: Rig, outd
     displacements = series.displacements()
     write_series_h5(series, outdir / "series.h5", displacements=displacements,
                     pixels=np.stack([f.pixels for f in frames]), ray_gap=np.stack([f.ray_gap for f in frames]),
+                    reproj_px=np.stack([f.reproj_px for f in frames]),
                     cameras=np.array(rig.names, dtype="S"))
     entries = []
     for k, f in enumerate(frames):
@@ -165,6 +166,7 @@ def write_outputs(series: PointSeries, frames: list[StereoFrame], rig: Rig, outd
         cloud = pv.PolyData(np.ascontiguousarray(np.nan_to_num(f.points[ok])))
         cloud.point_data["id"] = series.ids[ok]
         cloud.point_data["zncc"] = f.zncc[ok]
+        cloud.point_data["reprojection_px"] = f.reproj_px[ok]
         cloud.point_data["displacement_mm"] = np.nan_to_num(displacements[k][ok])
         for suffix in ("vtp", "ply"):
             with atomic_path(outdir / "frames" / f"frame_{k:05d}.{suffix}") as tmp:

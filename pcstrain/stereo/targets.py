@@ -53,7 +53,7 @@ def match_labels(rig: Rig, targets: list[Targets]) -> np.ndarray:
                         continue
                     sample = slice(None, None, max(1, len(ia) // 40))
                     pix = np.stack([ref.centroids[ia[sample]], other.centroids[ib[sample]]])
-                    _, gap, _ = triangulate_pixels(pair, pix)
+                    _, gap, _, _ = triangulate_pixels(pair, pix)
                     score = np.nanmedian(gap) if np.isfinite(gap).any() else np.inf
                     if score < best[0]:
                         best = (score, (rot, dc, dr))
@@ -88,9 +88,7 @@ def reconstruct_targets(rig: Rig, image_series: list[Iterable[np.ndarray]], firs
     for k in range(len(tracks[0])):
         pixels = np.stack([tr[k].positions for tr in tracks])
         valid = np.all([tr[k].mode != LOST for tr in tracks], axis=0)
-        X, gap, ok = triangulate_pixels(rig, np.where(valid[None, :, None], pixels, np.nan))
-        valid &= ok
-        X[~valid] = np.nan
+        X, gap, reproj, ok = triangulate_pixels(rig, np.where(valid[None, :, None], pixels, np.nan))
         zn = np.fmin.reduce(np.stack([tr[k].zncc for tr in tracks]), axis=0)
-        out.append(StereoFrame(X, valid, np.where(valid, zn, np.nan), np.where(valid, gap, np.nan), pixels))
+        out.append(StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels))
     return out
