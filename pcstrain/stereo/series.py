@@ -12,6 +12,8 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
+import pickle
 from pathlib import Path
 from typing import Callable
 
@@ -56,6 +58,34 @@ def _load_frame(path: Path, key: str) -> StereoFrame | None:
         return None  # a damaged file is simply redone
 
 
+_RECONSTRUCTORS: dict[str, StereoReconstructor] = {}
+
+
+def _read_checked(path: Path, shape: tuple[int, int]) -> np.ndarray:
+    img = read_grey(path)
+    if img.shape != shape:
+        raise InputError(f"{path}: image is {img.shape[1]}x{img.shape[0]}, frame 0 of this camera is "
+                         f"{shape[1]}x{shape[0]}")
+    return img
+
+
+def _frame_task(recon: StereoReconstructor | Path, paths: list[Path], shapes: list[tuple[int, int]], outdir: Path,
+                key: str, k: int, threads: int) -> tuple[int, StereoFrame]:
+    """One frame on a worker: ``recon`` itself, or the file it was pickled to (loaded once per process)."""
+    if isinstance(recon, Path):
+        if str(recon) not in _RECONSTRUCTORS:
+            _RECONSTRUCTORS.clear()
+            _RECONSTRUCTORS[str(recon)] = pickle.loads(recon.read_bytes())
+        recon = _RECONSTRUCTORS[str(recon)]
+    if threads:
+        import numba
+
+        numba.set_num_threads(threads)
+    frame, _ = recon.frame([_read_checked(p, shape) for p, shape in zip(paths, shapes)])
+    _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
+    return k, frame
+
+
 def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, settings: DICSettings = DICSettings(),
                        roi: np.ndarray | None = None, workers: int = 1, scheduler: str | None = None,
                        progress: Callable[[int, int], None] | None = None, mode: str = "dic") -> PointSeries:
@@ -73,11 +103,7 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
     key = _fingerprint(frames, settings, rig, mode)
 
     def read(k: int, c: int) -> np.ndarray:
-        img = read_grey(frames[k][c])
-        if img.shape != images0[c].shape:
-            raise InputError(f"{frames[k][c]}: image is {img.shape[1]}x{img.shape[0]}, frame 0 of this camera is "
-                             f"{images0[c].shape[1]}x{images0[c].shape[0]}")
-        return img
+        return _read_checked(frames[k][c], images0[c].shape)
 
     if mode in ("ptv", "hybrid"):
         # Dots are tracked frame to frame, so the series runs in order; it is quick and
@@ -119,30 +145,35 @@ def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], r
     if len(todo) < len(frames) - 1:
         log.warning("resuming: %d of %d frames already done", len(frames) - 1 - len(todo), len(frames) - 1)
 
-    def run(k: int):
-        return recon.frame([read(k, c) for c in range(len(images0))])
-
     if workers > 1 or scheduler:
         import dask
         from dask import delayed
 
-        def one(k):
-            frame, _ = run(k)
-            _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
-            return k, frame
-
-        tasks = [delayed(one)(k) for k in todo]
+        recon.reference.hessian_factors()  # computed once here, not in every worker
+        shapes = [img.shape for img in images0]
         if scheduler:
             from distributed import Client
 
             with Client(scheduler) as client:
+                shared = client.scatter(recon, broadcast=True)
+                tasks = [delayed(_frame_task)(shared, frames[k], shapes, outdir, key, k, 0) for k in todo]
                 out = client.compute(tasks, sync=True)
         else:
-            out = dask.compute(*tasks, scheduler="processes", num_workers=workers)
+            # Each worker process unpickles the reconstructor once (not once per frame) and
+            # gets its share of the cores, so frames run side by side without oversubscription.
+            shared = outdir / "frames" / "reconstructor.pkl"
+            with atomic_path(shared) as tmp:
+                tmp.write_bytes(pickle.dumps(recon, protocol=pickle.HIGHEST_PROTOCOL))
+            threads = max(1, (os.cpu_count() or 1) // workers)
+            tasks = [delayed(_frame_task)(shared, frames[k], shapes, outdir, key, k, threads) for k in todo]
+            try:
+                out = dask.compute(*tasks, scheduler="processes", num_workers=workers)
+            finally:
+                shared.unlink(missing_ok=True)
         results.update(dict(out))
     else:
         for k in todo:
-            frame, _ = run(k)
+            frame, _ = recon.frame([read(k, c) for c in range(len(images0))])
             _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
             results[k] = frame
             if progress:
