@@ -176,7 +176,8 @@ def reconstruct_cmd(
     roi: Optional[str] = typer.Option(None, help="x0,y0,x1,y1 in the reference camera's image"),
     mode: str = typer.Option("dic", help="dic (speckle subsets), ptv (target dots by blob centroid) or hybrid "
                                         "(target dots by blob-guided DIC)"),
-    reference: str = typer.Option("first", help="first (previous is not available for stereo yet)"),
+    reference: str = typer.Option("first", help="first (every frame against frame 0) or previous (each camera "
+                                                "tracked frame to frame, for large deformation)"),
     order: int = typer.Option(1, help="shape function order of the reference camera's own matches (matches "
                                       "into the other cameras are always 2nd order)"),
     workers: int = typer.Option(1, help="parallel frames (dask processes)"),
@@ -191,8 +192,8 @@ def reconstruct_cmd(
 
     if mode not in ("dic", "ptv", "hybrid"):
         raise InputError(f"--mode {mode}: choose dic, ptv or hybrid")
-    if reference != "first":
-        raise InputError(f"--reference {reference}: only first is available in reconstruct so far")
+    if reference not in ("first", "previous"):
+        raise InputError(f"--reference {reference}: choose first or previous")
     rig = load_rig(calibration)
     if len(rig.cameras) < 2:
         raise InputError(f"{calibration}: reconstruction needs at least two cameras")
@@ -215,7 +216,8 @@ def reconstruct_cmd(
     region = roi_mask((h, w), rect=rect)
     with _progress(len(frames) - 1, "frames") as bar:
         series = reconstruct_series(rig, frames, output, DICSettings(subset=subset, step=step, order=order), region,
-                                    workers, scheduler, progress=lambda k, n: bar.update(1), mode=mode)
+                                    workers, scheduler, progress=lambda k, n: bar.update(1), mode=mode,
+                                    reference=reference)
     valid = series.valid.sum(axis=1)
     _say(f"{output / 'points.csv'}: {series.n_frames} frames, {series.n_points} points, "
          f"valid per frame {int(valid.min())}..{int(valid.max())}")

@@ -56,3 +56,34 @@ def test_uniform_one_percent_strain_in_3d(tyre_rig):
     field = surface_strain(series, "plane", spacing=3)
     e_along = np.nanmedian(np.abs(field["e_1"][1]))
     assert e_along == pytest.approx(STRAIN, abs=3e-4)
+
+
+def test_reference_previous_follows_a_30_percent_stretch(tyre_rig, tmp_path):
+    import cv2
+
+    from pcstrain.stereo.series import reconstruct_series
+
+    rig, R0, t0 = tyre_rig
+    speckle = Speckle.random(120, 100, radius=0.35, density=0.5, seed=6)
+    plane_t = R0 @ np.array([-60.0, -50.0, 0.0]) + t0
+    strains = [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3]
+    rng = np.random.default_rng(1)
+    frames = []
+    for k, e in enumerate(strains):
+        pattern = lambda a, b, e=e: speckle.evaluate(a / (1 + e), b)  # noqa: E731
+        paths = []
+        for name, cam in rig.cameras.items():
+            p = tmp_path / f"{name}_{k}.png"
+            cv2.imwrite(str(p), render(cam, Plane(R0, plane_t), pattern, rng=rng, supersample=2))
+            paths.append(p)
+        frames.append(paths)
+    roi = np.zeros((768, 1024), bool)
+    roi[250:520, 800:900] = True  # seen by both cameras all the way to 30 %
+    series = reconstruct_series(rig, frames, tmp_path / "out", DICSettings(step=12), roi=roi, reference="previous")
+    ab = (series.positions[0] - plane_t) @ R0[:, :2]
+    for k, e in enumerate(strains):
+        ok = series.valid[k]
+        true = np.column_stack([ab[:, 0] * (1 + e), ab[:, 1], np.zeros(len(ab))]) @ R0.T + plane_t
+        rmse = np.sqrt(np.mean(np.sum((series.positions[k][ok] - true[ok]) ** 2, axis=1)))
+        assert ok.mean() > 0.95, (k, ok.mean())
+        assert rmse < 0.005, (k, rmse)  # increments add their errors: ~0.0005 mm per frame here

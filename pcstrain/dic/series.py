@@ -61,8 +61,14 @@ def _increment(res: DICResult, offset: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def track_series(frames: Iterable[np.ndarray], settings: DICSettings = DICSettings(), roi: np.ndarray | None = None,
                  reference: str = "first", auto_zncc: float = 0.95,
-                 progress: Callable[[int], None] | None = None) -> list[FrameResult]:
-    """Track the grid of frame 0's subsets through every frame; a lost point stays lost."""
+                 progress: Callable[[int], None] | None = None,
+                 start: tuple[np.ndarray, np.ndarray, Grid] | None = None) -> list[FrameResult]:
+    """Track the grid of frame 0's subsets through every frame; a lost point stays lost.
+
+    ``start`` = (positions (n, 2), valid (n,), grid): track these material points instead,
+    at sub-pixel positions in frame 0 (e.g. where a stereo match put another camera's
+    view of a grid), keeping ``grid``'s topology for propagation.
+    """
     if reference not in ("first", "previous", "auto"):
         raise InputError(f"--reference {reference!r}: choose first, previous or auto")
     it = iter(frames)
@@ -70,13 +76,20 @@ def track_series(frames: Iterable[np.ndarray], settings: DICSettings = DICSettin
         img0 = np.asarray(next(it), float)
     except StopIteration:
         raise InputError("no frames to track") from None
-    ref = Reference.prepare(img0, settings, roi)
-    grid0 = ref.grid
-    origin = grid0.centres.astype(float)
+    if start is None:
+        ref = Reference.prepare(img0, settings, roi)
+        grid0 = ref.grid
+        origin = grid0.centres.astype(float)
+        valid0 = np.ones(len(origin), bool)
+    else:
+        origin, valid0, grid0 = np.asarray(start[0], float), np.asarray(start[1], bool), start[2]
+        origin = np.where(valid0[:, None], origin, np.nan)
     n = len(origin)
     eye = np.broadcast_to(np.eye(2), (n, 2, 2))
-    results = [FrameResult(0, origin.copy(), np.zeros((n, 2, 2)), np.ones(n), np.ones(n, bool), 0, origin)]
-    ref_frame, prev_img = 0, img0
+    results = [FrameResult(0, origin.copy(), np.where(valid0[:, None, None], 0.0, np.nan), np.where(valid0, 1.0, np.nan),
+                           valid0, 0, origin)]
+    # Sub-pixel starting points need a reference built on them at frame 1.
+    ref_frame, prev_img = (0 if start is None else -1), img0
     active = np.arange(n)  # material points the current reference tracks
     ref_pos, ref_F, ref_offset = origin.copy(), eye.copy(), np.zeros((n, 2))
     guess = None
@@ -85,7 +98,7 @@ def track_series(frames: Iterable[np.ndarray], settings: DICSettings = DICSettin
         img = np.asarray(img, float)
         if img.shape != img0.shape:
             raise InputError(f"frame {k}: image is {img.shape[1]}x{img.shape[0]}, frame 0 is {img0.shape[1]}x{img0.shape[0]}")
-        update = reference == "previous" and ref_frame != k - 1
+        update = (reference == "previous" and ref_frame != k - 1) or ref_frame < 0
         if not update:
             res = ref.match(img, guess=guess)
             update = (reference == "auto" and ref_frame != k - 1 and res.valid.any()
@@ -100,7 +113,7 @@ def track_series(frames: Iterable[np.ndarray], settings: DICSettings = DICSettin
             centres = np.round(prev.positions[active]).astype(np.int64)
             ref = Reference.prepare(prev_img, settings, grid=Grid(centres, grid0.rows[active], grid0.cols[active],
                                                                     grid0.shape))
-            ref_frame = k - 1
+            ref_frame = k - 1 if reference != "first" else 0
             ref_pos, ref_F = prev.positions[active], eye[active] + prev.gradient[active]
             ref_offset = ref_pos - centres
             log.info("frame %d: reference moved to frame %d", k, ref_frame)

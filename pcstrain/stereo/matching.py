@@ -7,6 +7,8 @@ from which IC-GN and reliability-guided propagation take over.
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import cv2
 import numpy as np
 
@@ -20,9 +22,14 @@ def _u8(img: np.ndarray) -> np.ndarray:
     return np.clip((a - lo) * 255.0 / max(hi - lo, 1e-9), 0, 255).astype(np.uint8)
 
 
-def feature_seeds(reference: Reference, other: np.ndarray, n_seeds: int = 12,
-                  ratio: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
-    """Starting guesses (indices, params) for up to ``n_seeds`` subsets from SIFT matches."""
+def feature_seeds(reference: Reference, other: np.ndarray, n_seeds: int = 12, ratio: float = 0.75,
+                  accept: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Starting guesses (indices, params) for up to ``n_seeds`` subsets from SIFT matches.
+
+    ``accept(pa, pb)`` -> mask keeps only matches consistent with the calibration (their
+    rays meet): random speckle gives look-alike features, and a local affine fitted to
+    a handful of false matches would seed a wrong solution.
+    """
     sift = cv2.SIFT_create(nfeatures=8000)
     ka, da = sift.detectAndCompute(_u8(reference.image), None)
     kb, db = sift.detectAndCompute(_u8(other), None)
@@ -34,6 +41,9 @@ def feature_seeds(reference: Reference, other: np.ndarray, n_seeds: int = 12,
         return np.zeros(0, np.int64), np.zeros((0, n_params(reference.settings.order)))
     pa = np.array([ka[m.queryIdx].pt for m in good])
     pb = np.array([kb[m.trainIdx].pt for m in good])
+    if accept is not None:
+        keep = accept(pa, pb)
+        pa, pb = pa[keep], pb[keep]
     centres = reference.grid.centres.astype(float)
     order = np.argsort(-reference.texture)
     s = reference.settings

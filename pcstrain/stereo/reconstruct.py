@@ -28,6 +28,8 @@ MISFIT_FACTOR = 10.0
 CROSS_ORDER = 2
 #: Best-textured points whose stereo match starts each later frame's match into that camera.
 N_STEREO_SEEDS = 20
+#: Feature matches at frame 0 whose rays miss each other by more than this (px) are false.
+MAX_FEATURE_REPROJ_PX = 2.0
 #: Points whose rays pass further apart than this (RMS, mm) are not an intersection.
 MAX_RAY_GAP_MM = 0.5
 
@@ -125,20 +127,31 @@ class StereoReconstructor:
         self.settings = settings
         self.reference = Reference.prepare(images0[0], settings, roi)
         self.cross = self.reference.with_order(CROSS_ORDER)
-        self.stereo = [self._match(img, features=True) for img in images0[1:]]
+        self.stereo = [self._match(img, features=True, camera=k) for k, img in enumerate(images0[1:], start=1)]
         self.frame0 = self._assemble([None] + self.stereo, own=None)
 
-    def _match(self, image: np.ndarray, stereo: DICResult | None = None, features: bool = False) -> DICResult:
-        """Own camera: seeds by search. Another camera: from its stereo match's best points, or SIFT features."""
+    def _match(self, image: np.ndarray, stereo: DICResult | None = None, features: bool = False,
+               camera: int | None = None) -> DICResult:
+        """Own camera: seeds by search. Another camera: from its stereo match's best points, or SIFT
+        features (at frame 0, ``camera``, only those whose rays meet the reference camera's)."""
         if not features and stereo is None:
             return self.reference.match(image)
         if features:
-            seeds = feature_seeds(self.cross, image)
+            seeds = feature_seeds(self.cross, image, accept=None if camera is None else self._consistent(camera))
         else:
             good = np.flatnonzero(stereo.valid)
             seeds = good[np.argsort(-self.cross.texture[good])[:N_STEREO_SEEDS]]
             seeds = (seeds, stereo.params[seeds])
         return self.cross.match(image, initial=seeds if len(seeds[0]) else None)
+
+    def _consistent(self, camera: int):
+        pair = Rig({n: self.rig.cameras[n] for n in (self.rig.names[0], self.rig.names[camera])}, cell=self.rig.cell)
+
+        def accept(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
+            _, _, reproj, ok = triangulate_pixels(pair, np.stack([pa, pb]))
+            return ok & (reproj < MAX_FEATURE_REPROJ_PX)
+
+        return accept
 
     def _assemble(self, matches: list[DICResult | None], own: DICResult | None) -> StereoFrame:
         centres = self.reference.grid.centres.astype(float)

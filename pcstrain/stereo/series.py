@@ -25,7 +25,8 @@ from pcstrain.errors import InputError
 from pcstrain.io.atomic import atomic_open, atomic_path
 from pcstrain.io.images import read_grey
 from pcstrain.series import PointSeries, write_points_csv, write_series_h5
-from pcstrain.stereo.reconstruct import StereoFrame, StereoReconstructor
+from pcstrain.dic.series import track_series
+from pcstrain.stereo.reconstruct import StereoFrame, StereoReconstructor, triangulate_pixels
 from pcstrain.stereo.targets import reconstruct_targets
 
 log = logging.getLogger(__name__)
@@ -88,33 +89,44 @@ def _frame_task(recon: StereoReconstructor | Path, paths: list[Path], shapes: li
 
 def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, settings: DICSettings = DICSettings(),
                        roi: np.ndarray | None = None, workers: int = 1, scheduler: str | None = None,
-                       progress: Callable[[int, int], None] | None = None, mode: str = "dic") -> PointSeries:
+                       progress: Callable[[int, int], None] | None = None, mode: str = "dic",
+                       reference: str = "first") -> PointSeries:
     """Reconstruct every frame (``frames[k]`` = one image path per camera) and write the outputs.
 
     ``mode``: ``dic`` (subset DIC on a grid), ``ptv`` (target dots by blob centroid) or
     ``hybrid`` (target dots by blob-guided DIC), the last two matched between cameras by label.
+    ``reference``: with ``dic``, ``first`` matches every frame against frame 0; ``previous``
+    tracks each camera's view of the points frame to frame (incremental correlation, for
+    deformations too large for one match) and triangulates the tracked pixels.
     """
+    if reference not in ("first", "previous"):
+        raise InputError(f"--reference {reference}: choose first or previous")
+    if reference == "previous" and mode != "dic":
+        raise InputError("--reference previous applies to --mode dic (target dots are tracked frame to frame anyway)")
     outdir = Path(outdir)
     try:
         (outdir / "frames").mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{outdir}: cannot create the output folder ({exc.strerror})") from None
     images0 = [read_grey(p) for p in frames[0]]
-    key = _fingerprint(frames, settings, rig, mode)
+    key = _fingerprint(frames, settings, rig, (mode, reference))
 
     def read(k: int, c: int) -> np.ndarray:
         return _read_checked(frames[k][c], images0[c].shape)
 
-    if mode in ("ptv", "hybrid"):
-        # Dots are tracked frame to frame, so the series runs in order; it is quick and
-        # deterministic, so a rerun simply repeats it.
-        def camera_frames(c: int):
-            yield images0[c]
-            for k in range(1, len(frames)):
-                yield read(k, c)
+    def camera_frames(c: int):
+        yield images0[c]
+        for k in range(1, len(frames)):
+            yield read(k, c)
 
-        series_per_camera = [camera_frames(c) for c in range(len(rig.cameras))]
-        ordered = reconstruct_targets(rig, series_per_camera, images0, refine=mode == "hybrid", roi=roi)
+    if mode in ("ptv", "hybrid") or reference == "previous":
+        # Tracked frame to frame, so the series runs in order; it is deterministic, so a
+        # rerun simply repeats it.
+        per_camera = [camera_frames(c) for c in range(len(rig.cameras))]
+        if mode == "dic":
+            ordered = _incremental_frames(rig, per_camera, images0, settings, roi)
+        else:
+            ordered = reconstruct_targets(rig, per_camera, images0, refine=mode == "hybrid", roi=roi)
         for k, frame in enumerate(ordered):
             _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
     elif mode == "dic":
@@ -126,6 +138,24 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
                                      valid=np.stack([f.valid for f in ordered]), quality=np.stack([f.zncc for f in ordered]))
     write_outputs(series, ordered, rig, outdir)
     return series
+
+
+def _incremental_frames(rig: Rig, per_camera: list, images0: list[np.ndarray], settings: DICSettings,
+                        roi: np.ndarray | None) -> list[StereoFrame]:
+    """Frame 0 by stereo DIC; then each camera's view of the points tracked frame to frame."""
+    recon = StereoReconstructor(rig, images0, settings, roi)
+    start = recon.frame0
+    grid = recon.reference.grid
+    tracks = [track_series(frames, settings, reference="previous", start=(start.pixels[c], start.valid, grid))
+              for c, frames in enumerate(per_camera)]
+    out = [start]
+    for k in range(1, len(tracks[0])):
+        pixels = np.stack([tr[k].positions for tr in tracks])
+        valid = np.all([tr[k].valid for tr in tracks], axis=0)
+        zn = np.fmin.reduce(np.stack([tr[k].zncc for tr in tracks]), axis=0)
+        X, gap, reproj, ok = triangulate_pixels(rig, np.where(valid[None, :, None], pixels, np.nan))
+        out.append(StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels))
+    return out
 
 
 def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], read: Callable[[int, int], np.ndarray],
