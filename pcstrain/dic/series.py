@@ -43,7 +43,7 @@ class FrameResult:
         return self.positions - self.origin
 
 
-def _increment(res: DICResult, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def displacement_at_offset(res: DICResult, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Displacement at each point's offset from its subset centre, and the 2x2 gradient."""
     p = res.params
     if res.order == 1:
@@ -118,7 +118,7 @@ def track_series(frames: Iterable[np.ndarray], settings: DICSettings = DICSettin
             ref_offset = ref_pos - centres
             log.info("frame %d: reference moved to frame %d", k, ref_frame)
             res = ref.match(img)
-        disp, G = _increment(res, ref_offset)
+        disp, G = displacement_at_offset(res, ref_offset)
         ok = res.valid & np.all(np.isfinite(disp), axis=1)
         pos = np.full((n, 2), np.nan)
         grad = np.full((n, 2, 2), np.nan)

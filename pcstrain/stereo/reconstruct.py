@@ -1,12 +1,11 @@
-"""Images of a calibrated rig to 3-D points, frame by frame (the tyre paper's four-image matching).
+"""Images of a calibrated rig to 3-D points, frame by frame.
 
 The reference camera's frame-0 image holds the subsets (material points). Each is
 matched to every other camera's frame-0 image (stereo, second order), and in each
-later frame to every camera's current image: its own with the settings' order, the
-others' second order, starting from a few stereo matches and propagating; the matched
-pixels are turned into rays, refracted through the cell when the rig has one, and
-intersected by least squares. A point is valid in a frame only if every match
-and the intersection succeeded.
+later frame every camera is matched against its own frame-0 image at those points;
+the matched pixels are turned into rays, refracted through the cell when the rig has
+one, and intersected. A point is valid in a frame only if every match and the
+intersection succeeded.
 """
 from __future__ import annotations
 
@@ -16,6 +15,9 @@ import numpy as np
 
 from pcstrain.camera.rig import Rig
 from pcstrain.dic.engine import DICResult, DICSettings, Reference
+from pcstrain.dic.interpolation import MARGIN
+from pcstrain.dic.roi import Grid
+from pcstrain.dic.series import displacement_at_offset
 from pcstrain.errors import InputError
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.stereo.matching import feature_seeds
@@ -26,12 +28,13 @@ from pcstrain.stereo.triangulate import intersect_rays
 MISFIT_FACTOR = 10.0
 #: Matches into another camera are second order: it absorbs the perspective difference of a wide baseline.
 CROSS_ORDER = 2
-#: Best-textured points whose stereo match starts each later frame's match into that camera.
-N_STEREO_SEEDS = 20
 #: Feature matches at frame 0 whose rays miss each other by more than this (px) are false.
 MAX_FEATURE_REPROJ_PX = 2.0
-#: Points whose rays pass further apart than this (RMS, mm) are not an intersection.
-MAX_RAY_GAP_MM = 0.5
+#: A point whose reprojection residual exceeds both this (px) and RAY_MISFIT_FACTOR times the
+#: frame's median residual is a false match whose rays do not meet; a median this high
+#: means the calibration does not fit the images (warned about, points kept).
+MAX_REPROJ_PX = 1.0
+RAY_MISFIT_FACTOR = 5.0
 
 
 @dataclass
@@ -50,7 +53,11 @@ class StereoFrame:
     @classmethod
     def assemble(cls, X: np.ndarray, valid: np.ndarray, zncc: np.ndarray, gap: np.ndarray, reproj: np.ndarray,
                  pixels: np.ndarray) -> "StereoFrame":
-        """A frame whose invalid points carry NaN in every figure, never a number."""
+        """A frame whose invalid points carry NaN in every figure, never a number; points whose
+        rays do not meet (reprojection residual far above the frame's) are invalid."""
+        if valid.any():
+            limit = max(MAX_REPROJ_PX, RAY_MISFIT_FACTOR * float(np.median(reproj[valid])))
+            valid = valid & (reproj <= limit)
         X = np.where(valid[:, None], X, np.nan)
         return cls(X, valid, *(np.where(valid, a, np.nan) for a in (zncc, gap, reproj)), pixels)
 
@@ -107,12 +114,55 @@ def triangulate_pixels(rig: Rig, pixels: np.ndarray) -> tuple[np.ndarray, np.nda
     reproj = np.sqrt(np.maximum(np.mean(np.einsum("kmi,kmij,kmj->km", w, M, w), axis=0), 0.0))
     perp = w - np.sum(w * d, axis=-1, keepdims=True) * d
     gap = np.sqrt(np.mean(np.sum(perp ** 2, axis=-1), axis=0))
-    ok = good & (gap < MAX_RAY_GAP_MM)
-    return X, gap, reproj, ok
+    return X, gap, reproj, good
+
+
+@dataclass
+class _CameraView:
+    """Another camera's view of the points: its own frame-0 image prepared as a DIC reference
+    with subsets at the stereo-matched pixels (nearest integer, the fraction carried by the
+    shape function)."""
+
+    reference: Reference
+    members: np.ndarray  # indices of the points it holds
+    pixels0: np.ndarray  # (m, 2) their sub-pixel positions in its frame-0 image
+    offset: np.ndarray  # pixels0 minus the subset centres
+
+    @classmethod
+    def prepare(cls, image: np.ndarray, pixels: np.ndarray, valid: np.ndarray, grid: Grid,
+                settings: DICSettings) -> "_CameraView":
+        h, w = np.shape(image)
+        margin = settings.half + MARGIN[settings.interpolation] + 1
+        inside = valid & np.all((pixels >= margin) & (pixels < [w - 1 - margin, h - 1 - margin]), axis=1)
+        members = np.flatnonzero(inside)
+        centres = np.round(pixels[members]).astype(np.int64)
+        ref = Reference.prepare(image, settings, grid=Grid(centres, grid.rows[members], grid.cols[members], grid.shape))
+        return cls(ref, members, pixels[members], pixels[members] - centres)
+
+    def match(self, image: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, DICResult]:
+        """Pixels (n, 2), validity and ZNCC of all n points in this camera's current image."""
+        res = self.reference.match(image)
+        disp, _ = displacement_at_offset(res, self.offset)
+        pixels = np.full((n, 2), np.nan)
+        valid = np.zeros(n, bool)
+        zncc = np.full(n, np.nan)
+        pixels[self.members] = self.pixels0 + disp
+        valid[self.members] = res.valid & np.all(np.isfinite(disp), axis=1)
+        zncc[self.members] = res.zncc
+        return pixels, valid, zncc, res
 
 
 class StereoReconstructor:
-    """Prepared on frame 0 (reference subsets, stereo matches); reconstructs any later frame."""
+    """Prepared on frame 0 (reference subsets, stereo matches); reconstructs any later frame.
+
+    Frame 0: the reference camera's subsets are matched into every other camera
+    (second order, seeded by SIFT features whose rays meet). Later frames: each camera
+    is matched against its own frame-0 image (the reference camera on its grid, the
+    others at the stereo-matched pixels), so the stereo match's error is common to
+    every frame and cancels from displacements; matching the reference image into the
+    other cameras' current images instead measured 1.4x the displacement noise on
+    DICe's static real rig.
+    """
 
     def __init__(self, rig: Rig, images0: list[np.ndarray], settings: DICSettings = DICSettings(),
                  roi: np.ndarray | None = None) -> None:
@@ -127,55 +177,56 @@ class StereoReconstructor:
         self.settings = settings
         self.reference = Reference.prepare(images0[0], settings, roi)
         self.cross = self.reference.with_order(CROSS_ORDER)
-        self.stereo = [self._match(img, features=True, camera=k) for k, img in enumerate(images0[1:], start=1)]
-        self.frame0 = self._assemble([None] + self.stereo, own=None)
-
-    def _match(self, image: np.ndarray, stereo: DICResult | None = None, features: bool = False,
-               camera: int | None = None) -> DICResult:
-        """Own camera: seeds by search. Another camera: from its stereo match's best points, or SIFT
-        features (at frame 0, ``camera``, only those whose rays meet the reference camera's)."""
-        if not features and stereo is None:
-            return self.reference.match(image)
-        if features:
-            seeds = feature_seeds(self.cross, image, accept=None if camera is None else self._consistent(camera))
-        else:
-            good = np.flatnonzero(stereo.valid)
-            seeds = good[np.argsort(-self.cross.texture[good])[:N_STEREO_SEEDS]]
-            seeds = (seeds, stereo.params[seeds])
-        return self.cross.match(image, initial=seeds if len(seeds[0]) else None)
+        n = len(self.reference.grid.centres)
+        views = [(self.reference.grid.centres.astype(float), np.ones(n, bool), np.ones(n))]
+        self.stereo = []
+        for k, img in enumerate(images0[1:], start=1):
+            seeds = feature_seeds(self.cross, img, accept=self._consistent(k))
+            res = self.cross.match(img, initial=seeds if len(seeds[0]) else None)
+            self.stereo.append(res)
+            views.append((_pixels(res), res.valid, res.zncc))
+        self.frame0 = self._assemble(views)
+        self.views = [_CameraView.prepare(img, self.frame0.pixels[k], self.frame0.valid, self.reference.grid, settings)
+                      for k, img in enumerate(images0[1:], start=1)]
+        for ref in [self.reference] + [v.reference for v in self.views]:
+            ref.hessian_factors()  # once here, shared by every frame and worker
 
     def _consistent(self, camera: int):
+        """Feature matches into ``camera`` at frame 0 whose rays meet the reference camera's."""
         pair = Rig({n: self.rig.cameras[n] for n in (self.rig.names[0], self.rig.names[camera])}, cell=self.rig.cell)
 
         def accept(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
             _, _, reproj, ok = triangulate_pixels(pair, np.stack([pa, pb]))
-            return ok & (reproj < MAX_FEATURE_REPROJ_PX)
+            # Relative as well as absolute: an imperfect calibration shifts every true match alike.
+            typical = float(np.median(reproj[ok])) if ok.any() else 0.0
+            return ok & (reproj <= max(MAX_FEATURE_REPROJ_PX, RAY_MISFIT_FACTOR * typical))
 
         return accept
 
-    def _assemble(self, matches: list[DICResult | None], own: DICResult | None) -> StereoFrame:
-        centres = self.reference.grid.centres.astype(float)
-        pix = [centres if own is None else _pixels(own)] + [_pixels(m) for m in matches[1:]]
-        pixels = np.stack(pix)
-        valid = np.ones(len(centres), bool)
-        zn = np.ones(len(centres))
-        for m in ([own] if own is not None else []) + matches[1:]:
-            deficit = 1.0 - m.zncc
-            typical = np.median(deficit[m.valid]) if m.valid.any() else 0.0
-            valid &= m.valid & (deficit <= MISFIT_FACTOR * typical)
-            zn = np.fmin(zn, np.where(m.valid, m.zncc, np.nan))
+    def _assemble(self, views: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> StereoFrame:
+        """Triangulate (pixels, valid, zncc) per camera; a match correlating far worse than the rest
+        of its field is a shape-function misfit and invalid."""
+        pixels = np.stack([v[0] for v in views])
+        valid = np.ones(pixels.shape[1], bool)
+        zn = np.ones(pixels.shape[1])
+        for _, ok, z in views:
+            deficit = 1.0 - z
+            typical = np.median(deficit[ok]) if ok.any() else 0.0
+            valid &= ok & (deficit <= MISFIT_FACTOR * typical)
+            zn = np.fmin(zn, np.where(ok, z, np.nan))
         X, gap, reproj, ok = triangulate_pixels(self.rig, np.where(valid[None, :, None], pixels, np.nan))
         return StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels)
 
     def frame(self, images: list[np.ndarray]) -> tuple[StereoFrame, list[DICResult]]:
-        """Reconstruct one frame from frame 0's matches alone, so every frame is independent:
+        """Reconstruct one frame from frame 0's references alone, so every frame is independent:
         the same result in any order, on any worker, after any resume."""
         if len(images) != len(self.rig.cameras):
             raise InputError(f"{len(images)} images for {len(self.rig.cameras)} cameras")
-        matches = [self._match(images[0])]
-        for k, stereo in enumerate(self.stereo, start=1):
-            matches.append(self._match(images[k], stereo))
-            # A large motion defeats the guess from the stereo match: seed from features instead.
-            if matches[k].valid.sum() < 0.5 * stereo.valid.sum():
-                matches[k] = self._match(images[k], features=True)
-        return self._assemble([None] + matches[1:], own=matches[0]), matches
+        own = self.reference.match(images[0])
+        n = len(own.valid)
+        views, results = [(_pixels(own), own.valid, own.zncc)], [own]
+        for view, img in zip(self.views, images[1:]):
+            pixels, valid, zncc, res = view.match(img, n)
+            views.append((pixels, valid, zncc))
+            results.append(res)
+        return self._assemble(views), results

@@ -26,7 +26,7 @@ from pcstrain.io.atomic import atomic_open, atomic_path
 from pcstrain.io.images import read_grey
 from pcstrain.series import PointSeries, write_points_csv, write_series_h5
 from pcstrain.dic.series import track_series
-from pcstrain.stereo.reconstruct import StereoFrame, StereoReconstructor, triangulate_pixels
+from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor, triangulate_pixels
 from pcstrain.stereo.targets import reconstruct_targets
 
 log = logging.getLogger(__name__)
@@ -133,6 +133,7 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
         ordered = _dic_frames(rig, frames, images0, read, outdir, key, settings, roi, workers, scheduler, progress)
     else:
         raise InputError(f"--mode {mode}: choose dic, ptv or hybrid")
+    _check_frames(rig, ordered, frames)
     n = len(ordered[0].valid)
     series = PointSeries.from_arrays(np.stack([f.points for f in ordered]), ids=np.arange(n),
                                      valid=np.stack([f.valid for f in ordered]), quality=np.stack([f.zncc for f in ordered]))
@@ -140,13 +141,31 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
     return series
 
 
+def _check_frames(rig: Rig, ordered: list[StereoFrame], frames: list[list[Path]]) -> None:
+    """Refuse a series with no reference points; warn where the results say the setup is wrong."""
+    f0 = ordered[0]
+    if not f0.valid.any():
+        hint = " or that the cell block is right" if rig.cell is not None else ""
+        raise InputError(f"{frames[0][0]}: no point was matched in every camera and triangulated; check the ROI, "
+                         f"that calibration.json belongs to these images{hint}")
+    reproj = float(np.median(f0.reproj_px[f0.valid]))
+    if reproj > MAX_REPROJ_PX:
+        log.warning("the calibration does not fit these images: median reprojection residual %.1f px at frame 0 "
+                    "(a fitting calibration gives well under %.0f px)", reproj, MAX_REPROJ_PX)
+    n0 = int(f0.valid.sum())
+    poor = [k for k, f in enumerate(ordered) if f.valid.sum() < 0.5 * n0]
+    if poor:
+        log.warning("frames %s: fewer than half of frame 0's %d points valid (first: %s)",
+                    ", ".join(map(str, poor[:10])) + (" ..." if len(poor) > 10 else ""), n0, frames[poor[0]][0])
+
+
 def _incremental_frames(rig: Rig, per_camera: list, images0: list[np.ndarray], settings: DICSettings,
-                        roi: np.ndarray | None) -> list[StereoFrame]:
+                        roi: np.ndarray | None, reference: str = "previous") -> list[StereoFrame]:
     """Frame 0 by stereo DIC; then each camera's view of the points tracked frame to frame."""
     recon = StereoReconstructor(rig, images0, settings, roi)
     start = recon.frame0
     grid = recon.reference.grid
-    tracks = [track_series(frames, settings, reference="previous", start=(start.pixels[c], start.valid, grid))
+    tracks = [track_series(frames, settings, reference=reference, start=(start.pixels[c], start.valid, grid))
               for c, frames in enumerate(per_camera)]
     out = [start]
     for k in range(1, len(tracks[0])):
@@ -179,7 +198,6 @@ def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], r
         import dask
         from dask import delayed
 
-        recon.reference.hessian_factors()  # computed once here, not in every worker
         shapes = [img.shape for img in images0]
         if scheduler:
             from distributed import Client
@@ -225,10 +243,11 @@ def write_outputs(series: PointSeries, frames: list[StereoFrame], rig: Rig, outd
     for k, f in enumerate(frames):
         ok = f.valid
         cloud = pv.PolyData(np.ascontiguousarray(np.nan_to_num(f.points[ok])))
-        cloud.point_data["id"] = series.ids[ok]
-        cloud.point_data["zncc"] = f.zncc[ok]
-        cloud.point_data["reprojection_px"] = f.reproj_px[ok]
-        cloud.point_data["displacement_mm"] = np.nan_to_num(displacements[k][ok])
+        if ok.any():  # a frame that lost every point is an empty cloud
+            cloud.point_data["id"] = series.ids[ok]
+            cloud.point_data["zncc"] = f.zncc[ok]
+            cloud.point_data["reprojection_px"] = f.reproj_px[ok]
+            cloud.point_data["displacement_mm"] = np.nan_to_num(displacements[k][ok])
         for suffix in ("vtp", "ply"):
             with atomic_path(outdir / "frames" / f"frame_{k:05d}.{suffix}") as tmp:
                 cloud.save(str(tmp))
