@@ -19,8 +19,18 @@ calibrate_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="C
 app.add_typer(calibrate_app, name="calibrate")
 
 
+_QUIET = {"on": False}
+
+
+@app.callback()
+def _options(quiet: bool = typer.Option(False, "--quiet", "-q", help="no summary lines or progress bars "
+                                                                     "(warnings and errors still go to stderr)")) -> None:
+    _QUIET["on"] = quiet
+
+
 def _say(msg: str) -> None:
-    typer.echo(msg)
+    if not _QUIET["on"]:
+        typer.echo(msg)
 
 
 def _parse_size(text: Optional[str]) -> Optional[tuple[int, int]]:
@@ -37,7 +47,7 @@ def _progress(total: int, unit: str):
     """A progress bar on stderr when it is a terminal (silent in pipes, logs and CI)."""
     from tqdm import tqdm
 
-    return tqdm(total=total, unit=unit, disable=not sys.stderr.isatty(), leave=False)
+    return tqdm(total=total, unit=unit, disable=_QUIET["on"] or not sys.stderr.isatty(), leave=False)
 
 
 def _parse_roi(text: Optional[str]) -> Optional[tuple[int, int, int, int]]:
@@ -291,6 +301,16 @@ def cad_compare_cmd(
          f"{report['n_inliers']} inliers; distance-coloured cloud {vtp}")
 
 
+@app.command("report")
+def report_cmd(results: Path = typer.Argument(..., help="a results folder (reconstruct, strain, demo or app output)"),
+               title: Optional[str] = typer.Option(None, help="page title")) -> None:
+    """One self-contained HTML page indexing every figure, table and setting of a results folder."""
+    from pcstrain.report import write_report
+
+    out = write_report(results, title)
+    _say(f"{out}: report of {results}")
+
+
 @app.command("demo")
 def demo_cmd(outdir: Path = typer.Argument(Path("demo_out"), help="folder for the demo's outputs")) -> None:
     """Run the main job on the embedded default data and say where the results are."""
@@ -314,6 +334,7 @@ def main(argv: Optional[list[str]] = None) -> None:
     if previous is signal.default_int_handler:  # respect an inherited "ignore"
         signal.signal(signal.SIGINT, _on_sigint)
     try:
+        _QUIET["on"] = False
         app(args=argv, standalone_mode=False, prog_name="pcstrain")
     except InputError as exc:
         typer.echo(f"pcstrain: error: {exc}", err=True)

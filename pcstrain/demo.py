@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Callable
 
 import cv2
+import h5py
 import numpy as np
 
 from pcstrain.analysis.cylinder import secant_modulus, zone_strains
@@ -30,7 +31,9 @@ from pcstrain.io.images import read_grey
 from pcstrain.io.strain_table import write_strain_csv
 from pcstrain.mesh.surfaces import unroll
 from pcstrain.render.maps import rendering_available, strain_map, write_strain_vtk
-from pcstrain.render.plots import modulus_plot, unrolled_map
+from pcstrain.render.animation import animate
+from pcstrain.render.plots import modulus_plot, quality_map, reprojection_plot, unrolled_map
+from pcstrain.report import write_report
 from pcstrain.stereo.series import reconstruct_series
 from pcstrain.synth.rigs import CELL_SHEET, sheet_images, triaxial_rig
 from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_speckle
@@ -112,6 +115,22 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
         unrolled_map(ar[:, 0], ar[:, 1], field[comp][last], outdir / f"map_{comp}.png", comp,
                      title=f"frame {last}: axial {100 * AXIAL_STEPS[last]:.1f} % applied")
     modulus_plot(axials, moduli, outdir / "modulus.png")
+    # Every frame drawn with the same colour limits, then animated, so frames compare.
+    lim = tuple(np.nanpercentile(field["e_axial"][1:], [1, 99]))
+    pngs = []
+    for k in range(1, len(AXIAL_STEPS)):
+        pngs.append(outdir / "maps" / f"e_axial_{k:02d}.png")
+        pngs[-1].parent.mkdir(exist_ok=True)
+        unrolled_map(ar[:, 0], ar[:, 1], field["e_axial"][k], pngs[-1], "e_axial", limits=lim,
+                     title=f"frame {k}: axial {100 * AXIAL_STEPS[k]:.1f} % applied")
+    animate(pngs, outdir / "e_axial.gif")
+    with h5py.File(outdir / "series.h5", "r") as h5:
+        pixels = h5["pixels"][last, 0]
+    w, h = truth.reference.image_size
+    quality_map(pixels[:, 0], pixels[:, 1], series.quality[last], series.valid[last], outdir / "dic_quality.png",
+                (w, h), title=f"reference camera, frame {last}", valid0=series.valid[0])
+    reprojection_plot(list(cams), [report[f"calibration_{n}"]["rms_px"] for n in cams],
+                      outdir / "calibration_reprojection.png", title="sheet calibration, per camera")
     # 3-D map of the deformed surface and a ParaView series of every strain field.
     tri = field.mesh.triangles
     write_strain_vtk(field.positions, tri, {n: field[n] for n in field.names}, outdir)
@@ -132,11 +151,13 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
         fh.write("\n".join(lines))
     with atomic_open(outdir / "report.json") as fh:
         json.dump(report, fh, indent=2)
+    write_report(outdir, "pcstrain demo: triaxial specimen through a water-filled cell")
     for r in rows:
         if r["frame"] == last:
             say(f"    {r['zone']:4s}: axial {r['axial']:+.5f} (true {r['true_axial']:+.5f}), radial {r['radial']:+.5f} "
                 f"(true {r['true_radial']:+.5f}), E_sec {r['E_sec_kPa'] / 1000:.1f} MPa, nu {r['nu']:.3f}")
     say(f"largest strain error: axial {worst:.1e}, radial {worst_r:.1e}")
-    say(f"wrote {outdir / 'report.md'}, strain maps map_*.png and map3d_e_axial.png, modulus.png, points.csv, "
+    say(f"wrote {outdir / 'report.html'} (everything on one page), report.md, strain maps map_*.png, maps/ and "
+        f"e_axial.gif, map3d_e_axial.png, modulus.png, dic_quality.png, calibration_reprojection.png, points.csv, "
         f"strain.csv, series.h5, points.pvd and strain.pvd (ParaView) in {outdir}")
     return report

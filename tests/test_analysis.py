@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from pcstrain.analysis.contact_patch import correlate, find_section_peaks, section, vertical_stiffness
+from pcstrain.analysis.contact_patch import find_section_peaks, force_correlation, section, vertical_stiffness
 from pcstrain.analysis.cylinder import read_stress_csv, secant_modulus, zone_strains
 from pcstrain.analysis.smoothing import averaged_precision, moving_average, noise_level
 from pcstrain.analysis.strain import surface_strain
@@ -81,7 +81,7 @@ def test_section_peaks_and_force_correlation(tmp_path):
     force = 2.0e5 * e + 150.0
     (tmp_path / "force.csv").write_text("sample,Fz_N\n" + "".join(f"{f},{v}\n" for f, v in zip(frames, force)))
     samples, fz = read_columns(tmp_path / "force.csv", "sample")
-    fit = correlate(e, frames, fz, samples)
+    fit = force_correlation(e, frames, fz, samples)
     assert fit.slope == pytest.approx(2.0e5) and fit.intercept == pytest.approx(150.0) and fit.r2 == pytest.approx(1.0)
     assert vertical_stiffness([0, 1000, 2500, 4500], [0, 5, 10, 15], 5, 15) == pytest.approx(350.0)
     with pytest.raises(InputError, match="outside"):

@@ -25,3 +25,41 @@ def test_calibration_check_measures_the_board(tmp_path, stereo_board_views):
     # the board's out-of-plane scatter must stay within twice that.
     assert np.all(np.abs([r["square_error_um"] for r in rows]) < 5)
     assert np.all(np.array([r["flatness_rms_um"] for r in rows]) < 30)
+
+
+def test_triaxial_report_app(tmp_path):
+    import triaxial_report
+
+    rows = triaxial_report.run(tmp_path, (0.0, -0.0005, -0.01), step=28)
+    for r in rows:
+        if r["applied_axial"]:
+            assert abs(r["axial"] - r["applied_axial"]) < 2e-5
+            assert abs(r["E_sec_MPa"] / r["true_E_sec_MPa"] - 1) < 0.05
+    # Barrelling at large strain: the middle third bulges more than the whole height.
+    big = {r["zone"]: r["radial"] for r in rows if r["stage"] == 2}
+    assert big["H/3"] > big["H"] > 0
+    assert (tmp_path / "table1.csv").is_file() and (tmp_path / "report.html").is_file()
+    assert cv2.imread(str(tmp_path / "map_e_radial_large_strain.png")).std() > 20
+
+
+def test_tyre_contact_patch_app(tmp_path):
+    import tyre_contact_patch as app
+
+    out = app.run(tmp_path, (0.0, 2.0, 4.0))
+    for r in out["rows"][1:]:
+        true = app.K_PER_KN * r["load_kN"]
+        assert abs(r["centre_strain"] / true - 1) < 0.03 and r["peaks"] >= 3  # centre minimum, two edge maxima
+    assert out["fit"].r2 > 0.999 and abs(out["fit"].slope * app.K_PER_KN - 1) < 0.03
+    for name in ("section_e_xx.png", "load_vs_strain.png", "maps/e_xx_02.png"):
+        assert cv2.imread(str(tmp_path / name)).std() > 20, name
+
+
+def test_cad_comparison_app(tmp_path):
+    import cad_comparison
+
+    reports = cad_comparison.run(tmp_path, step=16)
+    narrow, wide = reports["narrow (10 deg)"], reports["wide (50 deg)"]
+    assert wide["rmse_mm"] < narrow["rmse_mm"] < 0.005
+    assert all(sum(r["histogram"]["counts"]) == r["n_points"] for r in reports.values())
+    assert any("unconstrained" in w for w in wide["warnings"])  # a cylinder leaves its own rotation free
+    assert cv2.imread(str(tmp_path / "cad_error_histograms.png")).std() > 20

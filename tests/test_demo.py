@@ -32,3 +32,13 @@ def test_demo_pipeline(tmp_path):
         img = cv2.imread(str(tmp_path / "map3d_e_axial.png"))
         assert img is not None and img.std() > 20
     assert not list(tmp_path.glob("**/*.part*"))
+    # Per-frame maps on one colour scale, their animation, the quality and calibration plots, one HTML page.
+    from PIL import Image
+
+    with Image.open(tmp_path / "e_axial.gif") as gif:
+        assert gif.n_frames == len(AXIAL_STEPS) - 1
+    for png in ("dic_quality.png", "calibration_reprojection.png", "maps/e_axial_01.png"):
+        img = cv2.imread(str(tmp_path / png))
+        assert img is not None and img.std() > 20, png
+    page = (tmp_path / "report.html").read_text()
+    assert page.count("data:image/png;base64,") >= 8 and "strain.csv" in page and "calibration.json" in page

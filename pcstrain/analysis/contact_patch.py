@@ -69,7 +69,7 @@ class Correlation:
     n: int
 
 
-def correlate(strain: np.ndarray, strain_samples: np.ndarray, force: np.ndarray, force_samples: np.ndarray) -> Correlation:
+def force_correlation(strain: np.ndarray, strain_samples: np.ndarray, force: np.ndarray, force_samples: np.ndarray) -> Correlation:
     """Linear fit of force against strain, matching the two series by sample number."""
     common, i, j = np.intersect1d(np.asarray(strain_samples, int), np.asarray(force_samples, int), return_indices=True)
     x, y = np.asarray(strain, float)[i], np.asarray(force, float)[j]

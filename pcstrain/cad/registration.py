@@ -79,6 +79,20 @@ def global_alignment(cloud: np.ndarray, mesh: CadMesh, voxel: float | None = Non
     return np.asarray(icp.transformation)
 
 
+#: Normal-matrix eigenvalues below this fraction of the largest are directions the cloud does not fix.
+DEGENERATE = 1e-8
+
+
+def _constrained_step(N: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
+    """Gauss-Newton step in the directions the data constrain; zero along the rest."""
+    vals, vecs = np.linalg.eigh(N)
+    if not np.all(np.isfinite(vals)) or vals[-1] <= 0:
+        raise InputError("ICP: no point of the cloud fits the mesh (check the initial transform)")
+    keep = vals > DEGENERATE * vals[-1]
+    coef = (vecs[:, keep].T @ b) / vals[keep]
+    return vecs[:, keep] @ coef, int((~keep).sum())
+
+
 def refine(cloud: np.ndarray, mesh: CadMesh, init: np.ndarray, robust: bool = True, max_iterations: int = 60,
            tol: float = 1e-7) -> Registration:
     """Point-to-plane Gauss-Newton on exact closest points of the mesh."""
@@ -98,12 +112,11 @@ def refine(cloud: np.ndarray, mesh: CadMesh, init: np.ndarray, robust: bool = Tr
             scale = 1.4826 * np.median(np.abs(r - np.median(r))) + 1e-12
             u = r / (TUKEY_C * scale)
             w = np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
-        A = np.column_stack([np.cross(X - c, n), n])
+        # Rotations scaled by the part's size, so all six columns are in mm and comparable.
+        A = np.column_stack([np.cross(X - c, n) / mesh.extent, n])
         Aw = A * w[:, None]
-        try:
-            delta = np.linalg.solve(A.T @ Aw, -Aw.T @ r)
-        except np.linalg.LinAlgError:
-            raise InputError("ICP: the cloud does not constrain all six degrees of freedom (flat or too small?)") from None
+        delta, free = _constrained_step(A.T @ Aw, -Aw.T @ r)
+        delta[:3] /= mesh.extent
         Rd = cv2.Rodrigues(delta[:3])[0]
         step = np.eye(4)
         step[:3, :3] = Rd
@@ -118,6 +131,9 @@ def refine(cloud: np.ndarray, mesh: CadMesh, init: np.ndarray, robust: bool = Tr
     inliers = w > 0 if robust else np.ones(len(P), bool)
     rmse = float(np.sqrt(np.mean(d[inliers] ** 2)))
     warnings = [] if converged else [f"ICP did not converge in {max_iterations} iterations; check the result"]
+    if free:
+        warnings.append(f"the cloud leaves {free} of 6 degrees of freedom unconstrained (a surface of revolution or "
+                        f"extrusion, or a flat patch): those are kept from the initial transform")
     return Registration(T, it, converged, rmse, int(inliers.sum()), float(inliers.mean()), warnings)
 
 
