@@ -289,6 +289,8 @@ def cad_compare_cmd(
     from pcstrain.io.clouds import read_cloud, write_scalar_cloud
 
     cloud = read_cloud(points, frame)
+    if not np.all(np.isfinite(cloud), axis=1).any():
+        raise InputError(f"{points}: the cloud has no finite points (every coordinate NaN or Inf)")
     cad = load_mesh(mesh)
     T0 = read_transform(init) if init is not None else None
     report, d, reg = compare(cloud, cad, T0, robust)

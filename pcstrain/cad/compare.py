@@ -44,7 +44,7 @@ def compare(cloud: np.ndarray, mesh: CadMesh, init: np.ndarray | None = None, ro
         warnings.append(f"{int((~finite).sum())} points with NaN or Inf coordinates were left out")
     P = P[finite]
     if len(P) == 0:
-        raise InputError("the cloud has no finite points")
+        raise InputError("the cloud has no finite points (every coordinate NaN or Inf)")
     reg = register(P, mesh, init, robust)
     d = mesh.signed_distance(reg.apply(P))
     report = {"transform": reg.transform.tolist(), **error_statistics(d), "n_inliers": reg.n_inliers,

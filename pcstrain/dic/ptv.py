@@ -26,6 +26,8 @@ from pcstrain.imaging.grid import label_grid
 LOST, PTV_DIC, DIC_ONLY, PTV_ONLY = 0, 1, 2, 3
 MODE_TEXT = {LOST: "lost", PTV_DIC: "blob + DIC", DIC_ONLY: "DIC only (no blob)", PTV_ONLY: "blob centroid"}
 
+#: Fewest of the detected dots that must fall on one lattice for the image to be a target membrane.
+MIN_LATTICE_FRACTION = 0.5
 #: The DIC result must stay within this distance (px) of the blob centroid guide.
 GUIDE_WINDOW = 1.0
 
@@ -48,6 +50,9 @@ def find_targets(image: np.ndarray, seed: tuple[float, float] | None = None, min
     seed_xy = np.array([w / 2, h / 2]) if seed is None else np.asarray(seed, float)
     k = int(np.argmin(np.linalg.norm(blobs.centroids - seed_xy, axis=1)))
     labels, reached = label_grid(blobs.centroids, k)
+    if reached.mean() < MIN_LATTICE_FRACTION:
+        raise InputError(f"PTV: only {int(reached.sum())} of {len(reached)} dots form a regular grid; the image does not "
+                         f"look like a target-dot membrane (use --mode dic for speckle)")
     d, _ = cKDTree(blobs.centroids).query(blobs.centroids, k=2)
     return Targets(blobs.centroids[reached], labels[reached], float(np.median(d[:, 1])))
 

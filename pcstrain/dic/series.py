@@ -86,8 +86,8 @@ def track_series(frames: Iterable[np.ndarray], settings: DICSettings = DICSettin
         origin = np.where(valid0[:, None], origin, np.nan)
     n = len(origin)
     eye = np.broadcast_to(np.eye(2), (n, 2, 2))
-    results = [FrameResult(0, origin.copy(), np.where(valid0[:, None, None], 0.0, np.nan), np.where(valid0, 1.0, np.nan),
-                           valid0, 0, origin)]
+    grad0 = np.where(valid0[:, None, None], np.zeros((n, 2, 2)), np.nan)
+    results = [FrameResult(0, origin.copy(), grad0, np.where(valid0, 1.0, np.nan), valid0, 0, origin)]
     # Sub-pixel starting points need a reference built on them at frame 1.
     ref_frame, prev_img = (0 if start is None else -1), img0
     active = np.arange(n)  # material points the current reference tracks

@@ -223,10 +223,11 @@ def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], r
         for k in todo:
             frame, _ = recon.frame([read(k, c) for c in range(len(images0))])
             _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
-            results[k] = frame
+            # Not kept: memory stays flat over a long series; the files are read back at the end.
             if progress:
                 progress(k, len(frames) - 1)
-    return [results[k] for k in range(len(frames))]
+    return [results[k] if k in results else _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", key)
+            for k in range(len(frames))]
 
 
 def write_outputs(series: PointSeries, frames: list[StereoFrame], rig: Rig, outdir: Path) -> None:
