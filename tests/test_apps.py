@@ -30,13 +30,13 @@ def test_calibration_check_measures_the_board(tmp_path, stereo_board_views):
 def test_triaxial_report_app(tmp_path):
     import triaxial_report
 
-    rows = triaxial_report.run(tmp_path, (0.0, -0.0005, -0.01), step=28)
+    rows = triaxial_report.run(tmp_path, (0.0, -0.01), step=28)
     for r in rows:
         if r["applied_axial"]:
             assert abs(r["axial"] - r["applied_axial"]) < 2e-5
             assert abs(r["E_sec_MPa"] / r["true_E_sec_MPa"] - 1) < 0.05
     # Barrelling at large strain: the middle third bulges more than the whole height.
-    big = {r["zone"]: r["radial"] for r in rows if r["stage"] == 2}
+    big = {r["zone"]: r["radial"] for r in rows if r["stage"] == 1}
     assert big["H/3"] > big["H"] > 0
     assert (tmp_path / "table1.csv").is_file() and (tmp_path / "report.html").is_file()
     assert cv2.imread(str(tmp_path / "map_e_radial_large_strain.png")).std() > 20

@@ -6,6 +6,7 @@ import os
 import shutil
 
 import cv2
+import pandas as pd
 import numpy as np
 import pytest
 
@@ -154,3 +155,51 @@ def test_cad_compare_bad_clouds(tmp_path, capsys):
     code, _, err = _run(base + [str(tmp_path / "missing.ply")], capsys)
     _assert_one_line_error(code, err, "missing.ply")
     assert not (tmp_path / "r.json").exists()
+
+
+def test_physical_sense_warnings(tyre_files, tmp_path, capsys, caplog):  # noqa: F811
+    folder = _copy_series(tyre_files[0], tmp_path)
+    # A textureless frame: most points lost, said so (a warning), and the lost points stay invalid.
+    cv2.imwrite(str(folder / "left_2.png"), np.full((768, 1024), 128, np.uint8))
+    cal = json.loads((folder / "calibration.json").read_text())
+    cal["rms_px"] = 3.5
+    (folder / "calibration.json").write_text(json.dumps(cal))
+    code, _, err = _run(_args(folder, tmp_path / "out"), capsys)
+    assert code == 0, err
+    assert "calibration RMS 3.50 px is high" in caplog.text
+    assert "frames 2: fewer than half" in caplog.text and "left_2.png" in caplog.text
+    series = pd.read_csv(tmp_path / "out" / "points.csv")
+    lost = series[(series.frame == 2) & (series.valid == 0)]
+    assert len(lost) > 0 and lost[["X", "Y", "Z"]].isna().all().all()
+    # A cell block far from where the cameras look: no ray gets in.
+    cal["rms_px"] = 0.05
+    cal["cell"] = {"axis_point": [0, 5000, 0], "axis_dir": [1, 0, 0], "r_inner": 70, "r_outer": 80,
+                   "n_outside": 1.0, "n_wall": 1.49, "n_inside": 1.33}
+    (folder / "calibration.json").write_text(json.dumps(cal))
+    caplog.clear()
+    code, _, err = _run(_args(folder, tmp_path / "out2"), capsys)
+    assert "rays into the cell" in caplog.text
+    _assert_one_line_error(code, err, "camera right", "cell block")
+
+
+def test_small_strain_beyond_its_range_is_warned(tmp_path, capsys, caplog):
+    ref = np.array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [10, 10, 0], [5, 5, 0.0]])
+    path = _points(tmp_path, ref * [1.2, 1, 1])
+    code, _, _ = _run(["strain", "--points", str(path), "--surface", "plane", "-o", str(tmp_path / "s.csv"),
+                       "--measure", "small"], capsys)
+    assert code == 0 and "small (linear) strain reaches 20.0 %" in caplog.text
+    caplog.clear()
+    code, _, _ = _run(["strain", "--points", str(path), "--surface", "plane", "-o", str(tmp_path / "s2.csv")], capsys)
+    assert code == 0 and "small (linear)" not in caplog.text
+
+
+def test_report_on_damaged_results(tmp_path, capsys):
+    (tmp_path / "notes.json").write_text("{broken")
+    (tmp_path / "table.csv").write_bytes(b"\xff\xfe\x00garbage")
+    (tmp_path / "strain.csv").write_text('frame,id\n0,"unclosed\n')
+    code, out, err = _run(["report", str(tmp_path)], capsys)
+    assert code == 0, err
+    page = (tmp_path / "report.html").read_text()
+    assert page.count("unreadable") >= 2
+    code, _, err = _run(["report", str(tmp_path / "notes.json")], capsys)
+    _assert_one_line_error(code, err, "notes.json", "not a results folder")

@@ -7,6 +7,8 @@ a radial strain from the change of each point's distance to the axis.
 """
 from __future__ import annotations
 
+import logging
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,6 +20,10 @@ from pcstrain.mesh.surfaces import CylinderFit, fit_cylinder, fit_plane, plane_c
 from pcstrain.mesh.triangulation import Mesh, delaunay_mesh, star_mesh
 from pcstrain.series import PointSeries
 
+log = logging.getLogger(__name__)
+
+#: Linear (small) strain above this magnitude is warned about: its error grows with the strain.
+SMALL_STRAIN_LIMIT = 0.05
 #: Fewest valid points in a frame before its strain is refused rather than computed.
 MIN_POINTS = 3
 
@@ -142,6 +148,11 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
             cylinders.append(about)
             values[f, :, 5] = np.where(valid, _radial_stretch(_radius(pos, about), r0, measure), np.nan)
             values[f, ~np.isfinite(values[f, :, 0]), 5] = np.nan
+    if measure == "small":
+        peak = float(np.nanmax(np.abs(values[..., :3]), initial=0.0))
+        if peak > SMALL_STRAIN_LIMIT:
+            log.warning("small (linear) strain reaches %.1f %%: beyond about %.0f %% it misstates rotation and "
+                        "stretch; use --measure stretch, green or log", 100 * peak, 100 * SMALL_STRAIN_LIMIT)
     return StrainField(surface, measure, names, values, series.positions.copy(), series.ids.copy(), mesh, frames0,
                        weights, rigid, cylinders)
 

@@ -24,6 +24,10 @@ from pcstrain.errors import InputError
 log = logging.getLogger(__name__)
 
 
+class NoSeedError(InputError):
+    """No subset of the reference correlates anywhere in the current image."""
+
+
 @dataclass(frozen=True)
 class DICSettings:
     """Correlation settings.
@@ -157,7 +161,7 @@ class Reference:
         return self if order == self.settings.order else replace(self, settings=replace(self.settings, order=order))
 
     def match(self, current: np.ndarray, guess: np.ndarray | None = None, seeds: np.ndarray | None = None,
-              initial: tuple[np.ndarray, np.ndarray] | None = None) -> DICResult:
+              initial: tuple[np.ndarray, np.ndarray] | None = None, lost_ok: bool = False) -> DICResult:
         """Correlate ``current`` against this reference.
 
         ``guess`` (n, n_params) starts every point there (e.g. the previous frame's
@@ -165,6 +169,8 @@ class Reference:
         unsolved are seeded by search (``seeds``: indices of points to try first) and
         the field propagated from there. ``initial`` = (indices, params) gives a few
         points known starting guesses (e.g. from feature matches) to seed from instead.
+        Where nothing correlates, :class:`NoSeedError` is raised, or with ``lost_ok``
+        every point is returned invalid (a frame of a series that lost the pattern).
         """
         s = self.settings
         cur = _prepare_image(current, s)
@@ -200,8 +206,8 @@ class Reference:
                 members = np.intersect1d(np.asarray(seeds, int), members) if np.isin(seeds, members).any() else members
             try:
                 self._seed(cur, solver, state, members)
-            except InputError:
-                if len(regions) == 1 and guess is None and initial is None:
+            except NoSeedError:
+                if len(regions) == 1 and guess is None and initial is None and not lost_ok:
                     raise
                 log.warning("a region of %d points found no seed; its points are invalid", len(members))
                 continue
@@ -236,7 +242,7 @@ class Reference:
                 state.seeds.append(int(k))
                 return
         where = "; ".join(f"({x},{y}) ZNCC {z:.2f}" for x, y, z in tried[:3]) or "no textured subset"
-        raise InputError(f"no seed found: tried {len(tried)} subsets ({where}); need ZNCC >= {s.zncc_min}")
+        raise NoSeedError(f"no seed found: tried {len(tried)} subsets ({where}); need ZNCC >= {s.zncc_min}")
 
     def _search(self, cur: np.ndarray, cx: int, cy: int) -> tuple[float, float, float]:
         """Integer displacement of the subset at (cx, cy) by normalised cross-correlation.
@@ -370,4 +376,4 @@ def correlate(reference: np.ndarray, current: np.ndarray, settings: DICSettings 
     return Reference.prepare(ref, settings, roi).match(cur)
 
 
-__all__ = ["DICResult", "DICSettings", "Reference", "correlate", "roi_mask"]
+__all__ = ["DICResult", "DICSettings", "NoSeedError", "Reference", "correlate", "roi_mask"]

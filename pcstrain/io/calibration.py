@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 from pathlib import Path
@@ -12,6 +13,8 @@ import numpy as np
 from pcstrain.camera.model import Camera
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.errors import InputError
+
+log = logging.getLogger(__name__)
 from pcstrain.io.atomic import atomic_open
 
 _CELL_KEYS = ("axis_point", "axis_dir", "r_inner", "r_outer", "n_outside", "n_wall", "n_inside")
@@ -109,6 +112,10 @@ def rig_to_dict(rig: Rig) -> dict:
     return out
 
 
+#: A calibration's reprojection RMS above this (px) is warned about when it is loaded.
+HIGH_RMS_PX = 1.0
+
+
 def load_rig(path: str | os.PathLike) -> Rig:
     """Read and validate calibration.json; errors name the file and the key."""
     path = Path(path)
@@ -122,7 +129,11 @@ def load_rig(path: str | os.PathLike) -> Rig:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
-    return rig_from_dict(data, str(path))
+    rig = rig_from_dict(data, str(path))
+    if rig.rms_px is not None and rig.rms_px > HIGH_RMS_PX:
+        log.warning("%s: calibration RMS %.2f px is high (a sound calibration is well under %.1f px); "
+                    "3-D results will be no better than it", path, rig.rms_px, HIGH_RMS_PX)
+    return rig
 
 
 def save_rig(rig: Rig, path: str | os.PathLike) -> None:

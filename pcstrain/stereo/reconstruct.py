@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pcstrain.camera.rig import Rig
-from pcstrain.dic.engine import DICResult, DICSettings, Reference
+from pcstrain.dic.engine import DICResult, DICSettings, NoSeedError, Reference
 from pcstrain.dic.interpolation import MARGIN
 from pcstrain.dic.roi import Grid
 from pcstrain.dic.series import displacement_at_offset
@@ -141,7 +141,7 @@ class _CameraView:
 
     def match(self, image: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, DICResult]:
         """Pixels (n, 2), validity and ZNCC of all n points in this camera's current image."""
-        res = self.reference.match(image)
+        res = self.reference.match(image, lost_ok=True)
         disp, _ = displacement_at_offset(res, self.offset)
         pixels = np.full((n, 2), np.nan)
         valid = np.zeros(n, bool)
@@ -182,7 +182,12 @@ class StereoReconstructor:
         self.stereo = []
         for k, img in enumerate(images0[1:], start=1):
             seeds = feature_seeds(self.cross, img, accept=self._consistent(k))
-            res = self.cross.match(img, initial=seeds if len(seeds[0]) else None)
+            try:
+                res = self.cross.match(img, initial=seeds if len(seeds[0]) else None)
+            except NoSeedError as exc:
+                cell = " and its cell block" if rig.cell is not None else ""
+                raise InputError(f"camera {rig.names[k]}: the first image matches nothing of camera {rig.names[0]}'s "
+                                 f"({exc}); check the ROI and that calibration.json{cell} fits these images") from None
             self.stereo.append(res)
             views.append((_pixels(res), res.valid, res.zncc))
         self.frame0 = self._assemble(views)
@@ -222,7 +227,7 @@ class StereoReconstructor:
         the same result in any order, on any worker, after any resume."""
         if len(images) != len(self.rig.cameras):
             raise InputError(f"{len(images)} images for {len(self.rig.cameras)} cameras")
-        own = self.reference.match(images[0])
+        own = self.reference.match(images[0], lost_ok=True)  # a frame that lost the pattern: all invalid
         n = len(own.valid)
         views, results = [(_pixels(own), own.valid, own.zncc)], [own]
         for view, img in zip(self.views, images[1:]):

@@ -24,6 +24,7 @@ from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
 from pcstrain.io.atomic import atomic_open, atomic_path
 from pcstrain.io.images import read_grey
+from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.series import PointSeries, write_points_csv, write_series_h5
 from pcstrain.dic.series import track_series
 from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor, triangulate_pixels
@@ -108,6 +109,7 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
         (outdir / "frames").mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{outdir}: cannot create the output folder ({exc.strerror})") from None
+    _check_cell(rig)
     images0 = [read_grey(p) for p in frames[0]]
     key = _fingerprint(frames, settings, rig, (mode, reference))
 
@@ -139,6 +141,19 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
                                      valid=np.stack([f.valid for f in ordered]), quality=np.stack([f.zncc for f in ordered]))
     write_outputs(series, ordered, rig, outdir)
     return series
+
+
+def _check_cell(rig: Rig) -> None:
+    """Warn when the cell block lets (almost) none of the reference camera's rays into the fluid."""
+    if rig.cell is None:
+        return
+    cam = rig.reference
+    w, h = cam.image_size
+    uv = np.stack(np.meshgrid(np.linspace(0, w - 1, 24), np.linspace(0, h - 1, 20)), axis=-1).reshape(-1, 2)
+    reach = np.mean(camera_fluid_rays(cam, rig.cell, uv).status == RAY_OK)
+    if reach < 0.01:
+        log.warning("the cell block lets %.1f %% of camera %s's rays into the cell (they miss the wall or are totally "
+                    "reflected): check r_inner, r_outer, axis_point and axis_dir", 100 * reach, rig.names[0])
 
 
 def _check_frames(rig: Rig, ordered: list[StereoFrame], frames: list[list[Path]]) -> None:
