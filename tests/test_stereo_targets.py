@@ -10,6 +10,9 @@ import pytest
 from scipy.spatial import cKDTree
 
 from pcstrain.camera.rig import Cell, Rig
+from pcstrain.cli import main
+from pcstrain.io.calibration import save_rig
+from pcstrain.series import read_series
 from pcstrain.stereo.series import reconstruct_series
 from pcstrain.synth.rigs import triaxial_rig
 from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_dots
@@ -33,7 +36,12 @@ def dotted(tmp_path_factory):
             cv2.imwrite(str(p), render_specimen(cam, state, dots, CELL, rng=rng))
             paths.append(p)
         frames.append(paths)
-    runs = {mode: reconstruct_series(rig, frames, folder / mode, mode=mode) for mode in ("ptv", "hybrid")}
+    runs = {"hybrid": reconstruct_series(rig, frames, folder / "hybrid", mode="hybrid")}
+    # Plain PTV through the command line, as a lab would run it.
+    save_rig(rig, folder / "calibration.json")
+    main(["reconstruct", "--calibration", str(folder / "calibration.json"), "--left", str(folder / "left_*.png"),
+          "--right", str(folder / "right_*.png"), "-o", str(folder / "ptv"), "--mode", "ptv"])
+    runs["ptv"] = read_series(folder / "ptv" / "points.csv")
     return specimen, dots, states, runs
 
 
