@@ -87,3 +87,26 @@ def test_reference_previous_follows_a_30_percent_stretch(tyre_rig, tmp_path):
         rmse = np.sqrt(np.mean(np.sum((series.positions[k][ok] - true[ok]) ** 2, axis=1)))
         assert ok.mean() > 0.95, (k, ok.mean())
         assert rmse < 0.005, (k, rmse)  # increments add their errors: ~0.0005 mm per frame here
+
+
+def test_curved_liner_stretched_and_bulged_in_3d(tyre_rig):
+    from pcstrain.synth.scenes import CurvedPatch
+
+    rig, R0, t0 = tyre_rig
+    speckle = Speckle.random(120, 100, radius=0.35, density=0.5, seed=7)
+    ref = CurvedPatch(R0, R0 @ np.array([-60.0, -50.0, 0.0]) + t0, a0=60.0, b0=50.0)
+    cur = ref.deformed(stretch=STRAIN, bulge=0.5)
+    rng = np.random.default_rng(3)
+
+    def images(surface):
+        return [render(c, surface, speckle.evaluate, rng=rng, supersample=2).astype(float) for c in rig.cameras.values()]
+
+    recon = StereoReconstructor(rig, images(ref), DICSettings(step=16))
+    f1, _ = recon.frame(images(cur))
+    f0 = recon.frame0
+    ok = f0.valid & f1.valid
+    assert ok.sum() > 400
+    q = (f0.points[ok] - ref.t) @ R0  # material coordinates of each reference point (unstretched)
+    assert np.sqrt(np.mean(np.sum((f0.points[ok] - ref.position(q[:, 0], q[:, 1])) ** 2, axis=1))) < 0.005
+    rmse = np.sqrt(np.mean(np.sum((f1.points[ok] - cur.position(q[:, 0], q[:, 1])) ** 2, axis=1)))
+    assert rmse <= 0.005

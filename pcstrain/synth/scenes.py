@@ -105,3 +105,54 @@ def specimen_speckle(specimen: CylinderSpecimen, size_mm: float = 0.25, seed: in
     sp = Speckle.random(circumference, specimen.height + 2 * specimen.z0, radius=size_mm / 2, density=0.5, seed=seed)
     sp.centres[:, 0] -= circumference / 2  # a in [-pi R, pi R]
     return Speckle.from_centres(sp.centres, sp.radius)
+
+
+@dataclass
+class CurvedPatch:
+    """A gently curved patch (a tyre's inner liner), stretched in its plane and bulged out of it.
+
+    Material point (a, b) sits at ``R @ [a (1 + stretch), b, w(a, b)] + t``, with
+    w = curvature (a - a0)^2 / 2 + bulge exp(-((a - a0)^2 + (b - b0)^2) / (2 sigma^2)):
+    a cylinder-like curvature along a, and an out-of-plane bulge at (a0, b0).
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+    a0: float
+    b0: float
+    curvature: float = 1.0 / 300.0
+    stretch: float = 0.0
+    bulge: float = 0.0
+    sigma: float = 15.0
+
+    def deformed(self, stretch: float = 0.0, bulge: float = 0.0) -> "CurvedPatch":
+        return CurvedPatch(self.R, self.t, self.a0, self.b0, self.curvature, stretch, bulge, self.sigma)
+
+    def _w(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Height and its derivatives along a and b."""
+        da, db = a - self.a0, b - self.b0
+        g = self.bulge * np.exp(-(da * da + db * db) / (2 * self.sigma ** 2))
+        return (0.5 * self.curvature * da * da + g, self.curvature * da - g * da / self.sigma ** 2,
+                -g * db / self.sigma ** 2)
+
+    def position(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        w, _, _ = self._w(np.asarray(a, float), np.asarray(b, float))
+        local = np.column_stack([np.asarray(a) * (1 + self.stretch), b, w])
+        return local @ np.asarray(self.R, float).T + self.t
+
+    def intersect(self, origin: np.ndarray, d: np.ndarray):
+        R = np.asarray(self.R, float)
+        o = (np.broadcast_to(origin, d.shape) - self.t) @ R  # in the patch's frame
+        v = d @ R
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = -o[:, 2] / v[:, 2]  # the flat plane first, then Newton onto the surface
+            for _ in range(12):
+                q = o + v * s[:, None]
+                a, b = q[:, 0] / (1 + self.stretch), q[:, 1]
+                w, wa, wb = self._w(a, b)
+                g = q[:, 2] - w
+                dg = v[:, 2] - wa * v[:, 0] / (1 + self.stretch) - wb * v[:, 1]
+                s = s - g / dg
+        q = o + v * s[:, None]
+        s = np.where(s > 0, s, np.nan)
+        return s, q[:, 0] / (1 + self.stretch), q[:, 1]
