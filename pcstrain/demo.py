@@ -30,7 +30,7 @@ from pcstrain.io.calibration import save_rig
 from pcstrain.io.images import read_grey
 from pcstrain.io.strain_table import write_strain_csv
 from pcstrain.mesh.surfaces import unroll
-from pcstrain.render.maps import rendering_available, strain_map, write_strain_vtk
+from pcstrain.render.maps import rendering_available, strain_map, strain_map_series, write_strain_vtk
 from pcstrain.render.animation import animate
 from pcstrain.render.plots import modulus_plot, quality_map, reprojection_plot, unrolled_map
 from pcstrain.report import write_report
@@ -138,6 +138,8 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
         look = np.nanmean(field.positions[last], axis=0) - truth.reference.center
         strain_map(field.positions[last], tri, field["e_axial"][last], outdir / "map3d_e_axial.png", "e_axial",
                    view=(look, (0.0, 0.0, 1.0)), title=f"axial strain, frame {last}")
+        animate(strain_map_series(field.positions, tri, field["e_axial"], outdir / "maps3d", "e_axial",
+                                  view=(look, (0.0, 0.0, 1.0))), outdir / "map3d_e_axial.gif")
 
     lines = ["# pcstrain demo: triaxial specimen through a water-filled cell", "",
              "| zone | frame | true axial | measured axial | gauge axial | true radial | measured radial | E_sec (MPa) | nu |",

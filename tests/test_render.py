@@ -3,7 +3,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pcstrain.render.maps import rendering_available, strain_map, write_strain_vtk
+from pcstrain.render.maps import rendering_available, strain_map, strain_map_series, write_strain_vtk
 
 
 def _plane():
@@ -40,3 +40,18 @@ def test_strain_vtk_series(tmp_path):
     mesh = pv.read(tmp_path / "strain_frames" / "frame_00001.vtp")
     assert set(mesh.point_data.keys()) >= {"e_xx", "e_yy"}
     assert mesh.n_cells < len(tri)  # triangles touching the lost point are not drawn
+
+
+def test_strain_map_series_shares_one_scale(tmp_path):
+    if not rendering_available():
+        pytest.skip("no off-screen OpenGL on this machine")
+    pts, tri = _plane()
+    P = np.stack([pts, pts, pts])
+    e = np.stack([np.zeros(len(pts)), pts[:, 0] / 40 * 0.01, pts[:, 0] / 40 * 0.02])
+    paths = strain_map_series(P, tri, e, tmp_path, "e_xx", view="inside", size=(640, 480))
+    assert [p.name for p in paths] == ["e_xx_00001.png", "e_xx_00002.png"]
+    a, b = (cv2.imread(str(p)) for p in paths)
+    assert a.std() > 20 and b.std() > 20 and not np.array_equal(a, b)
+    # One colour scale: the scalar bar, at the right, is the same picture in both frames.
+    w = a.shape[1]
+    assert np.array_equal(a[60:-60, int(0.81 * w):], b[60:-60, int(0.81 * w):])

@@ -72,7 +72,9 @@ def strain_map(points: np.ndarray, triangles: np.ndarray, values: np.ndarray, pa
     plotter = pv.Plotter(off_screen=True, window_size=size)
     plotter.set_background("white")
     plotter.add_mesh(mesh, scalars=label, clim=limits, cmap="jet", nan_color="lightgrey",
-                     scalar_bar_args={"title": label, "color": "black", "vertical": True, "fmt": "%.4f"})
+                     scalar_bar_args={"title": label, "color": "black", "vertical": True, "fmt": "%.4f",
+                                      # inside the frame, labels included
+                                      "position_x": 0.80, "position_y": 0.1, "width": 0.06, "height": 0.8})
     if title:
         plotter.add_text(title, font_size=10, color="black")
     centre = mesh.center
@@ -82,6 +84,24 @@ def strain_map(points: np.ndarray, triangles: np.ndarray, values: np.ndarray, pa
     with atomic_path(path) as tmp:
         plotter.screenshot(str(tmp))
     plotter.close()
+
+
+def strain_map_series(positions: np.ndarray, triangles: np.ndarray, values: np.ndarray, folder: str | os.PathLike,
+                      label: str, view: str | tuple = "cameras", limits: tuple[float, float] | None = None,
+                      frames: list[int] | None = None, size: tuple[int, int] = (900, 700)) -> list[Path]:
+    """One 3-D map per frame (``positions`` (F, N, 3), ``values`` (F, N)) on one colour scale and one
+    camera (fixed on the first frame drawn), so frames compare and animate; returns the PNG paths."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    frames = list(range(1, len(values))) if frames is None else frames
+    if limits is None:
+        sel = np.asarray(values)[frames]
+        limits = (float(np.nanpercentile(sel, 1)), float(np.nanpercentile(sel, 99))) if np.isfinite(sel).any() else (0.0, 1.0)
+    paths = []
+    for f in frames:
+        paths.append(folder / f"{label}_{f:05d}.png")
+        strain_map(positions[f], triangles, values[f], paths[-1], label, limits, view, size, f"{label}, frame {f}")
+    return paths
 
 
 def write_strain_vtk(points: np.ndarray, triangles: np.ndarray, fields: dict[str, np.ndarray], folder: str | os.PathLike,
