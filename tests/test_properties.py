@@ -144,3 +144,28 @@ def test_forward_projection_through_the_cell_inverts_the_ray_trace(theta, z, r):
         return
     P, _, reproj, ok = triangulate_pixels(rig, pixels)
     assert ok[0] and np.allclose(P[0], X[0], atol=1e-6) and reproj[0] < 1e-4
+
+
+@settings(max_examples=30, deadline=None)
+@given(arrays(np.float64, (2, 2), elements=st.floats(-0.1, 0.1)), arrays(np.float64, 3, elements=st.floats(-np.pi, np.pi)),
+       arrays(np.float64, 3, elements=st.floats(-50, 50)), st.integers(0, 2 ** 31))
+def test_cst_strain_of_any_uniform_deformation_and_rigid_motion(G, angles, shift, seed):
+    import cv2
+
+    from pcstrain.analysis.strain import surface_strain
+
+    F = np.eye(2) + G
+    if np.linalg.det(F) < 0.5:
+        return
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(0, 50, (40, 2))
+    ref = np.column_stack([xy, np.full(40, -100.0)])  # below the origin: the plane normal is +Z, y stays +Y
+    Q = cv2.Rodrigues(angles)[0]
+    cur = np.column_stack([xy @ F.T, np.full(40, -100.0)]) @ Q.T + shift
+    field = surface_strain(PointSeries.from_arrays(np.stack([ref, cur])), "plane")
+    w, V = np.linalg.eigh(F.T @ F)
+    U = V @ np.diag(np.sqrt(w)) @ V.T  # the right stretch tensor: strain is U - I, rotation-free
+    got = np.column_stack([field[c][1] for c in ("e_xx", "e_yy", "e_xy")])
+    ok = np.all(np.isfinite(got), axis=1)
+    assert ok.mean() > 0.5  # random points: slivers are left out of the mesh
+    assert np.allclose(got[ok], [U[0, 0] - 1, U[1, 1] - 1, U[0, 1]], atol=1e-9)
