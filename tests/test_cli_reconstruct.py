@@ -44,6 +44,8 @@ def test_reconstruct_outputs_and_resume(tyre_files, tmp_path, capsys, caplog):
     assert list(df.columns) == ["frame", "id", "X", "Y", "Z", "zncc", "valid"]
     series = read_series(out / "series.h5")
     assert series.n_frames == 3 and (out / "points.pvd").is_file() and (out / "frames" / "frame_00002.ply").is_file()
+    settings = json.loads((out / "settings.json").read_text())
+    assert settings["mode"] == "dic" and settings["dic"]["step"] == 24 and settings["frames"] == 3
     ok = series.valid[0] & series.valid[2]
     d = series.positions[2, ok] - series.positions[0, ok]
     assert np.allclose(d, R0 @ [0.2, 0, 0], atol=0.005)

@@ -9,6 +9,7 @@ frame to frame, in order.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -140,7 +141,17 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
     series = PointSeries.from_arrays(np.stack([f.points for f in ordered]), ids=np.arange(n),
                                      valid=np.stack([f.valid for f in ordered]), quality=np.stack([f.zncc for f in ordered]))
     write_outputs(series, ordered, rig, outdir)
+    with atomic_open(outdir / "settings.json") as fh:  # what produced these results, for the report
+        json.dump({"mode": mode, "reference": reference, "dic": dataclasses.asdict(settings),
+                   "cameras": rig.names, "cell": rig.cell is not None, "frames": len(frames),
+                   "roi_bounds_px": None if roi is None else _bounds(roi),
+                   "first_frame": [str(p) for p in frames[0]], "fingerprint": key}, fh, indent=2)
     return series
+
+
+def _bounds(mask: np.ndarray) -> list[int]:
+    ys, xs = np.nonzero(mask)
+    return [int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())] if len(xs) else []
 
 
 def _check_cell(rig: Rig) -> None:
