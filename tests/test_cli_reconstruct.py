@@ -126,3 +126,16 @@ def test_killed_run_resumes_to_identical_results(tyre_files, tmp_path, sig):
     assert not list(out.glob("**/*.part*")) or sig == "SIGKILL"  # SIGKILL may leave a temp file, never a final one
     assert subprocess.run(cmd_k, capture_output=True).returncode == 0
     assert (out / "points.csv").read_bytes() == (ref_out / "points.csv").read_bytes()
+
+
+def test_reference_previous_resumes_to_identical_results(tyre_files, tmp_path, capsys, caplog):
+    folder, _ = tyre_files
+    out = tmp_path / "prev"
+    args = _args(folder, out) + ["--reference", "previous"]
+    assert _run(args, capsys)[0] == 0
+    first = (out / "points.csv").read_bytes()
+    # Interrupted after frame 1: each camera's track restarts from the pixels saved for frame 1.
+    (out / "frames" / "frame_00002.npz").unlink()
+    (out / "points.csv").unlink()
+    assert _run(args, capsys)[0] == 0 and "resuming: 1 of 2 frames already done" in caplog.text
+    assert (out / "points.csv").read_bytes() == first

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -69,6 +69,13 @@ def track_series(frames: Iterable[np.ndarray], settings: DICSettings = DICSettin
     at sub-pixel positions in frame 0 (e.g. where a stereo match put another camera's
     view of a grid), keeping ``grid``'s topology for propagation.
     """
+    return list(iter_track(frames, settings, roi, reference, auto_zncc, progress, start))
+
+
+def iter_track(frames: Iterable[np.ndarray], settings: DICSettings = DICSettings(), roi: np.ndarray | None = None,
+               reference: str = "first", auto_zncc: float = 0.95, progress: Callable[[int], None] | None = None,
+               start: tuple[np.ndarray, np.ndarray, Grid] | None = None) -> Iterator[FrameResult]:
+    """:func:`track_series` one frame at a time (frame 0 first), holding only the last frame."""
     if reference not in ("first", "previous", "auto"):
         raise InputError(f"--reference {reference!r}: choose first, previous or auto")
     it = iter(frames)
@@ -87,7 +94,8 @@ def track_series(frames: Iterable[np.ndarray], settings: DICSettings = DICSettin
     n = len(origin)
     eye = np.broadcast_to(np.eye(2), (n, 2, 2))
     grad0 = np.where(valid0[:, None, None], np.zeros((n, 2, 2)), np.nan)
-    results = [FrameResult(0, origin.copy(), grad0, np.where(valid0, 1.0, np.nan), valid0, 0, origin)]
+    last = FrameResult(0, origin.copy(), grad0, np.where(valid0, 1.0, np.nan), valid0, 0, origin)
+    yield last
     # Sub-pixel starting points need a reference built on them at frame 1.
     ref_frame, prev_img = (0 if start is None else -1), img0
     active = np.arange(n)  # material points the current reference tracks
@@ -104,7 +112,7 @@ def track_series(frames: Iterable[np.ndarray], settings: DICSettings = DICSettin
             update = (reference == "auto" and ref_frame != k - 1 and res.valid.any()
                       and np.median(res.zncc[res.valid]) < auto_zncc)
         if update:
-            prev = results[-1]
+            prev = last
             h, w = img0.shape
             inside = prev.valid & np.all((prev.positions >= margin) & (prev.positions < [w - margin, h - margin]), axis=1)
             active = np.flatnonzero(inside)
@@ -128,12 +136,12 @@ def track_series(frames: Iterable[np.ndarray], settings: DICSettings = DICSettin
         zn[active[ok]] = res.zncc[ok]
         valid = np.zeros(n, bool)
         valid[active[ok]] = True
-        valid &= results[-1].valid
+        valid &= last.valid
         pos[~valid] = np.nan
         grad[~valid] = np.nan
-        results.append(FrameResult(k, pos, grad, zn, valid, ref_frame, origin))
+        last = FrameResult(k, pos, grad, zn, valid, ref_frame, origin)
+        yield last
         guess = res.params
         prev_img = img
         if progress:
             progress(k)
-    return results

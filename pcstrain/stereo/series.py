@@ -27,7 +27,7 @@ from pcstrain.io.atomic import atomic_open, atomic_path
 from pcstrain.io.images import read_grey
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.series import PointSeries, write_points_csv, write_series_h5
-from pcstrain.dic.series import track_series
+from pcstrain.dic.series import iter_track
 from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor, triangulate_pixels
 from pcstrain.stereo.targets import reconstruct_targets
 
@@ -122,16 +122,15 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
         for k in range(1, len(frames)):
             yield read(k, c)
 
-    if mode in ("ptv", "hybrid") or reference == "previous":
-        # Tracked frame to frame, so the series runs in order; it is deterministic, so a
-        # rerun simply repeats it.
-        per_camera = [camera_frames(c) for c in range(len(rig.cameras))]
-        if mode == "dic":
-            ordered = _incremental_frames(rig, per_camera, images0, settings, roi)
-        else:
-            ordered = reconstruct_targets(rig, per_camera, images0, refine=mode == "hybrid", roi=roi)
+    if mode in ("ptv", "hybrid"):
+        # Dots are tracked frame to frame with their velocities; deterministic, so a rerun
+        # simply repeats the (quick) tracking.
+        ordered = reconstruct_targets(rig, [camera_frames(c) for c in range(len(rig.cameras))], images0,
+                                      refine=mode == "hybrid", roi=roi)
         for k, frame in enumerate(ordered):
             _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
+    elif reference == "previous":
+        ordered = _incremental_frames(rig, frames, images0, read, outdir, key, settings, roi, progress)
     elif mode == "dic":
         ordered = _dic_frames(rig, frames, images0, read, outdir, key, settings, roi, workers, scheduler, progress)
     else:
@@ -185,21 +184,51 @@ def _check_frames(rig: Rig, ordered: list[StereoFrame], frames: list[list[Path]]
                     ", ".join(map(str, poor[:10])) + (" ..." if len(poor) > 10 else ""), n0, frames[poor[0]][0])
 
 
-def _incremental_frames(rig: Rig, per_camera: list, images0: list[np.ndarray], settings: DICSettings,
-                        roi: np.ndarray | None, reference: str = "previous") -> list[StereoFrame]:
-    """Frame 0 by stereo DIC; then each camera's view of the points tracked frame to frame."""
+def _incremental_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray],
+                        read: Callable[[int, int], np.ndarray], outdir: Path, key: str, settings: DICSettings,
+                        roi: np.ndarray | None, progress: Callable[[int, int], None] | None) -> list[StereoFrame]:
+    """Frame 0 by stereo DIC; then each camera's view of the points tracked frame to frame.
+
+    Each frame is saved as it is done; a rerun resumes after the last unbroken finished
+    frame, restarting every camera's track from the pixels saved there (a point is
+    still tracked exactly where its pixels are finite), so it ends identical.
+    """
     recon = StereoReconstructor(rig, images0, settings, roi)
-    start = recon.frame0
-    grid = recon.reference.grid
-    tracks = [track_series(frames, settings, reference=reference, start=(start.pixels[c], start.valid, grid))
-              for c, frames in enumerate(per_camera)]
-    out = [start]
-    for k in range(1, len(tracks[0])):
-        pixels = np.stack([tr[k].positions for tr in tracks])
-        valid = np.all([tr[k].valid for tr in tracks], axis=0)
-        zn = np.fmin.reduce(np.stack([tr[k].zncc for tr in tracks]), axis=0)
+    out = [recon.frame0]
+    _save_frame(outdir / "frames" / "frame_00000.npz", recon.frame0, key)
+    for k in range(1, len(frames)):
+        done = _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", key)
+        if done is None:
+            break
+        out.append(done)
+    K = len(out) - 1
+    if K:
+        log.warning("resuming: %d of %d frames already done", K, len(frames) - 1)
+    if K == len(frames) - 1:
+        return out
+    last = out[K]
+    tracked = [last.valid if K == 0 else np.all(np.isfinite(last.pixels[c]), axis=1) for c in range(len(images0))]
+
+    def camera_frames(c: int):
+        yield images0[c] if K == 0 else read(K, c)
+        for k in range(K + 1, len(frames)):
+            yield read(k, c)
+
+    tracks = [iter_track(camera_frames(c), settings, reference="previous",
+                         start=(last.pixels[c], tracked[c], recon.reference.grid)) for c in range(len(images0))]
+    for tr in tracks:
+        next(tr)  # frame K itself
+    for k in range(K + 1, len(frames)):
+        views = [next(tr) for tr in tracks]
+        pixels = np.stack([v.positions for v in views])
+        valid = np.all([v.valid for v in views], axis=0)
+        zn = np.fmin.reduce(np.stack([v.zncc for v in views]), axis=0)
         X, gap, reproj, ok = triangulate_pixels(rig, np.where(valid[None, :, None], pixels, np.nan))
-        out.append(StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels))
+        frame = StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels)
+        _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
+        out.append(frame)
+        if progress:
+            progress(k, len(frames) - 1)
     return out
 
 
