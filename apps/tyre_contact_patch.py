@@ -76,6 +76,7 @@ def run(outdir: Path, loads: tuple[float, ...], step: int = 8) -> dict:
         frames.append(paths)
     roi = np.zeros((768, 1024), bool)
     roi[120:660, 560:1000] = True
+    # Second-order subsets: the patch's strain varies within a subset, and first order reads its peak ~8 % low.
     series = pcstrain.reconstruct_series(rig, frames, outdir, pcstrain.DICSettings(step=step, order=2), roi)
     field = pcstrain.surface_strain(series, "plane")
     # Section coordinates: the liner's own plane, centred on the patch.
