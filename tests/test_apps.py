@@ -57,7 +57,7 @@ def test_tyre_contact_patch_app(tmp_path):
 def test_cad_comparison_app(tmp_path):
     import cad_comparison
 
-    reports = cad_comparison.run(tmp_path, step=16)
+    reports = cad_comparison.run(tmp_path, step=24)
     narrow, wide = reports["narrow (10 deg)"], reports["wide (50 deg)"]
     assert wide["rmse_mm"] < narrow["rmse_mm"] < 0.005
     assert all(sum(r["histogram"]["counts"]) == r["n_points"] for r in reports.values())

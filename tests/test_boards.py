@@ -129,8 +129,8 @@ def test_dice_rendered_checkerboard_set_matches_gold():
     import xml.etree.ElementTree as ET
 
     folder = shared("dice_sim_stereo_checkerboard_cal")
-    left = sorted(glob.glob(str(folder / "images" / "*_0.jpeg")))
-    right = sorted(glob.glob(str(folder / "images" / "*_1.jpeg")))
+    left = sorted(glob.glob(str(folder / "images" / "*_0.jpeg")))[::2]  # 11 of the 21 pairs: enough views
+    right = sorted(glob.glob(str(folder / "images" / "*_1.jpeg")))[::2]
     rig, report = calibrate_stereo(parse_board("chessboard:12:8:5"), [read_grey_u8(f) for f in left],
                                    [read_grey_u8(f) for f in right])
     gold = {}

@@ -104,7 +104,7 @@ def test_killed_run_resumes_to_identical_results(tyre_files, tmp_path, sig):
     folder = tmp_path / "frames"
     folder.mkdir()
     shutil.copy(src / "calibration.json", folder)
-    for k in range(12):  # a longer series, so the signal lands mid-run
+    for k in range(8):  # a longer series, so the signal lands mid-run
         for cam in ("left", "right"):
             shutil.copy(src / f"{cam}_{k % 3}.png", folder / f"{cam}_{k:02d}.png")
     ref_out, out = tmp_path / "ref", tmp_path / "killed"

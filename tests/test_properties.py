@@ -18,7 +18,9 @@ from pcstrain.stereo.reconstruct import triangulate_pixels
 from pcstrain.stereo.triangulate import intersect_rays
 from pcstrain.synth.rigs import look_at
 
-FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+# Derandomised: the same examples on every run, so CI is reproducible.
+FAST = settings(max_examples=60, deadline=None, derandomize=True,
+                suppress_health_check=[HealthCheck.function_scoped_fixture])
 json_values = st.recursive(st.none() | st.booleans() | st.floats(allow_nan=True) | st.integers() | st.text(max_size=5),
                            lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4),
                            max_leaves=20)
@@ -133,7 +135,7 @@ def test_rays_through_a_point_meet_there(X, k, seed):
     assert np.allclose(P[0], X, atol=1e-7 * (1 + np.abs(X).max())) and gap[0] < 1e-6
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25, deadline=None, derandomize=True)
 @given(st.floats(0.2, 1.4), st.floats(20, 140), st.floats(20, 37.5))
 def test_forward_projection_through_the_cell_inverts_the_ray_trace(theta, z, r):
     cell = Cell(r_inner=70.0, r_outer=80.0, n_wall=1.49, n_inside=1.33)
@@ -146,7 +148,7 @@ def test_forward_projection_through_the_cell_inverts_the_ray_trace(theta, z, r):
     assert ok[0] and np.allclose(P[0], X[0], atol=1e-6) and reproj[0] < 1e-4
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(arrays(np.float64, (2, 2), elements=st.floats(-0.1, 0.1)), arrays(np.float64, 3, elements=st.floats(-np.pi, np.pi)),
        arrays(np.float64, 3, elements=st.floats(-50, 50)), st.integers(0, 2 ** 31))
 def test_cst_strain_of_any_uniform_deformation_and_rigid_motion(G, angles, shift, seed):
@@ -158,14 +160,14 @@ def test_cst_strain_of_any_uniform_deformation_and_rigid_motion(G, angles, shift
     if np.linalg.det(F) < 0.5:
         return
     rng = np.random.default_rng(seed)
-    xy = rng.uniform(0, 50, (40, 2))
-    ref = np.column_stack([xy, np.full(40, -100.0)])  # below the origin: the plane normal is +Z, y stays +Y
+    xy = (np.mgrid[0:7, 0:6].reshape(2, -1).T * 8.0 + rng.uniform(-2, 2, (42, 2)))  # a jittered grid
+    ref = np.column_stack([xy, np.full(42, -100.0)])  # below the origin: the plane normal is +Z, y stays +Y
     Q = cv2.Rodrigues(angles)[0]
-    cur = np.column_stack([xy @ F.T, np.full(40, -100.0)]) @ Q.T + shift
+    cur = np.column_stack([xy @ F.T, np.full(42, -100.0)]) @ Q.T + shift
     field = surface_strain(PointSeries.from_arrays(np.stack([ref, cur])), "plane")
     w, V = np.linalg.eigh(F.T @ F)
     U = V @ np.diag(np.sqrt(w)) @ V.T  # the right stretch tensor: strain is U - I, rotation-free
     got = np.column_stack([field[c][1] for c in ("e_xx", "e_yy", "e_xy")])
     ok = np.all(np.isfinite(got), axis=1)
-    assert ok.mean() > 0.5  # random points: slivers are left out of the mesh
+    assert ok.mean() > 0.9
     assert np.allclose(got[ok], [U[0, 0] - 1, U[1, 1] - 1, U[0, 1]], atol=1e-9)

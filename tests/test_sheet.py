@@ -3,6 +3,8 @@ import json
 import numpy as np
 import pytest
 
+from pcstrain.camera.rig import Rig
+
 from pcstrain.camera.sheet import (calibrate_sheet_image, detect_sheet, load_sheet, projected_dot_bias,
                                    sheet_from_dict)
 from pcstrain.errors import InputError
@@ -38,7 +40,7 @@ def test_symmetric_marker_layout_is_refused(cell_sheet_images):
     rig, _, _ = cell_sheet_images
     d = dict(CELL_SHEET, markers=[{"col": c, "row": r, "diameter_mm": 3.0} for c, r in ((20, 12), (24, 12), (20, 16), (24, 16))])
     spec = sheet_from_dict(d)
-    img = sheet_images(rig, spec)["left"]
+    img = sheet_images(Rig({"left": rig.cameras["left"]}), spec, supersample=2)["left"]  # one view is enough
     with pytest.raises(InputError, match="orientation"):
         detect_sheet(spec, img.astype(float), "left.png")
 
