@@ -21,10 +21,10 @@ import cv2
 import numpy as np
 
 import pcstrain
-from pcstrain.design.layout import rig_cameras
 from pcstrain.mesh.surfaces import fit_plane, plane_coords
 from pcstrain.render.plots import field_map, load_plot, section_plot
 from pcstrain.synth.render import Plane, render
+from pcstrain.synth.rigs import tyre_rig
 from pcstrain.synth.speckle import Speckle
 
 LOADS_KN = (0.0, 1.0, 2.0, 3.0, 4.0)
@@ -34,13 +34,8 @@ CENTRE = (60.0, 50.0)  # patch centre in the liner's material coordinates (mm)
 
 
 def rig_and_plane():
-    Z = np.sqrt(230.0 ** 2 - 175.0 ** 2)
-    left, right = rig_cameras(350.0, Z, np.radians(59.0), 1800.0, (1024, 768))
-    R0, t0 = left.R.copy(), left.t.copy()  # world frame = the left camera's, as calibration.json has it
-    for cam in (left, right):
-        cam.t = cam.t - cam.R @ R0.T @ t0
-        cam.R = cam.R @ R0.T
-    return pcstrain.Rig({"left": left, "right": right}), Plane(R0, R0 @ np.array([-CENTRE[0], -CENTRE[1], 0.0]) + t0)
+    rig, R0, t0 = tyre_rig()  # world frame = the left camera's, as calibration.json has it
+    return rig, Plane(R0, R0 @ np.array([-CENTRE[0], -CENTRE[1], 0.0]) + t0)
 
 
 def displacement(a: np.ndarray, b: np.ndarray, load: float) -> np.ndarray:

@@ -13,12 +13,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pcstrain.camera.rig import Rig
-from pcstrain.design.layout import rig_cameras
 from pcstrain.dic.engine import DICSettings
 from pcstrain.stereo.reconstruct import StereoReconstructor
 from pcstrain.stereo.series import reconstruct_series
 from pcstrain.synth.render import Plane, render
+from pcstrain.synth.rigs import layout_rig
 from pcstrain.synth.speckle import Speckle
 
 
@@ -26,12 +25,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=20)
     args = ap.parse_args()
-    left, right = rig_cameras(150.0, 300.0, np.radians(14.0), 2400.0, (1280, 1024))
-    R0, t0 = left.R.copy(), left.t.copy()
-    for cam in (left, right):
-        cam.t = cam.t - cam.R @ R0.T @ t0
-        cam.R = cam.R @ R0.T
-    rig = Rig({"left": left, "right": right})
+    rig, R0, t0 = layout_rig(150.0, 300.0, np.radians(14.0), 2400.0, (1280, 1024))
+    left, right = rig.cameras.values()
     speckle = Speckle.random(200, 160, radius=0.2, density=0.5, seed=1)
     plane_t = R0 @ np.array([-100.0, -80.0, 0.0]) + t0
     rng = np.random.default_rng(0)

@@ -17,12 +17,11 @@ import cv2
 import numpy as np
 
 from pcstrain.analysis.strain import surface_strain
-from pcstrain.camera.rig import Rig
-from pcstrain.design.layout import rig_cameras
 from pcstrain.dic.engine import DICSettings
 from pcstrain.io.strain_table import write_strain_csv
 from pcstrain.stereo.series import reconstruct_series
 from pcstrain.synth.render import Plane, render
+from pcstrain.synth.rigs import layout_rig
 from pcstrain.synth.speckle import Speckle
 
 
@@ -34,12 +33,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=200)
     args = ap.parse_args()
-    left, right = rig_cameras(150.0, 300.0, np.radians(14.0), 1300.0, (640, 480))
-    R0, t0 = left.R.copy(), left.t.copy()
-    for cam in (left, right):
-        cam.t = cam.t - cam.R @ R0.T @ t0
-        cam.R = cam.R @ R0.T
-    rig = Rig({"left": left, "right": right})
+    rig, R0, t0 = layout_rig(150.0, 300.0, np.radians(14.0), 1300.0, (640, 480))
+    left, right = rig.cameras.values()
     speckle = Speckle.random(200, 160, radius=0.4, density=0.5, seed=1)
     plane_t = R0 @ np.array([-100.0, -80.0, 0.0]) + t0
     rng = np.random.default_rng(0)

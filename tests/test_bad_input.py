@@ -134,8 +134,10 @@ def test_dic_wrong_bit_depth_and_missing_files(tmp_path, capsys):
     cv2.imwrite(str(tmp_path / "ok.png"), img.astype(np.uint8))
     code, _, err = _run(["dic", str(tmp_path / "ok.png"), str(tmp_path / "float.tiff"), "-o", str(tmp_path / "o.csv"),
                          "--step", "40"], capsys)
-    # 32-bit float images are read as they are (grey levels), or refused by name: never a traceback.
-    assert code == 0 or ("float.tiff" in err and "Traceback" not in err)
+    # A 32-bit float image is read as the grey levels it holds: the same picture matches with zero motion.
+    assert code == 0, err
+    df = pd.read_csv(tmp_path / "o.csv")
+    assert df.valid.all() and np.allclose(df[["u", "v"]], 0, atol=0.01)
     code, _, err = _run(["dic", str(tmp_path / "ok.png"), str(tmp_path / "nope.png"), "-o", str(tmp_path / "o.csv")],
                         capsys)
     _assert_one_line_error(code, err, "nope.png")

@@ -4,12 +4,11 @@ import numpy as np
 import pytest
 
 from pcstrain.analysis.strain import surface_strain
-from pcstrain.camera.rig import Rig
-from pcstrain.design.layout import rig_cameras
 from pcstrain.dic.engine import DICSettings
 from pcstrain.series import PointSeries
 from pcstrain.stereo.reconstruct import StereoReconstructor
 from pcstrain.synth.render import Plane, render
+from pcstrain.synth.rigs import tyre_rig as synth_tyre_rig
 from pcstrain.synth.speckle import Speckle
 
 STRAIN = 0.01
@@ -17,15 +16,7 @@ STRAIN = 0.01
 
 @pytest.fixture(scope="module")
 def tyre_rig():
-    # Distance to the patch 230 mm with a 350 mm baseline: height sqrt(230^2 - 175^2).
-    Z = np.sqrt(230.0 ** 2 - 175.0 ** 2)
-    left, right = rig_cameras(350.0, Z, np.radians(59.0), 1800.0, (1024, 768))
-    # World frame of calibration.json: the first camera's.
-    R0, t0 = left.R.copy(), left.t.copy()
-    for cam in (left, right):
-        cam.t = cam.t - cam.R @ R0.T @ t0
-        cam.R = cam.R @ R0.T
-    return Rig({"left": left, "right": right}), R0, t0
+    return synth_tyre_rig()
 
 
 def test_uniform_one_percent_strain_in_3d(tyre_rig):

@@ -101,26 +101,23 @@ FAST = {"contract", "arcp", "reassoc", "afn"}
 
 
 @numba.njit(cache=True, inline="always", fastmath=FAST)
+def cubic_weights(t):
+    # Cubic B-spline weights for taps i-1 .. i+2 at fraction t.
+    s = 1.0 - t
+    t2 = t * t
+    return (s * s * s / 6.0, (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0, (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0,
+            t2 * t / 6.0)
+
+
+@numba.njit(cache=True, inline="always", fastmath=FAST)
 def sample3(coef, x, y):
     h, w = coef.shape
     ix = int(np.floor(x))
     iy = int(np.floor(y))
     if ix < 1 or iy < 1 or ix + 2 >= w or iy + 2 >= h:
         return np.nan
-    t = x - ix
-    s = 1.0 - t
-    t2 = t * t
-    a0 = s * s * s / 6.0
-    a1 = (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0
-    a2 = (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0
-    a3 = t2 * t / 6.0
-    t = y - iy
-    s = 1.0 - t
-    t2 = t * t
-    b0 = s * s * s / 6.0
-    b1 = (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0
-    b2 = (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0
-    b3 = t2 * t / 6.0
+    a0, a1, a2, a3 = cubic_weights(x - ix)
+    b0, b1, b2, b3 = cubic_weights(y - iy)
     acc = 0.0
     r = coef[iy - 1]
     acc += b0 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])

@@ -59,6 +59,23 @@ def displacement_at_offset(res: DICResult, offset: np.ndarray) -> tuple[np.ndarr
     return np.column_stack([u, v]), G
 
 
+def reference_at(image: np.ndarray, positions: np.ndarray, valid: np.ndarray, grid: Grid,
+                 settings: DICSettings) -> tuple[Reference, np.ndarray, np.ndarray]:
+    """A reference on ``image`` for material points at sub-pixel ``positions`` (n, 2).
+
+    Subsets sit at the nearest integer pixels of the valid points whose subset fits in
+    the image, keeping ``grid``'s topology; returns the reference, those points' indices
+    and their sub-pixel offsets from the subset centres (carried by the shape function).
+    """
+    h, w = np.shape(image)
+    margin = settings.half + MARGIN[settings.interpolation] + 1
+    inside = valid & np.all((positions >= margin) & (positions < [w - margin, h - margin]), axis=1)
+    members = np.flatnonzero(inside)
+    centres = np.round(positions[members]).astype(np.int64)
+    ref = Reference.prepare(image, settings, grid=Grid(centres, grid.rows[members], grid.cols[members], grid.shape))
+    return ref, members, positions[members] - centres
+
+
 def track_series(frames: Iterable[np.ndarray], settings: DICSettings = DICSettings(), roi: np.ndarray | None = None,
                  reference: str = "first", auto_zncc: float = 0.95,
                  progress: Callable[[int], None] | None = None,
@@ -101,7 +118,6 @@ def iter_track(frames: Iterable[np.ndarray], settings: DICSettings = DICSettings
     active = np.arange(n)  # material points the current reference tracks
     ref_pos, ref_F, ref_offset = origin.copy(), eye.copy(), np.zeros((n, 2))
     guess = None
-    margin = settings.half + MARGIN[settings.interpolation] + 1
     for k, img in enumerate(it, start=1):
         img = np.asarray(img, float)
         if img.shape != img0.shape:
@@ -113,17 +129,11 @@ def iter_track(frames: Iterable[np.ndarray], settings: DICSettings = DICSettings
                       and np.median(res.zncc[res.valid]) < auto_zncc)
         if update:
             prev = last
-            h, w = img0.shape
-            inside = prev.valid & np.all((prev.positions >= margin) & (prev.positions < [w - margin, h - margin]), axis=1)
-            active = np.flatnonzero(inside)
+            ref, active, ref_offset = reference_at(prev_img, prev.positions, prev.valid, grid0, settings)
             if len(active) == 0:
                 raise InputError(f"frame {k}: every point is lost, nothing left to track")
-            centres = np.round(prev.positions[active]).astype(np.int64)
-            ref = Reference.prepare(prev_img, settings, grid=Grid(centres, grid0.rows[active], grid0.cols[active],
-                                                                    grid0.shape))
             ref_frame = k - 1 if reference != "first" else 0
             ref_pos, ref_F = prev.positions[active], eye[active] + prev.gradient[active]
-            ref_offset = ref_pos - centres
             log.info("frame %d: reference moved to frame %d", k, ref_frame)
             res = ref.match(img)
         disp, G = displacement_at_offset(res, ref_offset)

@@ -15,9 +15,8 @@ import numpy as np
 
 from pcstrain.camera.rig import Rig
 from pcstrain.dic.engine import DICResult, DICSettings, NoSeedError, Reference
-from pcstrain.dic.interpolation import MARGIN
 from pcstrain.dic.roi import Grid
-from pcstrain.dic.series import displacement_at_offset
+from pcstrain.dic.series import displacement_at_offset, reference_at
 from pcstrain.errors import InputError
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.stereo.matching import feature_seeds
@@ -131,13 +130,8 @@ class _CameraView:
     @classmethod
     def prepare(cls, image: np.ndarray, pixels: np.ndarray, valid: np.ndarray, grid: Grid,
                 settings: DICSettings) -> "_CameraView":
-        h, w = np.shape(image)
-        margin = settings.half + MARGIN[settings.interpolation] + 1
-        inside = valid & np.all((pixels >= margin) & (pixels < [w - 1 - margin, h - 1 - margin]), axis=1)
-        members = np.flatnonzero(inside)
-        centres = np.round(pixels[members]).astype(np.int64)
-        ref = Reference.prepare(image, settings, grid=Grid(centres, grid.rows[members], grid.cols[members], grid.shape))
-        return cls(ref, members, pixels[members], pixels[members] - centres)
+        ref, members, offset = reference_at(image, pixels, valid, grid, settings)
+        return cls(ref, members, pixels[members], offset)
 
     def match(self, image: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, DICResult]:
         """Pixels (n, 2), validity and ZNCC of all n points in this camera's current image."""
@@ -179,7 +173,6 @@ class StereoReconstructor:
         self.cross = self.reference.with_order(CROSS_ORDER)
         n = len(self.reference.grid.centres)
         views = [(self.reference.grid.centres.astype(float), np.ones(n, bool), np.ones(n))]
-        self.stereo = []
         for k, img in enumerate(images0[1:], start=1):
             seeds = feature_seeds(self.cross, img, accept=self._consistent(k))
             try:
@@ -188,7 +181,6 @@ class StereoReconstructor:
                 cell = " and its cell block" if rig.cell is not None else ""
                 raise InputError(f"camera {rig.names[k]}: the first image matches nothing of camera {rig.names[0]}'s "
                                  f"({exc}); check the ROI and that calibration.json{cell} fits these images") from None
-            self.stereo.append(res)
             views.append((_pixels(res), res.valid, res.zncc))
         self.frame0 = self._assemble(views)
         self.views = [_CameraView.prepare(img, self.frame0.pixels[k], self.frame0.valid, self.reference.grid, settings)

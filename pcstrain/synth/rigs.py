@@ -7,6 +7,7 @@ from pcstrain.camera.boards import BoardSpec, object_points
 from pcstrain.camera.model import Camera
 from pcstrain.camera.rig import Rig
 from pcstrain.camera.sheet import SheetSpec, sheet_from_dict
+from pcstrain.design.layout import rig_cameras
 from pcstrain.synth.boards import board_pattern, look_at_pose, sheet_pattern
 from pcstrain.stereo.triangulate import intersect_rays
 from pcstrain.synth.render import CylinderSheet, Plane, render
@@ -74,6 +75,23 @@ CELL_SHEET = {
                 {"col": 12, "row": 15, "diameter_mm": 3.0}, {"col": 34, "row": 12, "diameter_mm": 3.0},
                 {"col": 37, "row": 12, "diameter_mm": 3.0}, {"col": 34, "row": 17, "diameter_mm": 3.0}],
 }
+
+
+def layout_rig(t: float, Z: float, phi: float, f_px: float, size: tuple[int, int]) -> tuple[Rig, np.ndarray, np.ndarray]:
+    """The symmetric layout's pair (see :func:`pcstrain.design.layout.rig_cameras`) re-expressed in the
+    first camera's frame, as calibration.json has it; also the layout-to-camera (R0, t0), so a surface
+    placed in the layout's world (patch centre at the origin, Z up) is ``R0 @ X + t0``."""
+    left, right = rig_cameras(t, Z, phi, f_px, size)
+    R0, t0 = left.R.copy(), left.t.copy()
+    for cam in (left, right):
+        cam.t = cam.t - cam.R @ R0.T @ t0
+        cam.R = cam.R @ R0.T
+    return Rig({"left": left, "right": right}), R0, t0
+
+
+def tyre_rig() -> tuple[Rig, np.ndarray, np.ndarray]:
+    """The tyre paper's rig: pan 59 degrees, baseline 350 mm, 230 mm from the patch, 1024 x 768."""
+    return layout_rig(350.0, np.sqrt(230.0 ** 2 - 175.0 ** 2), np.radians(59.0), 1800.0, (1024, 768))
 
 
 def triaxial_rig(width: int = 1280, height: int = 1024, distance: float = 400.0) -> Rig:
