@@ -27,38 +27,33 @@ import os
 # warning (and its fallback) whenever both are loaded in one process.
 os.environ.setdefault("NUMBA_THREADING_LAYER_PRIORITY", "omp workqueue tbb")
 
-from pcstrain.camera.boards import calibrate_camera, calibrate_stereo, detect, parse_board
-from pcstrain.camera.dlt import calibrate_from_targets
-from pcstrain.camera.model import Camera
-from pcstrain.camera.rig import Cell, Rig
-from pcstrain.camera.sheet import calibrate_sheet_image, load_sheet
-from pcstrain.errors import InputError
-from pcstrain.io.calibration import load_rig, save_rig
-from pcstrain.io.images import read_grey
-from pcstrain.io.imports import import_calibration
-from pcstrain.stereo.triangulate import triangulate
-from pcstrain.analysis.contact_patch import find_section_peaks, force_correlation, section
-from pcstrain.analysis.cylinder import secant_modulus, zone_strains
-from pcstrain.analysis.strain import surface_strain
-from pcstrain.cad.compare import compare
-from pcstrain.cad.meshes import load_mesh
-from pcstrain.dic.engine import DICSettings, Reference, correlate
-from pcstrain.dic.ptv import find_targets, track_targets
-from pcstrain.dic.series import track_series
-from pcstrain.render.animation import animate
-from pcstrain.render.maps import strain_map, write_strain_vtk
-from pcstrain.report import write_report
-from pcstrain.series import PointSeries, read_series, write_points_csv
-from pcstrain.stereo.reconstruct import StereoReconstructor
-from pcstrain.stereo.series import reconstruct_series
+from pcstrain._lazy import attach
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "Camera", "Cell", "DICSettings", "InputError", "PointSeries", "Reference", "Rig", "StereoReconstructor", "animate",
-    "calibrate_camera", "calibrate_from_targets", "calibrate_sheet_image", "calibrate_stereo", "compare", "correlate",
-    "detect", "find_section_peaks", "find_targets", "force_correlation", "import_calibration", "load_mesh", "load_rig",
-    "load_sheet", "parse_board", "read_grey", "read_series", "reconstruct_series", "save_rig", "secant_modulus",
-    "section", "strain_map", "surface_strain", "track_series", "track_targets", "triangulate", "write_points_csv",
-    "write_report", "write_strain_vtk", "zone_strains",
-]
+# Every name is imported from its module on first use, so ``import pcstrain`` (and the
+# command line's start-up) loads none of scipy, OpenCV, numba, VTK or dask.
+__getattr__, __dir__, __all__ = attach(__name__, {
+    # cameras and calibration
+    "Camera": "camera.model", "Cell": "camera.rig", "Rig": "camera.rig",
+    "calibrate_camera": "camera.boards", "calibrate_stereo": "camera.boards", "detect": "camera.boards",
+    "parse_board": "camera.boards", "calibrate_from_targets": "camera.dlt",
+    "calibrate_sheet_image": "camera.sheet", "load_sheet": "camera.sheet",
+    "load_rig": "io.calibration", "save_rig": "io.calibration", "import_calibration": "io.imports",
+    "InputError": "errors", "read_grey": "io.images",
+    # 2-D DIC
+    "DICSettings": "dic.engine", "Reference": "dic.engine", "correlate": "dic.engine",
+    "find_targets": "dic.ptv", "track_targets": "dic.ptv", "track_series": "dic.series",
+    # 3-D points
+    "triangulate": "stereo.triangulate", "StereoReconstructor": "stereo.reconstruct",
+    "reconstruct_series": "stereo.series",
+    "PointSeries": "series", "read_series": "series", "write_points_csv": "series",
+    # strain
+    "surface_strain": "analysis.strain", "secant_modulus": "analysis.cylinder", "zone_strains": "analysis.cylinder",
+    "find_section_peaks": "analysis.contact_patch", "force_correlation": "analysis.contact_patch",
+    "section": "analysis.contact_patch",
+    # CAD and reports
+    "compare": "cad.compare", "load_mesh": "cad.meshes",
+    "animate": "render.animation", "strain_map": "render.maps", "write_strain_vtk": "render.maps",
+    "write_report": "report",
+})

@@ -1,1 +1,7 @@
 """Files in and out: images, calibration.json, other tools' calibrations, atomic writes."""
+from pcstrain._lazy import attach
+
+# Lazy (its public names and submodules load on first use): importing the package costs nothing.
+__getattr__, __dir__, __all__ = attach(__name__, {
+    "load_rig": "calibration", "save_rig": "calibration", "import_calibration": "imports", "read_grey": "images",
+})

@@ -1,0 +1,87 @@
+"""Start-up: ``import pcstrain`` and ``pcstrain --help`` load no heavy library; numba kernels are cached."""
+import ast
+import importlib
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import pcstrain
+
+ROOT = Path(__file__).resolve().parents[1]
+HEAVY = ("numpy", "scipy", "cv2", "numba", "open3d", "pyvista", "vtk", "dask", "distributed", "matplotlib",
+         "pandas", "h5py", "trimesh", "tqdm")
+SUBPACKAGES = ("analysis", "cad", "camera", "design", "dic", "imaging", "io", "mesh", "optics", "render", "stereo",
+               "synth")
+
+
+def _run(code: str) -> str:
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+_LOADED = f"import json, sys; print(json.dumps(sorted({{m.split('.')[0] for m in sys.modules}} & set({HEAVY!r}))))"
+
+
+def test_import_loads_no_heavy_library():
+    loaded = json.loads(_run("import pcstrain, " + ", ".join(f"pcstrain.{p}" for p in SUBPACKAGES) + "\n" + _LOADED))
+    assert loaded == []
+
+
+def test_import_time_of_the_package_itself():
+    # -X importtime reports each module's own cumulative import time (us), not the interpreter's start-up.
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    err = subprocess.run([sys.executable, "-X", "importtime", "-c", "import pcstrain"], capture_output=True,
+                         text=True, env=env, cwd=ROOT, timeout=60).stderr
+    total = [int(line.split("|")[1]) for line in err.splitlines() if line.rstrip().endswith("| pcstrain")]
+    assert len(total) == 1 and total[0] < 300_000, err[-2000:]
+
+
+def test_help_loads_no_heavy_library():
+    code = ("from pcstrain.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+            + _LOADED.replace("print(", "print('@@' + "))
+    out = _run(code)
+    assert "reconstruct" in out  # the help text itself was printed
+    assert json.loads(out.split("@@")[1]) == []
+
+
+def test_every_public_name_still_resolves():
+    for name in pcstrain.__all__:
+        assert getattr(pcstrain, name) is not None, name
+    assert pcstrain.load_rig is importlib.import_module("pcstrain.io.calibration").load_rig
+    assert set(pcstrain.__all__) <= set(dir(pcstrain))
+    for pkg in SUBPACKAGES:
+        mod = importlib.import_module(f"pcstrain.{pkg}")
+        for name in mod.__all__:
+            assert getattr(mod, name) is not None, f"pcstrain.{pkg}.{name}"
+    assert pcstrain.render.maps.write_strain_vtk is pcstrain.write_strain_vtk  # submodules as attributes
+    with pytest.raises(AttributeError, match="no_such_name"):
+        pcstrain.no_such_name  # noqa: B018
+
+
+def test_every_numba_kernel_is_cached_on_disk():
+    # Compilation is paid once per installation, never once per run.
+    missing = []
+    for path in (ROOT / "pcstrain").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call) and ast.unparse(node.func) in ("numba.njit", "njit", "numba.jit", "jit"):
+                if not any(k.arg == "cache" and ast.unparse(k.value) == "True" for k in node.keywords):
+                    missing.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert not missing
+
+
+def test_a_second_process_loads_kernels_from_the_cache():
+    import numpy as np
+
+    from pcstrain.camera.model import _undistort_kernel
+
+    _undistort_kernel(np.zeros((3, 2)), np.full(5, 0.01))  # fills the cache if this checkout has none yet
+    out = _run("import numpy as np\nfrom pcstrain.camera.model import _undistort_kernel as k\n"
+               "k(np.zeros((3, 2)), np.full(5, 0.01))\n"
+               "print(sum(k.stats.cache_misses.values()), sum(k.stats.cache_hits.values()))")
+    assert tuple(map(int, out.split())) == (0, 1)
