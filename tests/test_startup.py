@@ -50,6 +50,19 @@ def test_help_loads_no_heavy_library():
     assert json.loads(out.split("@@")[1]) == []
 
 
+def test_calibrate_import_loads_neither_opencv_nor_numba(tmp_path):
+    # A VIC-3D cal.xml with lens distortion: converting it needs numpy and the XML parser only.
+    cams = "".join(f'<camera id="{i}">640 512 2400 2400 0 -0.12 0.05 0<orientation>0 {a} 0 {tx} 0 0</orientation>'
+                   "</camera>" for i, (a, tx) in enumerate(((0, 0), (-14, 150))))
+    xml = tmp_path / "cal.xml"
+    xml.write_text(f'<project><cameras>{cams}</cameras><polygonmask width="1280" height="1024"/></project>')
+    out = _run(f"from pcstrain.cli import main\ntry:\n    main(['-q', 'calibrate', 'import', {str(xml)!r}, '-o', "
+               f"{str(tmp_path / 'calibration.json')!r}])\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+               + _LOADED)
+    assert json.loads(out) == ["numpy"]
+    assert json.loads((tmp_path / "calibration.json").read_text())["cameras"]["cam1"]["image_size"] == [1280, 1024]
+
+
 def test_every_public_name_still_resolves():
     for name in pcstrain.__all__:
         assert getattr(pcstrain, name) is not None, name
@@ -78,10 +91,10 @@ def test_every_numba_kernel_is_cached_on_disk():
 def test_a_second_process_loads_kernels_from_the_cache():
     import numpy as np
 
-    from pcstrain.camera.model import _undistort_kernel
+    from pcstrain.camera.undistort import undistort_kernel
 
-    _undistort_kernel(np.zeros((3, 2)), np.full(5, 0.01))  # fills the cache if this checkout has none yet
-    out = _run("import numpy as np\nfrom pcstrain.camera.model import _undistort_kernel as k\n"
+    undistort_kernel(np.zeros((3, 2)), np.full(5, 0.01))  # fills the cache if this checkout has none yet
+    out = _run("import numpy as np\nfrom pcstrain.camera.undistort import undistort_kernel as k\n"
                "k(np.zeros((3, 2)), np.full(5, 0.01))\n"
                "print(sum(k.stats.cache_misses.values()), sum(k.stats.cache_hits.values()))")
     assert tuple(map(int, out.split())) == (0, 1)

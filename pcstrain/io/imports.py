@@ -12,7 +12,6 @@ import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from pcstrain.camera.model import Camera
@@ -105,6 +104,8 @@ def _dice_xml(path: Path, text: str) -> Rig:
 
 
 def _opencv(path: Path, image_size) -> Rig:
+    import cv2  # only this format needs OpenCV (a VIC-3D or DICe import stays quick)
+
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     if not fs.isOpened():
         raise InputError(f"{path}: OpenCV cannot open this FileStorage file")
