@@ -94,8 +94,12 @@ def test_cylinder_axial_and_radial_to_1e6():
         assert np.nanmax(np.abs(field["e_circ"][f] - 0.005)) < 1e-6
         assert np.nanmax(np.abs(field["e_radial"][f] - 0.005)) < 1e-6
     # With the reference axis, a rigid motion of the specimen shows up as radial "strain".
-    fixed_axis = surface_strain(PointSeries.from_arrays(np.stack([ref, cur_moved])), "cylinder", axis="reference")
+    fixed_axis = surface_strain(PointSeries.from_arrays(np.stack([ref, cur_moved])), "cylinder", axis="reference",
+                                radial="axis")
     assert np.nanmax(np.abs(fixed_axis["e_radial"][1])) > 0.01
+    # Each frame's own axis gives the same radial strain as the hoop estimator on an exact cylinder.
+    about_frame = surface_strain(PointSeries.from_arrays(np.stack([ref, cur_moved])), "cylinder", radial="axis")
+    assert np.nanmax(np.abs(about_frame["e_radial"][1] - 0.005)) < 1e-6
 
 
 def test_strain_noise_matches_cst_error_propagation():

@@ -1,14 +1,27 @@
 """Triaxial specimens: zone-averaged axial, circumferential, radial and volumetric strain,
-secant Young's modulus and Poisson's ratio (the triaxial paper's quantities).
+gauge strain, secant Young's modulus and Poisson's ratio (the triaxial paper's quantities).
 
 Zones are height fractions of the specimen measured along its axis from the lowest
 reference point: the whole height H is (0, 1), the middle third H/3 is (1/3, 2/3).
-Two measures are given per zone: the mean of the CST point strains inside it, and
-the gauge strain from the change of the zone's length (mean axial position of the
-points in its top band minus its bottom band), as an LVDT pair would measure it.
+
+Every zone is a fixed set of material points: the points of the zone that have a
+strain in every frame of the series. A point lost in any frame is left out of every
+frame, so a zone mean or a gauge length never jumps because a point happens to be
+lost in one frame, and every frame of the series describes the same material. The
+zone gives, per frame:
+
+- the mean of the CST point strains of that set (``axial``, ``circumferential``,
+  ``radial``; the radial column is whatever estimator the strain field used, see
+  :func:`pcstrain.analysis.strain.surface_strain`),
+- the volumetric strain (1 + e_a)(1 + e_r)^2 - 1 from the mean stretches,
+- the gauge strain: the change of the distance along the specimen axis between the
+  centroids of the set's points in the zone's top and bottom bands, as a pair of LVDTs
+  fixed to the specimen would read it. The axis direction is the one fitted to the set
+  in that frame, so a tilting specimen does not shorten the gauge.
 """
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass
 
@@ -17,13 +30,18 @@ import numpy as np
 from pcstrain.analysis.strain import StrainField
 from pcstrain.errors import InputError
 from pcstrain.io.tables import read_columns
+from pcstrain.mesh.surfaces import fit_cylinder
+
+log = logging.getLogger(__name__)
 
 ZONES = {"H": (0.0, 1.0), "H/3": (1.0 / 3.0, 2.0 / 3.0)}
+#: A zone whose fixed material set keeps less than this fraction of its frame-0 points is warned about.
+MIN_KEPT = 0.5
 
 
 @dataclass
 class ZoneStrains:
-    """Per-frame strains (F,) averaged over one zone."""
+    """Per-frame strains (F,) over one zone's fixed set of material points (``n_points`` of them)."""
 
     name: str
     axial: np.ndarray
@@ -34,45 +52,125 @@ class ZoneStrains:
     n_points: np.ndarray
 
 
-def _heights(field: StrainField) -> tuple[np.ndarray, float, float]:
-    cyl = field.cylinders[0]
-    z = (field.positions[0] - cyl.point) @ cyl.axis
-    lo, hi = np.nanmin(z), np.nanmax(z)
-    if not hi > lo:
-        raise InputError("cylinder: the reference points have no height along the axis")
-    return z, lo, hi
+def parse_zones(text: str) -> dict[str, tuple[float, float]]:
+    """``NAME=A:B,...`` (height fractions, each a number or a fraction such as 1/3) into a zone dict.
+
+    Raises
+    ------
+    InputError
+        On a malformed item, a repeated name or a range outside 0 <= A < B <= 1.
+    """
+    zones: dict[str, tuple[float, float]] = {}
+    for item in text.split(","):
+        name, sep, rng = item.strip().partition("=")
+        lo, colon, hi = rng.partition(":")
+        try:
+            a, b = _fraction(lo), _fraction(hi)
+        except (ValueError, ZeroDivisionError):
+            a = b = None
+        if not sep or not colon or not name or a is None:
+            raise InputError(f"--zones {item!r}: expected NAME=A:B with height fractions, e.g. mid=1/3:2/3")
+        if name in zones:
+            raise InputError(f"--zones: zone {name!r} given twice")
+        if not 0 <= a < b <= 1:
+            raise InputError(f"--zones {item!r}: need 0 <= A < B <= 1")
+        zones[name] = (a, b)
+    return zones
+
+
+def _fraction(text: str) -> float:
+    num, slash, den = text.strip().partition("/")
+    value = float(num) / float(den) if slash else float(num)
+    if not np.isfinite(value):
+        raise ValueError(text)
+    return value
 
 
 def zone_strains(field: StrainField, zones: dict[str, tuple[float, float]] | None = None,
                  band: float = 0.05) -> dict[str, ZoneStrains]:
-    """Zone averages for every frame; ``band`` is the height fraction of a gauge end band."""
+    """Zone strains of a cylinder strain field for every frame.
+
+    Parameters
+    ----------
+    field : StrainField
+        A ``cylinder`` strain field.
+    zones : dict, optional
+        Name -> (start, end) height fractions; default H and H/3.
+    band : float
+        Height fraction of the specimen taken by each gauge end band.
+
+    Returns
+    -------
+    dict of ZoneStrains, by zone name.
+
+    Raises
+    ------
+    InputError
+        If the field is not a cylinder field, a zone range is invalid, or a zone has no
+        point with a strain in every frame.
+    """
     if field.surface != "cylinder":
         raise InputError("zone strains need a cylinder strain field (surface='cylinder')")
+    return zone_strains_of(field.positions, field["e_axial"], field["e_circ"], field["e_radial"], field.measure,
+                           zones, band)
+
+
+def zone_strains_of(positions: np.ndarray, axial: np.ndarray, circ: np.ndarray, radial: np.ndarray,
+                    measure: str = "stretch", zones: dict[str, tuple[float, float]] | None = None,
+                    band: float = 0.05) -> dict[str, ZoneStrains]:
+    """:func:`zone_strains` on plain arrays: positions (F, N, 3) and point strains (F, N), NaN where lost.
+
+    The specimen axis is fitted to frame 0's points.
+    """
     zones = ZONES if zones is None else zones
-    z, lo, hi = _heights(field)
+    if not 0 < band < 0.5:
+        raise InputError(f"gauge band {band}: need a height fraction between 0 and 0.5")
+    positions = np.asarray(positions, float)
+    strains = np.stack([np.asarray(axial, float), np.asarray(circ, float), np.asarray(radial, float)], axis=-1)
+    have = np.all(np.isfinite(strains), axis=2) & np.all(np.isfinite(positions), axis=2)
+    kept = have.all(axis=0)  # the fixed material set: a strain in every frame
+    cyl = fit_cylinder(positions[0][have[0]])
+    z = (positions[0] - cyl.point) @ cyl.axis
+    lo, hi = np.nanmin(z[have[0]]), np.nanmax(z[have[0]])
+    if not hi > lo:
+        raise InputError("cylinder: the reference points have no height along the axis")
     H = hi - lo
+    # Each frame's own axis direction (well determined even on a partial arc, unlike its position), so a
+    # tilting specimen does not shorten the gauge.
+    axes = np.array([cyl.axis] + [fit_cylinder(p[kept], axis_guess=cyl.axis).axis if kept.sum() >= 6 else cyl.axis
+                                  for p in positions[1:]])
     out = {}
     for name, (a, b) in zones.items():
         if not 0 <= a < b <= 1:
             raise InputError(f"zone {name}: need 0 <= start < end <= 1, got ({a}, {b})")
         zl, zh = lo + a * H, lo + b * H
-        inside = (z >= zl - 1e-9) & (z <= zh + 1e-9)
-        bottom = inside & (z <= zl + band * H)
-        top = inside & (z >= zh - band * H)
-        vals = {}
-        for comp in ("e_axial", "e_circ", "e_radial"):
-            v = np.where(inside[None], field[comp], np.nan)
-            vals[comp] = np.nanmean(v, axis=1) if np.any(inside) else np.full(len(v), np.nan)
-        axis = field.cylinders[0].axis
-        zf = np.einsum("fnk,k->fn", field.positions, axis)
-        L = np.nanmean(np.where(top[None], zf, np.nan), axis=1) - np.nanmean(np.where(bottom[None], zf, np.nan), axis=1)
-        gauge = L / L[0] - 1 if field.measure in ("stretch", "small") else _from_stretch(L / L[0], field.measure)
-        ea, er = vals["e_axial"], vals["e_radial"]
-        lam_a, lam_r = _to_stretch(ea, field.measure), _to_stretch(er, field.measure)
+        inside = (z >= zl - 1e-9) & (z <= zh + 1e-9) & have[0]
+        members = inside & kept
+        if not members.any():
+            raise InputError(f"zone {name}: none of its {int(inside.sum())} points has a strain in every frame")
+        if members.sum() < MIN_KEPT * inside.sum():
+            log.warning("zone %s: only %d of its %d points have a strain in every frame; its means and gauge use "
+                        "those", name, int(members.sum()), int(inside.sum()))
+        mean = strains[:, members].mean(axis=1)
+        gauge = _gauge(positions, axes, members & (z <= zl + band * H), members & (z >= zh - band * H), measure)
+        if gauge is None:
+            log.warning("zone %s: a gauge end band has no point with a strain in every frame; no gauge strain", name)
+            gauge = np.full(len(positions), np.nan)
+        lam_a, lam_r = _to_stretch(mean[:, 0], measure), _to_stretch(mean[:, 2], measure)
         vol = lam_a * lam_r ** 2 - 1
-        count = np.sum(inside[None] & np.isfinite(field["e_axial"]), axis=1)
-        out[name] = ZoneStrains(name, ea, vals["e_circ"], er, vol, gauge, count)
+        count = np.full(len(positions), int(members.sum()))
+        out[name] = ZoneStrains(name, mean[:, 0], mean[:, 1], mean[:, 2], vol, gauge, count)
     return out
+
+
+def _gauge(positions: np.ndarray, axes: np.ndarray, bottom: np.ndarray, top: np.ndarray,
+           measure: str) -> np.ndarray | None:
+    """Strain of the axial distance between the centroids of two fixed point sets, per frame."""
+    if not bottom.any() or not top.any():
+        return None
+    d = positions[:, top].mean(axis=1) - positions[:, bottom].mean(axis=1)
+    L = np.einsum("fk,fk->f", d, axes)
+    return _from_stretch(L / L[0], measure)
 
 
 def _to_stretch(e: np.ndarray, measure: str) -> np.ndarray:

@@ -2,8 +2,20 @@
 
 ``plane``: local axes x = world X projected onto each triangle (y = n x x, n the
 reference best-fit plane's normal towards the world origin, or ``normal``).
-``cylinder``: x = circumferential (counter-clockwise about the axis), y = axial, and
-a radial strain from the change of each point's distance to the axis.
+``cylinder``: x = circumferential (counter-clockwise about the axis), y = axial, and a
+radial strain ``e_radial`` by one of two estimators (``radial``):
+
+- ``hoop`` (default): the circumferential (hoop) stretch of the point's triangles. On a
+  surface of revolution the material ring through a point keeps its circle, so its
+  stretch is r / r0: the change of radius at that point, in the same measure. It needs
+  no axis, so a rigid shift or tilt of the specimen gives none, and it has no bias from
+  fitting a radius to the ~70 degree arc one camera pair sees.
+- ``axis``: the change of each point's distance to an axis, fitted in each frame
+  (``axis="frame"``; a rigid shift gives none, but on a partial arc the fitted radius
+  trades off against the axis position, which biases it) or frame 0's axis
+  (``axis="reference"``; unbiased but a rigid shift towards the cameras reads as radial
+  strain). With both sides of the specimen seen (a 360 degree cloud), ``axis="frame"``
+  is the change of diameter and separates a rigid shift from expansion.
 """
 from __future__ import annotations
 
@@ -58,7 +70,8 @@ def _radial_stretch(r: np.ndarray, r0: np.ndarray, measure: str) -> np.ndarray:
 
 def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "stretch", spacing: int | None = None,
                    normal: np.ndarray | None = None, axis: str = "frame", weighting: str = "plain",
-                   remove_rigid: bool = False, rigid_mask: np.ndarray | None = None) -> StrainField:
+                   remove_rigid: bool = False, rigid_mask: np.ndarray | None = None,
+                   radial: str = "hoop") -> StrainField:
     """CST strains of every frame relative to frame 0.
 
     Parameters
@@ -71,12 +84,23 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
     normal : (3,), optional
         Orientation of the plane normal (default: towards the world origin).
     axis : "frame" or "reference"
-        Radial strain about the axis fitted in each frame, or frame 0's axis.
+        With ``radial="axis"``: radial strain about the axis fitted in each frame, or frame 0's axis.
     weighting : "plain" or "area"
         How triangle strains are averaged at a point.
     remove_rigid : bool
         Fit and remove each frame's rigid motion (on ``rigid_mask`` points if given)
         before computing strain; needed only for ``small``, which is not rotation-free.
+    radial : "hoop" or "axis"
+        The cylinder's radial-strain estimator (see the module notes).
+
+    Returns
+    -------
+    StrainField
+
+    Raises
+    ------
+    InputError
+        On an unknown option or a frame with too few valid points.
     """
     if surface not in ("plane", "cylinder"):
         raise InputError(f"--surface {surface!r}: choose plane or cylinder")
@@ -84,6 +108,10 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
         raise InputError(f"--measure {measure!r}: choose one of {', '.join(MEASURES)}")
     if axis not in ("frame", "reference"):
         raise InputError(f"--axis {axis!r}: choose frame or reference")
+    if radial not in ("hoop", "axis"):
+        raise InputError(f"--radial {radial!r}: choose hoop or axis")
+    if radial == "hoop" and axis != "frame":
+        raise InputError(f"--axis {axis}: applies to --radial axis (the hoop estimator uses no axis)")
     if weighting not in ("plain", "area"):
         raise InputError(f"weighting {weighting!r}: choose plain or area")
     ref = series.reference
@@ -106,9 +134,9 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
 
         def axes_for(points, cyl=cyl0):  # noqa: ANN001
             d = points - cyl.point
-            radial = d - np.outer(d @ cyl.axis, cyl.axis)
-            radial /= np.linalg.norm(radial, axis=1, keepdims=True)
-            return radial, np.cross(cyl.axis, radial)
+            out = d - np.outer(d @ cyl.axis, cyl.axis)
+            out /= np.linalg.norm(out, axis=1, keepdims=True)
+            return out, np.cross(cyl.axis, out)
         names = ("e_circ", "e_axial", "e_shear", "e_1", "e_2", "e_radial")
 
     mesh = star_mesh(uv, spacing, ref_valid) if spacing is not None else delaunay_mesh(uv, ref_valid)
@@ -134,7 +162,7 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
             pos = motion.remove(pos)
         # This frame's cylinder, fitted once, where the radial strain or the small-strain axes need it.
         current = cyl0
-        if surface == "cylinder" and f > 0 and (measure == "small" or axis == "frame"):
+        if surface == "cylinder" and f > 0 and (measure == "small" or (radial == "axis" and axis == "frame")):
             current = fit_cylinder(pos[valid], axis_guess=cyl0.axis)
         cur = None
         if measure == "small":
@@ -146,8 +174,11 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
         if surface == "cylinder":
             about = cyl0 if axis == "reference" else current
             cylinders.append(about)
-            values[f, :, 5] = np.where(valid, _radial_stretch(_radius(pos, about), r0, measure), np.nan)
-            values[f, ~np.isfinite(values[f, :, 0]), 5] = np.nan
+            if radial == "hoop":
+                values[f, :, 5] = values[f, :, 0]
+            else:
+                values[f, :, 5] = np.where(valid, _radial_stretch(_radius(pos, about), r0, measure), np.nan)
+                values[f, ~np.isfinite(values[f, :, 0]), 5] = np.nan
     if measure == "small":
         peak = float(np.nanmax(np.abs(values[..., :3]), initial=0.0))
         if peak > SMALL_STRAIN_LIMIT:
