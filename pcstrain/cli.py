@@ -240,11 +240,22 @@ def strain_cmd(
     output: Path = typer.Option(..., "-o", "--output", help="strain.csv to write"),
     spacing: Optional[int] = typer.Option(None, help="triangles from neighbours K spacings away (tyre paper Fig. 38)"),
     measure: str = typer.Option("stretch", help="stretch (U - I), green, log or small"),
-    axis: str = typer.Option("frame", help="cylinder radial strain about each frame's axis or the reference one"),
+    axis: Optional[str] = typer.Option(None, help="with --radial axis: radial strain about each frame's fitted "
+                                                  "axis (frame, the default) or frame 0's (reference)"),
     normal: Optional[str] = typer.Option(None, help="nx,ny,nz: orientation of the plane normal"),
     weighting: str = typer.Option("plain", help="plain or area average of the triangles at a point"),
+    radial: Optional[str] = typer.Option(None, help="cylinder e_radial estimator: hoop (default; the hoop stretch, "
+                                                    "which on a surface of revolution is the change of radius: no axis "
+                                                    "fit, immune to rigid motion) or axis (change of distance to an "
+                                                    "axis, see --axis; the default once --axis is given)"),
+    smooth: int = typer.Option(1, help="average every point's position over N frames first (centred moving "
+                                       "average; lost points stay lost)"),
 ) -> None:
-    """Constant-strain-triangle strains per point and frame, relative to frame 0."""
+    """Constant-strain-triangle strains per point and frame, relative to frame 0.
+
+    cylinder columns: e_axial and e_circ are the CST stretches along the axis and the
+    circumference; e_radial is the hoop estimator by default (see --radial).
+    """
     import numpy as np
 
     from pcstrain.analysis.strain import surface_strain
@@ -260,7 +271,15 @@ def strain_cmd(
         except (ValueError, AssertionError):
             raise InputError(f"--normal {normal!r}: expected three numbers nx,ny,nz, not all zero") from None
     series = read_series(points)
-    field = surface_strain(series, surface, measure, spacing=spacing, normal=n, axis=axis, weighting=weighting)
+    if smooth != 1:
+        from pcstrain.analysis.smoothing import smooth_series
+
+        series = smooth_series(series, smooth)
+    if surface != "cylinder" and (radial is not None or axis is not None):
+        raise InputError("--radial and --axis apply to --surface cylinder")
+    radial = radial or ("axis" if axis is not None else "hoop")
+    field = surface_strain(series, surface, measure, spacing=spacing, normal=n, axis=axis or "frame",
+                           weighting=weighting, radial=radial)
     write_strain_csv(field, series.valid, output)
     pvd = write_strain_vtk(np.where(series.valid[..., None], field.positions, np.nan), field.mesh.triangles,
                            {n: field[n] for n in field.names}, output.parent, output.stem)
@@ -270,6 +289,141 @@ def strain_cmd(
     lost = int(np.sum(~np.isfinite(last[:, 0])))
     _say(f"{output}: {series.n_frames} frames x {series.n_points} points, {len(field.mesh.triangles)} triangles; "
          f"last frame mean {means}; {lost} points without strain there; ParaView series {pvd}")
+
+
+@app.command("triaxial")
+def triaxial_cmd(
+    strain: Path = typer.Option(..., help="a cylinder strain.csv (pcstrain strain --surface cylinder)"),
+    output: Path = typer.Option(..., "-o", "--output", help="zones.csv to write"),
+    zones: Optional[str] = typer.Option(None, help="NAME=A:B,... height fractions from the lowest reference point "
+                                                   "(default H=0:1,H/3=1/3:2/3)"),
+    stress: Optional[Path] = typer.Option(None, help="CSV frame,q_kpa: adds E_sec_mpa and nu, OUT_table1.csv and "
+                                                     "OUT_modulus.png"),
+    global_: Optional[Path] = typer.Option(None, "--global", help="CSV frame,ram_mm[,dvol_mm3] from the apparatus "
+                                                                  "(ram compression positive, volume change negative "
+                                                                  "when the specimen shrinks): rows zone=global"),
+    height: Optional[float] = typer.Option(None, help="specimen height in mm (for --global)"),
+    measure: str = typer.Option("stretch", help="the strain measure strain.csv was written with"),
+    smooth: int = typer.Option(1, help="average the point strains and positions over N frames first"),
+    static: bool = typer.Option(False, help="the series is a static test: write OUT_precision.csv (per zone, "
+                                            "point scatter in mm after rigid-motion removal and strain scatter, "
+                                            "raw and averaged over --smooth frames, 5 if not given)"),
+    e_at: float = typer.Option(1e-4, help="axial strain of Table 1's E_sec (0.01 %)"),
+    nu_at: float = typer.Option(5e-4, help="axial strain of Table 1's nu (0.05 %)"),
+) -> None:
+    """Zone strains of a cylinder strain.csv (the triaxial paper's analysis).
+
+    Every zone is a fixed set of material points (those with a strain in every frame).
+    Columns: e_axial, e_circ and e_radial are zone means of strain.csv's point strains
+    (e_radial is whichever estimator strain.csv used: the hoop strain by default);
+    e_vol = (1 + e_axial)(1 + e_radial)^2 - 1; e_axial_gauge is the change of the axial
+    distance between the centroids of the zone's end bands (5 % of H each), as LVDTs
+    read it; E_sec_mpa = q / -e_axial and nu = -e_radial / e_axial.
+    """
+    import numpy as np
+
+    from pcstrain.analysis.cylinder import parse_zones, read_stress_csv, zone_strains_of
+    from pcstrain.analysis.smoothing import smooth_frames
+    from pcstrain.io.strain_table import read_strain_csv
+    from pcstrain.mesh.cst import MEASURES
+
+    if measure not in MEASURES:
+        raise InputError(f"--measure {measure!r}: choose one of {', '.join(MEASURES)}")
+    if smooth < 1:
+        raise InputError(f"--smooth {smooth}: the window must be at least 1 frame")
+    inputs = [p for p in (strain, stress, global_) if p is not None]
+    if any(output.resolve() == p.resolve() for p in inputs):
+        raise InputError(f"-o {output}: is one of the inputs")
+    if not output.parent.resolve().is_dir():
+        raise InputError(f"{output.parent}: output folder does not exist")
+    if global_ is not None and (height is None or not height > 0):
+        raise InputError("--global needs --height (the specimen's initial height in mm, > 0)")
+    table = parse_zones(zones) if zones is not None else None
+    _, pos, e = read_strain_csv(strain)
+    n_frames = len(pos)
+    stress_kpa = read_stress_csv(stress, n_frames) if stress is not None else None
+    if smooth > 1 and not static:  # a static series keeps its raw scatter: the window is the report's
+        pos = smooth_frames(pos, smooth)
+        e = {k: smooth_frames(v, smooth) for k, v in e.items()}
+    result = zone_strains_of(pos, e["e_axial"], e["e_circ"], e["e_radial"], measure, table)
+    if global_ is not None:
+        from pcstrain.analysis.triaxial import read_global_csv
+        from pcstrain.mesh.surfaces import fit_cylinder
+
+        ok = np.all(np.isfinite(pos[0]), axis=1)
+        result["global"] = read_global_csv(global_, n_frames, height, fit_cylinder(pos[0][ok]).radius)
+    _write_zones(output, result, stress_kpa, e_at, nu_at)
+    if static:
+        from pcstrain.analysis.precision import static_precision
+
+        _write_precision(output, static_precision(pos, {k: v for k, v in result.items() if k != "global"},
+                                                  smooth if smooth > 1 else 5))
+    last = {k: v.axial[-1] for k, v in result.items()}
+    _say(f"{output}: {n_frames} frames, zones " + ", ".join(f"{k} (e_axial {v:+.6f} last frame)" for k, v in last.items()))
+
+
+def _sibling(output: Path, suffix: str) -> Path:
+    return output.with_name(f"{output.stem}_{suffix}")
+
+
+def _write_zones(output: Path, result: dict, stress_kpa, e_at: float, nu_at: float) -> None:
+    """zones.csv, and with stress the Table-1 CSV and the E_sec plot beside it."""
+    import csv
+
+    import numpy as np
+
+    from pcstrain.io.atomic import atomic_open
+
+    cols = ["frame", "zone", "e_axial", "e_circ", "e_radial", "e_vol", "e_axial_gauge", "n_points"]
+    moduli = {}
+    if stress_kpa is not None:
+        from pcstrain.analysis.triaxial import moduli as zone_moduli
+
+        cols += ["E_sec_mpa", "nu"]
+        moduli = zone_moduli(result, stress_kpa)
+
+    def fmt(v) -> str:
+        return "" if not np.isfinite(v) else f"{v:.9g}"
+    with atomic_open(output, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for k in range(len(next(iter(result.values())).axial)):
+            for name, z in result.items():
+                row = [k, name] + [fmt(v[k]) for v in (z.axial, z.circumferential, z.radial, z.volumetric,
+                                                        z.axial_gauge)]
+                row.append(int(z.n_points[k]) if name != "global" else "")
+                if moduli:
+                    E, nu = moduli[name]
+                    row += [fmt(E[k] / 1000.0), fmt(nu[k])]
+                w.writerow(row)
+    if stress_kpa is None:
+        return
+    from pcstrain.analysis.triaxial import modulus_scatter, table1
+    from pcstrain.render.plots import modulus_plot
+
+    rows = table1(result, stress_kpa, e_at, nu_at)
+    with atomic_open(_sibling(output, "table1.csv"), "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["zone", f"E_sec_mpa_at_{e_at:g}", "E_scatter_pct", f"nu_at_{nu_at:g}"])
+        for r in rows:
+            w.writerow([r["zone"], fmt(r["E_sec_mpa"]), fmt(r["E_scatter_pct"]), fmt(r["nu"])])
+    modulus_plot({k: z.axial for k, z in result.items()}, {k: m[0] for k, m in moduli.items()},
+                 _sibling(output, "modulus.png"), {k: modulus_scatter(z.axial) for k, z in result.items()})
+
+
+def _write_precision(output: Path, report: list) -> None:
+    import csv
+
+    from pcstrain.analysis.precision import STRAINS
+    from pcstrain.io.atomic import atomic_open
+
+    with atomic_open(_sibling(output, "precision.csv"), "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["zone", "n_points", "point_mm", "point_mm_averaged"]
+                   + [f"{c}{s}" for c in STRAINS for s in ("", "_averaged")])
+        for p in report:
+            w.writerow([p.zone, p.n_points, f"{p.point_mm:.6g}", f"{p.point_mm_averaged:.6g}"]
+                       + [f"{d[c]:.6g}" for c in STRAINS for d in (p.strain, p.strain_averaged)])
 
 
 @app.command("cad-compare")

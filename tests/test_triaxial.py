@@ -75,3 +75,83 @@ def test_zone_parsing_and_refusals():
     e[2] = np.nan  # every point lost in one frame: no fixed material set is left
     with pytest.raises(InputError, match="zone H: none of its"):
         zone_strains_of(pos, e, e, e)
+
+
+def _strain_csv(tmp_path, pos, valid=None, name="strain.csv"):
+    from pcstrain.io.strain_table import write_strain_csv
+
+    series = PointSeries.from_arrays(pos, valid=valid)
+    path = tmp_path / name
+    write_strain_csv(surface_strain(series, "cylinder"), series.valid, path)
+    return path
+
+
+def test_triaxial_command_zones_table1_global(tmp_path, capsys):
+    import pandas as pd
+
+    from test_cli_calibrate import _assert_one_line_error, _run
+
+    pos, z = _compressed()
+    valid = np.ones(pos.shape[:2], bool)
+    valid[3, np.flatnonzero(z == 0.0)[:4]] = False  # bottom band points lost in one frame
+    path = _strain_csv(tmp_path, pos, valid)
+    q = 60_000.0 * -AXIAL  # kPa: E = 60 MPa
+    (tmp_path / "q.csv").write_text("frame,q_kpa\n" + "".join(f"{k},{v}\n" for k, v in enumerate(q)))
+    H0 = 150.0
+    ram = -AXIAL * H0
+    (tmp_path / "g.csv").write_text("frame,ram_mm,dvol_mm3\n" + "".join(f"{k},{v},0\n" for k, v in enumerate(ram)))
+    out = tmp_path / "zones.csv"
+    code, stdout, _ = _run(["triaxial", "--strain", str(path), "-o", str(out), "--zones", "H=0:1,H/3=1/3:2/3,top=0.8:1",
+                            "--stress", str(tmp_path / "q.csv"), "--global", str(tmp_path / "g.csv"),
+                            "--height", str(H0), "--e-at", "0.003", "--nu-at", "0.003"], capsys)
+    assert code == 0 and "zones.csv" in stdout
+    df = pd.read_csv(out)
+    assert list(df.columns) == ["frame", "zone", "e_axial", "e_circ", "e_radial", "e_vol", "e_axial_gauge", "n_points",
+                                "E_sec_mpa", "nu"]
+    assert sorted(df.zone.unique()) == ["H", "H/3", "global", "top"]
+    img = df[df.zone != "global"]
+    truth = AXIAL[img.frame.to_numpy()]
+    assert np.abs(img.e_axial_gauge - truth).max() < 1e-12 and np.abs(img.e_axial - truth).max() < 1e-9
+    assert np.abs(img.e_radial + 0.3 * truth).max() < 1e-9
+    later = df[df.frame > 0]
+    assert np.allclose(later.E_sec_mpa, 60.0, rtol=1e-6)
+    assert np.allclose(later[later.zone != "global"].nu, 0.3, atol=1e-6)
+    g = df[df.zone == "global"]
+    assert np.allclose(g.e_axial, AXIAL) and np.allclose(g.e_vol, 0) and np.allclose(g.nu[1:], 0.5, atol=5e-3)
+    t1 = pd.read_csv(tmp_path / "zones_table1.csv")
+    assert t1.zone.tolist() == ["H", "H/3", "top", "global"]
+    assert np.allclose(t1["E_sec_mpa_at_0.003"], 60.0) and np.allclose(t1["nu_at_0.003"][:3], 0.3)
+    assert (tmp_path / "zones_modulus.png").stat().st_size > 10_000
+    # Refusals: the output over an input, a malformed zone, --global without the height.
+    for args, what in ((["-o", str(path)], "one of the inputs"), (["-o", str(out), "--zones", "mid=0.7:0.2"], "--zones"),
+                       (["-o", str(out), "--global", str(tmp_path / "g.csv")], "--height")):
+        code, _, err = _run(["triaxial", "--strain", str(path), *args], capsys)
+        _assert_one_line_error(code, err, what)
+
+
+def test_static_series_precision_and_smoothing(tmp_path, capsys):
+    import pandas as pd
+
+    from pcstrain.analysis.precision import static_precision
+    from pcstrain.analysis.smoothing import smooth_series
+    from test_cli_calibrate import _run
+
+    pos, _ = _compressed()
+    rng = np.random.default_rng(2)
+    sigma = 0.002
+    static = pos[0][None] + rng.normal(0, sigma, (25, *pos.shape[1:]))
+    series = PointSeries.from_arrays(static)
+    zones = zone_strains(surface_strain(series, "cylinder"))
+    report = {p.zone: p for p in static_precision(series.positions, zones, 5)}
+    # 3-D scatter of a point with 0.002 mm per coordinate: sqrt(3) sigma, and sqrt(5) less after 5 frames.
+    assert report["H"].point_mm == pytest.approx(np.sqrt(3) * sigma, rel=0.05)
+    assert report["H"].point_mm_averaged == pytest.approx(np.sqrt(3) * sigma / np.sqrt(5), rel=0.15)
+    assert report["H/3"].strain_averaged["e_axial"] < 0.6 * report["H/3"].strain["e_axial"]
+    smoothed = smooth_series(series, 5)
+    assert np.std(smoothed.positions[5:-5] - pos[0]) == pytest.approx(sigma / np.sqrt(5), rel=0.1)
+    path = _strain_csv(tmp_path, static)
+    code, _, _ = _run(["triaxial", "--strain", str(path), "-o", str(tmp_path / "z.csv"), "--static"], capsys)
+    assert code == 0
+    pr = pd.read_csv(tmp_path / "z_precision.csv")
+    assert pr.zone.tolist() == ["H", "H/3"] and np.allclose(pr.point_mm, [report["H"].point_mm, report["H/3"].point_mm],
+                                                           rtol=1e-4)

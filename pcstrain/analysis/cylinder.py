@@ -50,6 +50,7 @@ class ZoneStrains:
     volumetric: np.ndarray
     axial_gauge: np.ndarray
     n_points: np.ndarray
+    members: np.ndarray | None = None  # (N,) bool: the zone's fixed material set
 
 
 def parse_zones(text: str) -> dict[str, tuple[float, float]]:
@@ -159,7 +160,7 @@ def zone_strains_of(positions: np.ndarray, axial: np.ndarray, circ: np.ndarray, 
         lam_a, lam_r = _to_stretch(mean[:, 0], measure), _to_stretch(mean[:, 2], measure)
         vol = lam_a * lam_r ** 2 - 1
         count = np.full(len(positions), int(members.sum()))
-        out[name] = ZoneStrains(name, mean[:, 0], mean[:, 1], mean[:, 2], vol, gauge, count)
+        out[name] = ZoneStrains(name, mean[:, 0], mean[:, 1], mean[:, 2], vol, gauge, count, members)
     return out
 
 

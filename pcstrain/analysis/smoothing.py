@@ -1,10 +1,15 @@
 """Moving averages over frames or along sections, and the precision they buy."""
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
 from pcstrain.errors import InputError
+
+if TYPE_CHECKING:
+    from pcstrain.series import PointSeries
 
 
 def moving_average(values: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
@@ -36,3 +41,42 @@ def noise_level(values: np.ndarray, axis: int = 0) -> np.ndarray:
 def averaged_precision(noise: np.ndarray | float, n: int) -> np.ndarray:
     """Standard deviation left after an N-point moving average of white noise: sigma / sqrt(N)."""
     return np.asarray(noise, float) / np.sqrt(n)
+
+
+def smooth_frames(values: np.ndarray, n: int) -> np.ndarray:
+    """Centred N-frame moving average along axis 0 of a per-frame series (F, ...).
+
+    The window skips frames where a sample is lost, but a sample lost in its own frame
+    stays NaN: smoothing never fills in a lost point. ``n = 1`` returns a copy.
+    """
+    v = np.asarray(values, float)
+    if n == 1:
+        return v.copy()
+    out = moving_average(v, n, axis=0)
+    out[~np.isfinite(v)] = np.nan
+    return out
+
+
+def smooth_series(series: "PointSeries", n: int) -> "PointSeries":
+    """A point series with every point's position averaged over N frames (the triaxial paper uses 5).
+
+    Parameters
+    ----------
+    series : PointSeries
+    n : int
+        Window in frames (>= 1); centred, the ends average the frames that exist.
+
+    Returns
+    -------
+    PointSeries with the same ids, validity and quality.
+
+    Raises
+    ------
+    InputError
+        If ``n`` < 1.
+    """
+    from pcstrain.series import PointSeries
+
+    if n < 1:
+        raise InputError(f"--smooth {n}: the window must be at least 1 frame")
+    return PointSeries.from_arrays(smooth_frames(series.positions, n), series.ids, series.valid, series.quality)

@@ -49,13 +49,20 @@ def unrolled_map(a: np.ndarray, z: np.ndarray, values: np.ndarray, path: str | o
     field_map(a, z, values, path, label, limits, title, "arc length r*theta (mm)", "height z (mm)")
 
 
-def modulus_plot(axial: dict[str, np.ndarray], modulus: dict[str, np.ndarray], path: str | os.PathLike) -> None:
-    """Secant modulus against axial strain (log axis) for several gauge zones."""
+def modulus_plot(axial: dict[str, np.ndarray], modulus: dict[str, np.ndarray], path: str | os.PathLike,
+                 scatter: dict[str, np.ndarray] | None = None) -> None:
+    """Secant modulus against axial strain (log axis) for several gauge zones; ``scatter`` (relative
+    standard deviation per frame) draws a band of +-1 standard deviation around each curve."""
     fig, ax = plt.subplots(figsize=(6, 4))
     for name in axial:
         ea, E = np.abs(axial[name]), modulus[name]
         ok = np.isfinite(E) & (ea > 0)
-        ax.semilogx(100 * ea[ok], E[ok] / 1000, "o-", label=name)
+        line, = ax.semilogx(100 * ea[ok], E[ok] / 1000, "o-", label=name)
+        if scatter is not None and name in scatter:
+            rel = np.where(np.isfinite(scatter[name]), scatter[name], 0.0)[ok]
+            order = np.argsort(ea[ok])
+            lo, hi = (E[ok] * (1 - rel)) / 1000, (E[ok] * (1 + rel)) / 1000
+            ax.fill_between(100 * ea[ok][order], lo[order], hi[order], color=line.get_color(), alpha=0.2, lw=0)
     ax.set_xlabel("axial strain (%)")
     ax.set_ylabel("secant modulus (MPa)")
     ax.grid(True, which="both", alpha=0.3)

@@ -1,0 +1,147 @@
+"""The triaxial paper's tables: global strains from the apparatus, Table-1 figures, E_sec scatter.
+
+Global measurements are what the apparatus reads outside the cell: the loading ram's
+displacement (``ram_mm``, compression positive) over the specimen height gives the
+global axial strain, the specimen's volume change (``dvol_mm3``, negative when it
+shrinks; 0 throughout undrained loading) over its initial volume the volumetric
+strain, and the two together the global radial strain of a specimen assumed to stay
+a cylinder.
+"""
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+
+from pcstrain.analysis.cylinder import ZoneStrains, secant_modulus
+from pcstrain.analysis.smoothing import noise_level
+from pcstrain.errors import InputError
+
+log = logging.getLogger(__name__)
+
+GLOBAL_COLUMNS = ("ram_mm", "dvol_mm3")
+
+
+def read_global_csv(path: str | os.PathLike, n_frames: int, height_mm: float | None,
+                    radius_mm: float) -> ZoneStrains:
+    """Global strains per frame from a CSV ``frame`` plus ``ram_mm`` and/or ``dvol_mm3``.
+
+    Parameters
+    ----------
+    path : the CSV; every frame of the image series needs a row.
+    n_frames : frames of the image series.
+    height_mm : the specimen's initial height (needed for both columns).
+    radius_mm : the specimen's initial radius (for its volume).
+
+    Returns
+    -------
+    ZoneStrains named ``global`` (circumferential and gauge strains NaN; a column the CSV
+    lacks leaves its strains NaN).
+
+    Raises
+    ------
+    InputError
+        On a missing file, frame or column, a non-numeric value, or no ``height_mm``.
+    """
+    import pandas as pd
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such global-measurement file")
+    try:
+        df = pd.read_csv(path, skipinitialspace=True)
+    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError):
+        raise InputError(f"{path}: not a CSV file") from None
+    have = [c for c in GLOBAL_COLUMNS if c in df.columns]
+    if "frame" not in df.columns or not have:
+        raise InputError(f"{path}: need a frame column and at least one of {', '.join(GLOBAL_COLUMNS)}")
+    if height_mm is None or not height_mm > 0:
+        raise InputError("--global needs --height (the specimen's initial height in mm, > 0)")
+    values = {}
+    frames = pd.to_numeric(df["frame"], errors="coerce").to_numpy(float)
+    for c in ("frame", *have):
+        col = pd.to_numeric(df[c], errors="coerce").to_numpy(float)
+        bad = ~np.isfinite(col)
+        if bad.any():
+            raise InputError(f"{path}: line {int(np.flatnonzero(bad)[0]) + 2}: {c} must be a number")
+        values[c] = col
+    if np.any(frames != np.round(frames)):
+        raise InputError(f"{path}: frame must be a whole number")
+    out = {c: np.full(n_frames, np.nan) for c in GLOBAL_COLUMNS}
+    f = frames.astype(int)
+    ok = (f >= 0) & (f < n_frames)
+    for c in have:
+        out[c][f[ok]] = values[c][ok]
+        if np.isnan(out[c]).any():
+            raise InputError(f"{path}: no {c} for frame {int(np.flatnonzero(np.isnan(out[c]))[0])}")
+    axial = -(out["ram_mm"] - out["ram_mm"][0]) / height_mm
+    vol = (out["dvol_mm3"] - out["dvol_mm3"][0]) / (np.pi * radius_mm ** 2 * height_mm)
+    with np.errstate(invalid="ignore"):
+        radial = np.sqrt((1 + vol) / (1 + axial)) - 1
+    nan = np.full(n_frames, np.nan)
+    return ZoneStrains("global", axial, nan, radial, vol, nan, np.zeros(n_frames, int))
+
+
+def first_loading_value(axial: np.ndarray, values: np.ndarray, level: float) -> float:
+    """``values`` interpolated to |axial| = ``level`` on the first loading from frame 0.
+
+    Linear between the last frame below the level and the first frame at or beyond it;
+    NaN if no frame reaches it.
+    """
+    ea = np.abs(np.asarray(axial, float))
+    beyond = np.flatnonzero(ea >= level)
+    if not beyond.size or beyond[0] == 0:
+        return float("nan")
+    k = beyond[0]
+    w = (level - ea[k - 1]) / (ea[k] - ea[k - 1])
+    return float((1 - w) * values[k - 1] + w * values[k])
+
+
+def modulus_scatter(axial: np.ndarray) -> np.ndarray:
+    """Relative scatter of E_sec per frame: the axial strain's noise over |e_a|.
+
+    The noise is estimated from the series' own second differences (a densely sampled,
+    smooth loading), so it needs at least 3 frames; NaN otherwise and at frame 0.
+    """
+    ea = np.asarray(axial, float)
+    sigma = noise_level(ea) if len(ea) >= 3 else np.nan
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = sigma / np.abs(ea)
+    rel[0] = np.nan
+    return rel
+
+
+def table1(zones: dict[str, ZoneStrains], stress: np.ndarray, e_level: float = 1e-4,
+           nu_level: float = 5e-4) -> list[dict]:
+    """The paper's Table 1 per zone: E_sec at |e_a| = ``e_level`` and nu at ``nu_level``.
+
+    Parameters
+    ----------
+    zones : zone strains by name (a ``global`` entry from :func:`read_global_csv` included)
+    stress : deviator stress per frame, kPa, compression positive
+    e_level, nu_level : axial strain levels (plain ratios)
+
+    Returns
+    -------
+    list of dict rows: zone, E_sec_mpa, E_scatter_pct (the modulus' relative scatter at
+    that level, from the series' noise), nu.
+    """
+    rows = []
+    q = np.asarray(stress, float) - stress[0]
+    for name, z in zones.items():
+        # Signed strains at the level, so compression (e_a < 0, q > 0) and extension both come out right.
+        ea_e, q_at = (first_loading_value(z.axial, v, e_level) for v in (z.axial, q))
+        ea_nu, er_at = (first_loading_value(z.axial, v, nu_level) for v in (z.axial, z.radial))
+        sigma = noise_level(z.axial) if len(z.axial) >= 3 else np.nan
+        if np.isnan(q_at):
+            log.warning("zone %s: the axial strain never reaches %.3g %%; no E_sec there", name, 100 * e_level)
+        rows.append({"zone": name, "E_sec_mpa": -q_at / ea_e / 1000.0, "E_scatter_pct": 100 * sigma / e_level,
+                     "nu": -er_at / ea_nu})
+    return rows
+
+
+def moduli(zones: dict[str, ZoneStrains], stress: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """E_sec (kPa) and nu per frame for every zone: from its mean axial and radial strains."""
+    return {name: secant_modulus(stress, z.axial, z.radial) for name, z in zones.items()}
