@@ -76,11 +76,18 @@ def load_mesh(path: str | os.PathLike) -> CadMesh:
     if not path.is_file():
         raise InputError(f"{path}: no such mesh file")
     try:
-        mesh = trimesh.load(path, force="mesh", process=True)
+        # Unprocessed first: processing would silently drop the faces of non-finite vertices.
+        mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for bad files
         raise InputError(f"{path}: not a readable mesh ({type(exc).__name__}: {exc})") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise InputError(f"{path}: the mesh has no triangles")
+    bad = ~np.all(np.isfinite(np.asarray(mesh.vertices, float)), axis=1)
+    if bad.any():
+        faces = int(np.any(bad[np.asarray(mesh.faces)], axis=1).sum())
+        raise InputError(f"{path}: {int(bad.sum())} of {len(bad)} vertices have NaN or Inf coordinates "
+                         f"({faces} of {len(mesh.faces)} faces use them); repair the mesh")
+    mesh.process()
     warnings = []
     if not mesh.is_watertight:
         warnings.append(f"{path.name}: mesh is not watertight (open or non-manifold edges); signed distances "

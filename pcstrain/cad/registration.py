@@ -83,14 +83,14 @@ def global_alignment(cloud: np.ndarray, mesh: CadMesh, voxel: float | None = Non
 DEGENERATE = 1e-8
 
 
-def _constrained_step(N: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
+def _constrained_step(N: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Gauss-Newton step in the directions the data constrain; zero along the rest."""
     vals, vecs = np.linalg.eigh(N)
     if not np.all(np.isfinite(vals)) or vals[-1] <= 0:
         raise InputError("ICP: no point of the cloud fits the mesh (check the initial transform)")
     keep = vals > DEGENERATE * vals[-1]
     coef = (vecs[:, keep].T @ b) / vals[keep]
-    return vecs[:, keep] @ coef, int((~keep).sum())
+    return vecs[:, keep] @ coef
 
 
 def refine(cloud: np.ndarray, mesh: CadMesh, init: np.ndarray, robust: bool = True, max_iterations: int = 60,
@@ -115,7 +115,7 @@ def refine(cloud: np.ndarray, mesh: CadMesh, init: np.ndarray, robust: bool = Tr
         # Rotations scaled by the part's size, so all six columns are in mm and comparable.
         A = np.column_stack([np.cross(X - c, n) / mesh.extent, n])
         Aw = A * w[:, None]
-        delta, free = _constrained_step(A.T @ Aw, -Aw.T @ r)
+        delta = _constrained_step(A.T @ Aw, -Aw.T @ r)
         delta[:3] /= mesh.extent
         Rd = cv2.Rodrigues(delta[:3])[0]
         step = np.eye(4)
@@ -131,10 +131,58 @@ def refine(cloud: np.ndarray, mesh: CadMesh, init: np.ndarray, robust: bool = Tr
     inliers = w > 0 if robust else np.ones(len(P), bool)
     rmse = float(np.sqrt(np.mean(d[inliers] ** 2)))
     warnings = [] if converged else [f"ICP did not converge in {max_iterations} iterations; check the result"]
-    if free:
-        warnings.append(f"the cloud leaves {free} of 6 degrees of freedom unconstrained (a surface of revolution or "
-                        f"extrusion, or a flat patch): those are kept from the initial transform")
+    rotations, translations = weak_directions(X[inliers])
+    if rotations + translations:
+        parts = [f"{n} {what}{'s' if n > 1 else ''}" for n, what in ((rotations, "rotation"), (translations, "translation"))
+                 if n]
+        warnings.append(f"the cloud leaves {rotations + translations} of 6 degrees of freedom unconstrained "
+                        f"({' and '.join(parts)}: a sphere, a surface of revolution or extrusion, or a flat patch): "
+                        "the fit along them is arbitrary, kept from the initial transform where the mesh fixes nothing")
     return Registration(T, it, converged, rmse, int(inliers.sum()), float(inliers.mean()), warnings)
+
+
+#: Information-matrix eigenvalues below this fraction of the largest are degrees of freedom the
+#: cloud's shape does not fix (noise and tessellation leave them well above exact zero).
+WEAK = 1e-2
+
+
+def weak_directions(points: np.ndarray, k: int = 24) -> tuple[int, int]:
+    """Rigid motions the shape of a cloud does not constrain in point-to-plane fitting.
+
+    The 6x6 information matrix of point-to-plane residuals is built from the cloud's
+    own normals (local principal axes of ``k`` neighbours), so a smooth surface of
+    revolution is seen as such however the CAD mesh is tessellated. Rotations are
+    scaled by the cloud's RMS radius, so a unit of each motion moves the points by
+    about 1 mm, and eigenvalues below :data:`WEAK` times the largest are free.
+
+    Parameters
+    ----------
+    points : (N, 3) array
+        The registered cloud.
+    k : int
+        Neighbours of each point's normal.
+
+    Returns
+    -------
+    rotations, translations : int
+        The free subspace's dimension split into pure translations and the rest
+        (rotations about some axis): a plane gives (1, 2), a cylinder (1, 1), a sphere (3, 0).
+    """
+    from scipy.spatial import cKDTree
+
+    P = np.asarray(points, float)
+    if len(P) < k:
+        return 0, 0
+    _, nn = cKDTree(P).query(P, k=k)
+    nbh = P[nn] - P[nn].mean(axis=1, keepdims=True)
+    normals = np.linalg.eigh(np.einsum("nki,nkj->nij", nbh, nbh))[1][:, :, 0]
+    arm = P - P.mean(axis=0)
+    A = np.column_stack([np.cross(arm, normals) / np.sqrt(np.mean(np.sum(arm ** 2, axis=1))), normals])
+    vals, vecs = np.linalg.eigh(A.T @ A)
+    free = vecs[:, vals < WEAK * vals[-1]]
+    # Free directions that are pure translations: principal angles near zero with the translation axes.
+    translations = int(np.sum(np.linalg.svd(free[3:], compute_uv=False) > 0.99)) if free.size else 0
+    return free.shape[1] - translations, translations
 
 
 def register(cloud: np.ndarray, mesh: CadMesh, init: np.ndarray | None = None, robust: bool = True) -> Registration:

@@ -253,6 +253,34 @@ def calibrate_camera(spec: BoardSpec, images: list[np.ndarray], names: list[str]
     return cam, report
 
 
+#: A stereo fit this many times worse than either camera's own fit (and above 1 px) means the
+#: left and right lists do not show the same board poses.
+MISPAIR_FACTOR = 5.0
+
+
+def check_pairing(rms_stereo: float, rms_left: float, rms_right: float) -> None:
+    """Refuse a stereo calibration whose views are not pairs of one board pose.
+
+    Each camera alone fits its views whatever they are; the stereo fit holds one
+    relative pose for every pair, which only views taken at the same moment obey.
+
+    Parameters
+    ----------
+    rms_stereo, rms_left, rms_right : float
+        RMS reprojection errors (px) of the stereo fit and of each camera alone.
+
+    Raises
+    ------
+    InputError
+        When the stereo RMS exceeds :data:`MISPAIR_FACTOR` times the worse camera's and 1 px.
+    """
+    alone = max(rms_left, rms_right)
+    if rms_stereo > max(MISPAIR_FACTOR * alone, 1.0):
+        raise InputError(f"the left and right views do not belong together: stereo RMS {rms_stereo:.1f} px against "
+                         f"{rms_left:.2f} px (left) and {rms_right:.2f} px (right) alone; check that both lists hold "
+                         "the same board poses in the same order")
+
+
 def calibrate_stereo(spec: BoardSpec, left: list[np.ndarray], right: list[np.ndarray],
                      names: list[str] | None = None, flags: int = 0) -> tuple[Rig, CalibrationReport]:
     """Calibrate a stereo pair; the world frame is the left camera's.
@@ -284,8 +312,8 @@ def calibrate_stereo(spec: BoardSpec, left: list[np.ndarray], right: list[np.nda
         obj = [p[1] for p in pairs]
         il = [p[2] for p in pairs]
         ir = [p[3] for p in pairs]
-        _, K1, d1, _, _ = cv2.calibrateCamera(obj, il, size_l, None, None, flags=flags)
-        _, K2, d2, _, _ = cv2.calibrateCamera(obj, ir, size_r, None, None, flags=flags)
+        rms_l, K1, d1, _, _ = cv2.calibrateCamera(obj, il, size_l, None, None, flags=flags)
+        rms_r, K2, d2, _, _ = cv2.calibrateCamera(obj, ir, size_r, None, None, flags=flags)
         out = cv2.stereoCalibrateExtended(
             obj, il, ir, K1, d1, K2, d2, size_l, None, None,
             flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS, criteria=criteria)
@@ -299,6 +327,7 @@ def calibrate_stereo(spec: BoardSpec, left: list[np.ndarray], right: list[np.nda
         log.warning("outlier views rejected: %s", ", ".join(dropped))
         rejected += dropped
         pairs = [p for p, b in zip(pairs, bad) if not b]
+    check_pairing(float(rms), float(rms_l), float(rms_r))
     cams = {
         "left": Camera(K=K1, dist=np.ravel(d1)[:5], image_size=size_l),
         "right": Camera(K=K2, dist=np.ravel(d2)[:5], R=R, t=np.ravel(T), image_size=size_r),

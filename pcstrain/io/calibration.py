@@ -14,10 +14,14 @@ from pcstrain.camera.model import Camera
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.errors import InputError
 
-log = logging.getLogger(__name__)
 from pcstrain.io.atomic import atomic_open
 
+log = logging.getLogger(__name__)
+
 _CELL_KEYS = ("axis_point", "axis_dir", "r_inner", "r_outer", "n_outside", "n_wall", "n_inside")
+#: Two cameras whose optical centres are closer than this (mm) cannot triangulate: the
+#: same images given as left and right calibrate to this.
+MIN_BASELINE_MM = 1e-3
 
 
 def _matrix(src: str, where: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -69,6 +73,13 @@ def rig_from_dict(data: Any, src: str = "calibration.json") -> Rig:
     if not isinstance(cams, dict) or not cams:
         raise InputError(f"{src}: missing key cameras (an object of named cameras)")
     cameras = {name: _camera(src, name, d) for name, d in cams.items()}
+    names = list(cameras)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            gap = float(np.linalg.norm(cameras[a].center - cameras[b].center))
+            if gap < MIN_BASELINE_MM:
+                raise InputError(f"{src}: cameras {a} and {b} are at the same place (baseline {gap:.2g} mm), so they "
+                                 "cannot triangulate; were the same images given for both?")
     rms = data.get("rms_px")
     if rms is not None and not (isinstance(rms, (int, float)) and math.isfinite(rms)):
         raise InputError(f"{src}: rms_px must be a number")
@@ -136,8 +147,32 @@ def load_rig(path: str | os.PathLike) -> Rig:
     return rig
 
 
+def validate_rig(rig: Rig, src: str) -> Rig:
+    """Check a rig made in memory by the rules :func:`load_rig` applies to a file.
+
+    Parameters
+    ----------
+    rig : Rig
+    src : str
+        What the rig came from, named in the error message.
+
+    Returns
+    -------
+    Rig
+        ``rig`` as it reads back from calibration.json.
+
+    Raises
+    ------
+    InputError
+        A camera or the cell block that calibration.json would refuse.
+    """
+    return rig_from_dict(rig_to_dict(rig), src)
+
+
 def save_rig(rig: Rig, path: str | os.PathLike) -> None:
-    """Write calibration.json atomically."""
+    """Write calibration.json atomically, after the checks every reader applies (nothing unreadable is written)."""
+    data = rig_to_dict(rig)
+    rig_from_dict(data, f"{path}: not written")
     with atomic_open(path, "w") as fh:
-        json.dump(rig_to_dict(rig), fh, indent=2)
+        json.dump(data, fh, indent=2, allow_nan=False)
         fh.write("\n")

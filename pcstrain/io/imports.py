@@ -18,6 +18,7 @@ import numpy as np
 from pcstrain.camera.model import Camera
 from pcstrain.camera.rig import Rig
 from pcstrain.errors import InputError
+from pcstrain.io.calibration import validate_rig
 
 
 def cardan_to_matrix(alpha_deg: float, beta_deg: float, gamma_deg: float) -> np.ndarray:
@@ -30,18 +31,24 @@ def cardan_to_matrix(alpha_deg: float, beta_deg: float, gamma_deg: float) -> np.
 
 
 def import_calibration(path: str | os.PathLike, image_size: tuple[int, int] | None = None) -> Rig:
-    """Read a calibration written by another tool; the format is recognised from the content."""
+    """Read a calibration written by another tool; the format is recognised from the content.
+
+    The result passes the checks calibration.json is read with (finite K, proper
+    rotations, whole image sizes, distinct camera centres), or the file is refused.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such calibration file")
     text = path.read_text(errors="replace")
     if "DICe_xml_camera_system_file" in text:
-        return _dice_xml(path, text)
-    if re.search(r"<camera\s+id=", text, re.IGNORECASE) and "orientation" in text.lower():
-        return _vic3d(path, text, image_size)
-    if "opencv_storage" in text or text.lstrip().startswith("%YAML"):
-        return _opencv(path, image_size)
-    raise InputError(f"{path}: not a recognised calibration (OpenCV FileStorage, DICe XML or VIC-3D cal.xml)")
+        rig = _dice_xml(path, text)
+    elif re.search(r"<camera\s+id=", text, re.IGNORECASE) and "orientation" in text.lower():
+        rig = _vic3d(path, text, image_size)
+    elif "opencv_storage" in text or text.lstrip().startswith("%YAML"):
+        rig = _opencv(path, image_size)
+    else:
+        raise InputError(f"{path}: not a recognised calibration (OpenCV FileStorage, DICe XML or VIC-3D cal.xml)")
+    return validate_rig(rig, str(path))
 
 
 def _vic3d(path: Path, text: str, image_size) -> Rig:
