@@ -27,30 +27,35 @@ import os
 # warning (and its fallback) whenever both are loaded in one process.
 os.environ.setdefault("NUMBA_THREADING_LAYER_PRIORITY", "omp workqueue tbb")
 
-from pcstrain.camera.boards import calibrate_camera, calibrate_stereo, detect, parse_board
-from pcstrain.camera.dlt import calibrate_from_targets
-from pcstrain.camera.model import Camera
-from pcstrain.camera.rig import Cell, Rig
-from pcstrain.camera.sheet import calibrate_sheet_image, load_sheet
-from pcstrain.errors import InputError
-from pcstrain.io.calibration import load_rig, save_rig
-from pcstrain.io.images import read_grey
-from pcstrain.io.imports import import_calibration
-from pcstrain.stereo.triangulate import triangulate
-from pcstrain.analysis.contact_patch import find_section_peaks, force_correlation, section
-from pcstrain.analysis.cylinder import secant_modulus, zone_strains
-from pcstrain.analysis.strain import surface_strain
-from pcstrain.cad.compare import compare
-from pcstrain.cad.meshes import load_mesh
-from pcstrain.dic.engine import DICSettings, Reference, correlate
-from pcstrain.dic.ptv import find_targets, track_targets
-from pcstrain.dic.series import track_series
-from pcstrain.render.animation import animate
-from pcstrain.render.maps import strain_map, write_strain_vtk
-from pcstrain.report import write_report
-from pcstrain.series import PointSeries, read_series, write_points_csv
-from pcstrain.stereo.reconstruct import StereoReconstructor
-from pcstrain.stereo.series import reconstruct_series
+# Public names are imported on first use (PEP 562), so `pcstrain --help`, usage errors and the
+# light commands start without loading OpenCV, SciPy, open3d and VTK.
+_MODULES = {
+    "pcstrain.camera.boards": ("calibrate_camera", "calibrate_stereo", "detect", "parse_board"),
+    "pcstrain.camera.dlt": ("calibrate_from_targets",),
+    "pcstrain.camera.model": ("Camera",),
+    "pcstrain.camera.rig": ("Cell", "Rig"),
+    "pcstrain.camera.sheet": ("calibrate_sheet_image", "load_sheet"),
+    "pcstrain.errors": ("InputError",),
+    "pcstrain.io.calibration": ("load_rig", "save_rig"),
+    "pcstrain.io.images": ("read_grey",),
+    "pcstrain.io.imports": ("import_calibration",),
+    "pcstrain.stereo.triangulate": ("triangulate",),
+    "pcstrain.analysis.contact_patch": ("find_section_peaks", "force_correlation", "section"),
+    "pcstrain.analysis.cylinder": ("secant_modulus", "zone_strains"),
+    "pcstrain.analysis.strain": ("surface_strain",),
+    "pcstrain.cad.compare": ("compare",),
+    "pcstrain.cad.meshes": ("load_mesh",),
+    "pcstrain.dic.engine": ("DICSettings", "Reference", "correlate"),
+    "pcstrain.dic.ptv": ("find_targets", "track_targets"),
+    "pcstrain.dic.series": ("track_series",),
+    "pcstrain.render.animation": ("animate",),
+    "pcstrain.render.maps": ("strain_map", "write_strain_vtk"),
+    "pcstrain.report": ("write_report",),
+    "pcstrain.series": ("PointSeries", "read_series", "write_points_csv"),
+    "pcstrain.stereo.reconstruct": ("StereoReconstructor",),
+    "pcstrain.stereo.series": ("reconstruct_series",),
+}
+_EXPORTS = {name: module for module, names in _MODULES.items() for name in names}
 
 __version__ = "0.1.0"
 
@@ -62,3 +67,18 @@ __all__ = [
     "section", "strain_map", "surface_strain", "track_series", "track_targets", "triangulate", "write_points_csv",
     "write_report", "write_strain_vtk", "zone_strains",
 ]
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'pcstrain' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -8,10 +8,11 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
-import click
 import typer
 
 from pcstrain.errors import InputError
+from pcstrain.io.atomic import output_transaction
+from pcstrain.io.paths import check_outputs
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   rich_markup_mode=None, help="Stereo DIC to 3-D point clouds to surface strain.")
@@ -22,10 +23,26 @@ app.add_typer(calibrate_app, name="calibrate")
 _QUIET = {"on": False}
 
 
+def _version(value: bool) -> None:
+    if value:
+        from pcstrain import __version__
+
+        typer.echo(f"pcstrain {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
 def _options(quiet: bool = typer.Option(False, "--quiet", "-q", help="no summary lines or progress bars "
-                                                                     "(warnings and errors still go to stderr)")) -> None:
+                                                                     "(warnings and errors still go to stderr)"),
+             version: bool = typer.Option(False, "--version", is_eager=True, callback=_version,
+                                          help="print the version and exit")) -> None:
     _QUIET["on"] = quiet
+
+
+def _given(ctx: typer.Context, *names: str) -> list[str]:
+    """The flags among ``names`` (parameter names) that were set on the command line."""
+    return ["--" + n.replace("_", "-") for n in names
+            if getattr(ctx.get_parameter_source(n), "name", "DEFAULT") not in ("DEFAULT", "DEFAULT_MAP")]
 
 
 def _say(msg: str) -> None:
@@ -81,6 +98,7 @@ def calibrate_stereo_cmd(
     lf, rf = expand_glob(left, "left images"), expand_glob(right, "right images")
     if len(lf) != len(rf):
         raise InputError(f"{len(lf)} left images ({left}) but {len(rf)} right images ({right})")
+    check_outputs({"-o": output}, {**{f"--left {f}": f for f in lf}, **{f"--right {f}": f for f in rf}})
     names = [f.name for f in lf]
     rig, report = calibrate_stereo(spec, [read_grey_u8(f) for f in lf], [read_grey_u8(f) for f in rf], names,
                                    flags=cv2.CALIB_FIX_K3 if fix_k3 else 0)
@@ -103,6 +121,7 @@ def calibrate_sheet_cmd(
     from pcstrain.io.calibration import save_rig
     from pcstrain.io.images import read_grey
 
+    check_outputs({"-o": output}, {"--sheet": sheet, **{f"--image {i}": i.partition("=")[2] for i in image}})
     spec = load_sheet(sheet)
     cell_block = None
     if cell is not None:
@@ -138,12 +157,24 @@ def calibrate_import_cmd(
     from pcstrain.io.calibration import save_rig
     from pcstrain.io.imports import import_calibration
 
+    check_outputs({"-o": output}, {"FILE": file})
     rig = import_calibration(file, _parse_size(image_size))
     save_rig(rig, output)
     _say(f"{output}: {len(rig.cameras)} cameras from {file}" + (f", baseline {rig.baseline():.3f} mm" if len(rig.cameras) > 1 else ""))
 
 
-@app.command("dic")
+@app.command("dic", help="""2-D subset DIC between two greyscale images.
+
+\b
+OUT.csv, one row per subset centre:
+  x, y        subset centre in the reference image (px)
+  u, v        displacement (px)
+  exx, eyy    du/dx, dv/dy
+  exy         tensor shear (du/dy + dv/dx)/2, half the engineering shear
+  zncc        zero-normalised cross-correlation in [-1, 1]
+  valid       1, or 0 for a lost point (its values are empty)
+Strains are the small (linear) strain of each subset's shape function, plain ratios
+(0.01 = 1 %).""")
 def dic_cmd(
     ref: Path = typer.Argument(..., help="reference image"),
     cur: Path = typer.Argument(..., help="current (deformed) image"),
@@ -155,7 +186,6 @@ def dic_cmd(
     mask: Optional[Path] = typer.Option(None, help="mask image: non-zero pixels are in the region of interest"),
     zncc_min: float = typer.Option(0.9, help="points correlating worse are invalid"),
 ) -> None:
-    """2-D subset DIC between two greyscale images."""
     import numpy as np
 
     from pcstrain.dic.engine import DICSettings, correlate
@@ -163,6 +193,7 @@ def dic_cmd(
     from pcstrain.io.dic_table import write_dic_csv
     from pcstrain.io.images import read_grey
 
+    check_outputs({"-o": output}, {"REF": ref, "CUR": cur, "--mask": mask})
     a, b = read_grey(ref), read_grey(cur)
     if a.shape != b.shape:
         raise InputError(f"{cur}: image is {b.shape[1]}x{b.shape[0]}, the reference {ref} is {a.shape[1]}x{a.shape[0]}")
@@ -176,6 +207,7 @@ def dic_cmd(
 
 @app.command("reconstruct")
 def reconstruct_cmd(
+    ctx: typer.Context,
     calibration: Path = typer.Option(..., help="calibration.json"),
     left: str = typer.Option(..., help="glob of the reference (first) camera's images"),
     right: str = typer.Option(..., help="glob of the second camera's images"),
@@ -204,6 +236,13 @@ def reconstruct_cmd(
         raise InputError(f"--mode {mode}: choose dic, ptv or hybrid")
     if reference not in ("first", "previous"):
         raise InputError(f"--reference {reference}: choose first or previous")
+    if workers < 1:
+        raise InputError(f"--workers {workers}: must be at least 1")
+    unused = (_given(ctx, "subset", "step", "order") if mode != "dic" else []) + \
+        (_given(ctx, "workers", "scheduler") if mode != "dic" or reference == "previous" else [])
+    if unused:
+        raise InputError(f"{unused[0]} does not apply to --mode {mode} --reference {reference} "
+                         "(target dots are found by blob, not subsets; tracked frames run in order)")
     rig = load_rig(calibration)
     if len(rig.cameras) < 2:
         raise InputError(f"{calibration}: reconstruction needs at least two cameras")
@@ -221,6 +260,9 @@ def reconstruct_cmd(
     if len(set(counts.values())) != 1:
         raise InputError("the globs have different frame counts: " + ", ".join(f"{n} {c}" for n, c in counts.items()))
     frames = [[files[n][k] for n in rig.names] for k in range(counts[rig.names[0]])]
+    check_outputs({}, {"--calibration": calibration, **{f"(an image of camera {n})": f for n, fs in files.items() for f in fs}},
+                  files=[output / n for n in ("points.csv", "series.h5", "points.pvd", "settings.json")],
+                  owned=[output / "frames"], folders={"-o": output})
     rect = _parse_roi(roi)
     w, h = rig.reference.image_size
     region = roi_mask((h, w), rect=rect)
@@ -235,6 +277,7 @@ def reconstruct_cmd(
 
 @app.command("strain")
 def strain_cmd(
+    ctx: typer.Context,
     points: Path = typer.Option(..., help="points.csv (frame,id,X,Y,Z[,zncc,valid]) or a pcstrain .h5 series"),
     surface: str = typer.Option(..., help="plane or cylinder"),
     output: Path = typer.Option(..., "-o", "--output", help="strain.csv to write"),
@@ -252,6 +295,11 @@ def strain_cmd(
     from pcstrain.render.maps import write_strain_vtk
     from pcstrain.series import read_series
 
+    unused = _given(ctx, "normal") if surface == "cylinder" else _given(ctx, "axis") if surface == "plane" else []
+    if unused:
+        raise InputError(f"{unused[0]} does not apply to --surface {surface}")
+    pvd_path = output.parent / f"{output.stem}.pvd"
+    check_outputs({"-o": output}, {"--points": points}, files=[pvd_path], owned=[output.parent / f"{output.stem}_frames"])
     n = None
     if normal is not None:
         try:
@@ -263,7 +311,7 @@ def strain_cmd(
     field = surface_strain(series, surface, measure, spacing=spacing, normal=n, axis=axis, weighting=weighting)
     write_strain_csv(field, series.valid, output)
     pvd = write_strain_vtk(np.where(series.valid[..., None], field.positions, np.nan), field.mesh.triangles,
-                           {n: field[n] for n in field.names}, output.parent, output.stem)
+                           {n: field[n] for n in field.names}, output.parent, output.stem, ids=field.ids)
     last = field.values[-1]
     names = ("e_xx", "e_yy", "e_xy") if surface == "plane" else ("e_axial", "e_circ", "e_radial")
     means = ", ".join(f"{c} {np.nanmean(field[c][-1]):+.6f}" for c in names)
@@ -274,6 +322,7 @@ def strain_cmd(
 
 @app.command("cad-compare")
 def cad_compare_cmd(
+    ctx: typer.Context,
     points: Path = typer.Option(..., help="measured cloud: PLY, PCD, CSV with X,Y,Z, or points.csv"),
     mesh: Path = typer.Option(..., help="CAD mesh: STL, OBJ or PLY"),
     output: Path = typer.Option(..., "-o", "--output", help="report.json to write"),
@@ -286,8 +335,12 @@ def cad_compare_cmd(
 
     from pcstrain.cad.compare import compare, read_transform, write_report
     from pcstrain.cad.meshes import load_mesh
-    from pcstrain.io.clouds import read_cloud, write_scalar_cloud
+    from pcstrain.io.clouds import is_points_series, read_cloud, write_scalar_cloud
 
+    vtp = output.with_name(output.stem + "_distances.vtp")
+    check_outputs({"-o": output}, {"--points": points, "--mesh": mesh, "--init": init}, files=[vtp])
+    if _given(ctx, "frame") and not is_points_series(points):
+        raise InputError(f"--frame does not apply to {points} (only a points.csv holds frames)")
     cloud = read_cloud(points, frame)
     if not np.all(np.isfinite(cloud), axis=1).any():
         raise InputError(f"{points}: the cloud has no finite points (every coordinate NaN or Inf)")
@@ -295,7 +348,6 @@ def cad_compare_cmd(
     T0 = read_transform(init) if init is not None else None
     report, d, reg = compare(cloud, cad, T0, robust)
     write_report(report, output)
-    vtp = output.with_name(output.stem + "_distances.vtp")
     write_scalar_cloud(reg.apply(cloud[np.all(np.isfinite(cloud), axis=1)]), {"distance_mm": d}, vtp)
     for w in report["warnings"]:
         typer.echo(f"pcstrain: warning: {w}", err=True)
@@ -318,45 +370,93 @@ def demo_cmd(outdir: Path = typer.Argument(Path("demo_out"), help="folder for th
     """Run the main job on the embedded default data and say where the results are."""
     from pcstrain.demo import run_demo
 
+    check_outputs({}, {}, folders={"OUTDIR": outdir})
     run_demo(outdir, say=_say)
 
 
 class _Interrupted(BaseException):
-    """Ctrl-C, raised past typer (which would otherwise end a non-standalone run with status 0)."""
+    """SIGINT or SIGTERM, raised past typer (which would otherwise end a non-standalone run with status 0)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
 
 
-def _on_sigint(signum, frame) -> None:
-    raise _Interrupted()
+_STOPPING = {"on": False}
+
+
+def _on_signal(signum, frame) -> None:
+    if _STOPPING["on"]:
+        return  # a repeated signal must not cut short the removal of this run's files
+    _STOPPING["on"] = True
+    if "multiprocessing" in sys.modules:  # worker processes (dask) end with the command
+        import multiprocessing
+
+        for child in multiprocessing.active_children():
+            child.terminate()
+    raise _Interrupted(signum)
+
+
+def _click_module():
+    """The click that typer runs on: its own bundled copy in typer >= 0.20, the click package before."""
+    return sys.modules[typer.BadParameter.__module__]
+
+
+def _usage_error(exc) -> int:
+    """A mistyped command line: the error, the usage line and where help is (exit 2)."""
+    ctx = getattr(exc, "ctx", None)
+    if isinstance(exc, getattr(_click_module(), "NoArgsIsHelpError", ())):
+        typer.echo(exc.format_message(), err=True)  # no arguments at all: the help, on stderr
+        return 2
+    typer.echo(f"pcstrain: error: {exc.format_message()}", err=True)
+    if ctx is not None:
+        typer.echo(ctx.get_usage(), err=True)
+        typer.echo(f"Try '{ctx.command_path} --help' for help.", err=True)
+    return 2
 
 
 def main(argv: Optional[list[str]] = None) -> None:
-    """Entry point: user errors become one short line and a non-zero exit, never a traceback."""
+    """Entry point: user errors become one short line and a non-zero exit, never a traceback.
+
+    Usage errors exit 2, bad input 2, internal errors 3, SIGINT 130 and SIGTERM 143; a
+    command that does not finish leaves none of its outputs (see ``output_transaction``).
+    """
     logging.basicConfig(level=logging.WARNING, format="pcstrain: warning: %(message)s")
-    previous = signal.getsignal(signal.SIGINT)
-    if previous is signal.default_int_handler:  # respect an inherited "ignore"
-        signal.signal(signal.SIGINT, _on_sigint)
+    clicks = _click_module()
+    handlers = {}
+    for sig, default in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, signal.SIG_DFL)):
+        if signal.getsignal(sig) is default:  # respect an inherited "ignore"
+            handlers[sig] = signal.signal(sig, _on_signal)
+    _STOPPING["on"] = False
     try:
         _QUIET["on"] = False
-        app(args=argv, standalone_mode=False, prog_name="pcstrain")
+        with output_transaction():
+            code = app(args=argv, standalone_mode=False, prog_name="pcstrain")
+            if isinstance(code, int) and code:
+                raise typer.Exit(code)  # typer's own Ctrl-C and ctx.exit(n): the outputs go too
     except InputError as exc:
         typer.echo(f"pcstrain: error: {exc}", err=True)
         sys.exit(2)
-    except click.exceptions.Exit as exc:
+    except typer.Exit as exc:
         sys.exit(exc.exit_code)
-    except click.ClickException as exc:
+    except clicks.UsageError as exc:
+        sys.exit(_usage_error(exc))
+    except clicks.ClickException as exc:
         typer.echo(f"pcstrain: error: {exc.format_message()}", err=True)
         sys.exit(exc.exit_code or 2)
-    except click.exceptions.Abort:
+    except typer.Abort:
         typer.echo("pcstrain: interrupted", err=True)
         sys.exit(130)
-    except (KeyboardInterrupt, _Interrupted):
-        typer.echo("pcstrain: interrupted (no output is left half-written; reconstruct resumes on rerun)", err=True)
-        sys.exit(130)
+    except (KeyboardInterrupt, _Interrupted) as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        typer.echo(f"pcstrain: interrupted by {signal.Signals(signum).name} (nothing of this run is left "
+                   "half-written; reconstruct resumes on rerun)", err=True)
+        sys.exit(128 + signum)
     except Exception as exc:  # a bug, not a user error: one line unless asked for the traceback
         if os.environ.get("PCSTRAIN_DEBUG"):
             raise
         typer.echo(f"pcstrain: internal error: {type(exc).__name__}: {exc} (set PCSTRAIN_DEBUG=1 for a traceback)", err=True)
         sys.exit(3)
     finally:
-        if previous is signal.default_int_handler:
-            signal.signal(signal.SIGINT, previous)
+        for sig, previous in handlers.items():
+            signal.signal(sig, previous)

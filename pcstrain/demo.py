@@ -10,7 +10,6 @@ deformation that rendered the images.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Callable
 
@@ -25,9 +24,10 @@ from pcstrain.camera.sheet import calibrate_sheet_image, sheet_from_dict
 from pcstrain.dic.engine import DICSettings
 from pcstrain.dic.roi import roi_mask
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import atomic_open
+from pcstrain.io.atomic import atomic_open, atomic_path, make_folder
 from pcstrain.io.calibration import save_rig
 from pcstrain.io.images import read_grey
+from pcstrain.io.jsonio import write_json
 from pcstrain.io.strain_table import write_strain_csv
 from pcstrain.mesh.surfaces import unroll
 from pcstrain.render.maps import rendering_available, strain_map, strain_map_series, write_strain_vtk
@@ -44,23 +44,25 @@ POISSON = 0.3
 MODULUS_KPA = 60_000.0
 
 
+def _write_png(path: Path, img: np.ndarray) -> None:
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), img):
+            raise InputError(f"{path}: OpenCV could not write this image")
+
+
 def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
     outdir = Path(outdir)
-    try:
-        (outdir / "images").mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{outdir}: cannot create the output folder ({exc.strerror})") from None
+    make_folder(outdir / "images")
     truth = triaxial_rig()
     report: dict = {}
 
     say("1/4 calibrating both cameras from the dot sheet wrapped on the cell wall ...")
     sheet = sheet_from_dict(CELL_SHEET)
-    with atomic_open(outdir / "sheet.json") as fh:
-        json.dump(CELL_SHEET, fh, indent=2)
+    write_json(CELL_SHEET, outdir / "sheet.json")
     cams = {}
     for name, img in sheet_images(truth, sheet).items():
         path = outdir / "images" / f"sheet_{name}.png"
-        cv2.imwrite(str(path), img)
+        _write_png(path, img)
         fit, det = calibrate_sheet_image(sheet, read_grey(path), name=str(path))
         cams[name] = fit.camera
         err = np.linalg.norm(fit.camera.center - truth.cameras[name].center)
@@ -79,7 +81,7 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
         paths = []
         for name, cam in truth.cameras.items():
             p = outdir / "images" / f"{name}_{k:02d}.png"
-            cv2.imwrite(str(p), render_specimen(cam, state, speckle, CELL, rng=rng))
+            _write_png(p, render_specimen(cam, state, speckle, CELL, rng=rng))
             paths.append(p)
         frames.append(paths)
 
@@ -120,7 +122,7 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
     pngs = []
     for k in range(1, len(AXIAL_STEPS)):
         pngs.append(outdir / "maps" / f"e_axial_{k:02d}.png")
-        pngs[-1].parent.mkdir(exist_ok=True)
+        make_folder(pngs[-1].parent)
         unrolled_map(ar[:, 0], ar[:, 1], field["e_axial"][k], pngs[-1], "e_axial", limits=lim,
                      title=f"frame {k}: axial {100 * AXIAL_STEPS[k]:.1f} % applied")
     animate(pngs, outdir / "e_axial.gif")
@@ -151,8 +153,7 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
               f"nu {POISSON}).", "", "![axial](map_e_axial.png) ![radial](map_e_radial.png) ![modulus](modulus.png)", ""]
     with atomic_open(outdir / "report.md") as fh:
         fh.write("\n".join(lines))
-    with atomic_open(outdir / "report.json") as fh:
-        json.dump(report, fh, indent=2)
+    write_json(report, outdir / "report.json")
     write_report(outdir, "pcstrain demo: triaxial specimen through a water-filled cell")
     for r in rows:
         if r["frame"] == last:

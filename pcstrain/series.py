@@ -105,10 +105,10 @@ def read_points_csv(path: str | os.PathLike) -> PointSeries:
         if bad.any():
             line = int(np.flatnonzero(bad.to_numpy())[0]) + 2
             raise InputError(f"{path}: line {line}: {name} is not {'an integer' if integer else 'a number'} ({df[name].iloc[line - 2]!r})")
-        return col.to_numpy(float)
+        return col.to_numpy(np.int64) if integer else col.to_numpy(float)  # ids stay exact (no float trip)
 
-    frames = numeric("frame", integer=True).astype(np.int64)
-    ids = numeric("id", integer=True).astype(np.int64)
+    frames = numeric("frame", integer=True)
+    ids = numeric("id", integer=True)
     xyz = np.column_stack([numeric(c) for c in "XYZ"])
     zncc = numeric("zncc") if "zncc" in df.columns else np.full(len(df), np.nan)
     if "valid" in df.columns:

@@ -1,7 +1,6 @@
 """Point-to-mesh error distributions and the comparison report (report.json)."""
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -10,7 +9,7 @@ import numpy as np
 from pcstrain.cad.meshes import CadMesh
 from pcstrain.cad.registration import Registration, register
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import atomic_open
+from pcstrain.io.jsonio import write_json
 
 TOLERANCES_MM = (0.05, 0.1, 0.25, 0.5, 1.0)
 
@@ -59,9 +58,8 @@ def compare_many(clouds: dict[str, np.ndarray], mesh: CadMesh, **kwargs) -> dict
 
 
 def write_report(report: dict, path: str | os.PathLike) -> None:
-    with atomic_open(path, "w") as fh:
-        json.dump(report, fh, indent=2)
-        fh.write("\n")
+    """report.json as strict JSON (a NaN statistic is null)."""
+    write_json(report, path)
 
 
 def read_transform(path: str | os.PathLike) -> np.ndarray:

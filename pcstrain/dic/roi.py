@@ -16,6 +16,9 @@ def roi_mask(shape: tuple[int, int], rect: tuple[int, int, int, int] | None = No
     out = np.ones((h, w), bool)
     if rect is not None:
         x0, y0, x1, y1 = (int(v) for v in rect)
+        if x1 <= x0 or y1 <= y0:
+            raise InputError(f"--roi {x0},{y0},{x1},{y1} is reversed or empty: x0,y0 is the top-left corner, "
+                             "x1,y1 the bottom-right (x1 > x0, y1 > y0)")
         if not (0 <= x0 < x1 < w and 0 <= y0 < y1 < h):
             raise InputError(f"--roi {x0},{y0},{x1},{y1} is not inside the {w}x{h} image")
         r = np.zeros((h, w), bool)
@@ -63,6 +66,11 @@ def subset_grid(mask: np.ndarray, subset: int, step: int, margin: int = 3) -> Gr
     lo = half + margin
     if w - 1 - lo < lo or h - 1 - lo < lo:
         raise InputError(f"--subset {subset} does not fit in the {w}x{h} image")
+    cols, rows = np.flatnonzero(mask.any(axis=0)), np.flatnonzero(mask.any(axis=1))
+    if len(cols) and step > max(cols[-1] - cols[0] + 1, rows[-1] - rows[0] + 1):
+        span = (cols[-1] - cols[0] + 1, rows[-1] - rows[0] + 1)
+        where = f"the {w}x{h} image" if span == (w, h) else f"the {span[0]}x{span[1]} px region of interest"
+        raise InputError(f"--step {step} is larger than {where}: the grid would hold a single subset")
     xs = np.arange(lo, w - lo, step)
     ys = np.arange(lo, h - lo, step)
     # A subset is usable when no pixel of it is outside the mask: erode the mask by the subset.

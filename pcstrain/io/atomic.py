@@ -1,12 +1,17 @@
 """Atomic file output: write to a temporary name in the same folder, then rename.
 
 An interrupted run therefore leaves either the previous file or nothing, never a
-truncated file under the final name.
+truncated file under the final name. Inside :func:`output_transaction` the files of a
+whole command form one unit: if the command does not finish (an error, Ctrl-C,
+SIGTERM), every file it wrote is removed and every file it replaced is restored.
 """
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import os
+import shutil
+import signal
 import tempfile
 from pathlib import Path
 from typing import IO, Iterator
@@ -23,24 +28,140 @@ def _umask_mode() -> int:
 _FILE_MODE = _umask_mode()
 
 
+class _Journal:
+    """What one transaction wrote: final path -> backup of the file it replaced (None: new file)."""
+
+    def __init__(self) -> None:
+        self.files: dict[Path, Path | None] = {}
+        self.folders: list[Path] = []
+
+    def before_replace(self, path: Path) -> None:
+        if path in self.files:
+            return  # written earlier in this transaction: its first backup stands
+        backup = None
+        if path.is_file():
+            fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".bak", dir=path.parent)
+            os.close(fd)
+            backup = Path(name)
+            try:
+                os.unlink(backup)
+                os.link(path, backup)  # cheap, and the final name never goes missing
+            except OSError:
+                shutil.copy2(path, backup)
+        self.files[path] = backup
+
+    def commit(self) -> None:
+        for backup in self.files.values():
+            if backup is not None:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(backup)
+
+    def rollback(self) -> None:
+        for path, backup in reversed(self.files.items()):
+            with contextlib.suppress(FileNotFoundError):
+                if backup is None:
+                    os.unlink(path)
+                else:
+                    os.replace(backup, path)
+        for folder in reversed(self.folders):
+            with contextlib.suppress(OSError):
+                folder.rmdir()  # only when empty: resumable files stay
+
+
+_JOURNAL: contextvars.ContextVar[_Journal | None] = contextvars.ContextVar("pcstrain_output_journal", default=None)
+
+
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM wait until a commit or rollback is complete."""
+    if not hasattr(signal, "pthread_sigmask"):  # not on Windows
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+@contextlib.contextmanager
+def output_transaction() -> Iterator[None]:
+    """Keep the files written through :func:`atomic_path` in this block only if the block completes.
+
+    On any exception (including KeyboardInterrupt) the files written are removed, the files
+    replaced are restored and the folders made by :func:`make_folder` are removed when
+    empty. Files written with ``keep=True`` (resumable per-frame results) stay. Nested
+    blocks join the outer one.
+    """
+    if _JOURNAL.get() is not None:
+        yield
+        return
+    journal = _Journal()
+    token = _JOURNAL.set(journal)
+    try:
+        yield
+    except BaseException:
+        with _signals_held():
+            journal.rollback()
+        raise
+    else:
+        with _signals_held():
+            journal.commit()
+    finally:
+        _JOURNAL.reset(token)
+
+
+def make_folder(path: str | os.PathLike) -> Path:
+    """``mkdir -p`` whose new folders a failed :func:`output_transaction` removes again (when empty).
+
+    Raises
+    ------
+    InputError
+        When the folder cannot be made (a file in the way, no permission).
+    """
+    path = Path(path)
+    new = []
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        new.append(probe)
+        probe = probe.parent
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot create the output folder ({exc.strerror})") from None
+    journal = _JOURNAL.get()
+    if journal is not None:
+        journal.folders.extend(reversed(new))
+    return path
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, keep: bool = False) -> Iterator[Path]:
     """A temporary path beside ``path`` (same suffix, so writers that go by extension work);
-    on clean exit it replaces ``path``, on any error it is removed."""
+    on clean exit it replaces ``path``, on any error it is removed.
+
+    ``keep``: the file stays even when an enclosing :func:`output_transaction` fails
+    (for per-frame files a rerun resumes from).
+    """
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise InputError(f"{folder}: output folder does not exist")
-    try:
-        fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".part{path.suffix}", dir=folder)
-    except OSError as exc:
-        raise InputError(f"{folder}: cannot write here ({exc.strerror})") from None
-    os.close(fd)
-    tmp = Path(name)
+    with _signals_held():  # an interrupt cannot fall between making the temporary file and its cleanup
+        try:
+            fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".part{path.suffix}", dir=folder)
+        except OSError as exc:
+            raise InputError(f"{folder}: cannot write here ({exc.strerror})") from None
+        os.close(fd)
+        tmp = Path(name)
+    journal = None if keep else _JOURNAL.get()
     try:
         yield tmp
         os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; results get the usual umask permissions
-        os.replace(tmp, path)
+        with _signals_held():
+            if journal is not None:
+                journal.before_replace(Path(os.path.abspath(path)))
+            os.replace(tmp, path)
     except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -50,9 +171,9 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator[IO]:
+def atomic_open(path: str | os.PathLike, mode: str = "w", keep: bool = False, **kwargs) -> Iterator[IO]:
     """Open a temporary file beside ``path``; on clean exit it replaces ``path``."""
-    with atomic_path(path) as tmp:
+    with atomic_path(path, keep) as tmp:
         with open(tmp, mode, **kwargs) as fh:
             yield fh
             fh.flush()

@@ -15,7 +15,7 @@ from pcstrain.camera.rig import Cell, Rig
 from pcstrain.errors import InputError
 
 log = logging.getLogger(__name__)
-from pcstrain.io.atomic import atomic_open
+from pcstrain.io.jsonio import write_json
 
 _CELL_KEYS = ("axis_point", "axis_dir", "r_inner", "r_outer", "n_outside", "n_wall", "n_inside")
 
@@ -138,6 +138,4 @@ def load_rig(path: str | os.PathLike) -> Rig:
 
 def save_rig(rig: Rig, path: str | os.PathLike) -> None:
     """Write calibration.json atomically."""
-    with atomic_open(path, "w") as fh:
-        json.dump(rig_to_dict(rig), fh, indent=2)
-        fh.write("\n")
+    write_json(rig_to_dict(rig), path)

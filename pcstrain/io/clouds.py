@@ -10,6 +10,16 @@ from pcstrain.errors import InputError
 from pcstrain.io.atomic import atomic_path
 
 
+def is_points_series(path: str | os.PathLike) -> bool:
+    """True when ``path`` is a CSV with a ``frame`` column (a points.csv series)."""
+    path = Path(path)
+    if path.suffix.lower() != ".csv" or not path.is_file():
+        return False
+    with open(path, errors="replace") as fh:
+        header = fh.readline()
+    return "frame" in [c.strip().lower() for c in header.split(",")]
+
+
 def read_cloud(path: str | os.PathLike, frame: int = 0) -> np.ndarray:
     """(N, 3) points; invalid rows of a points.csv frame come back as NaN."""
     path = Path(path)
@@ -57,3 +67,42 @@ def write_scalar_cloud(points: np.ndarray, scalars: dict[str, np.ndarray], path:
         cloud.point_data[name] = np.asarray(values, float)
     with atomic_path(path) as tmp:
         cloud.save(str(tmp))
+
+
+def write_ply(points: np.ndarray, fields: dict[str, np.ndarray], path: str | os.PathLike) -> None:
+    """A binary PLY point cloud with extra per-point properties (e.g. ``id``), atomically.
+
+    Integer fields are written as PLY ``int`` (exact), float fields as ``double`` (a field of
+    three components per point as ``NAME_x``, ``NAME_y``, ``NAME_z``); readers
+    that know only x, y, z (open3d, MeshLab, CloudCompare) skip the rest.
+
+    Raises
+    ------
+    InputError
+        When an integer field does not fit a 32-bit PLY ``int``.
+    """
+    P = np.asarray(points, float).reshape(-1, 3)
+    columns = [("x", "<f8", P[:, 0]), ("y", "<f8", P[:, 1]), ("z", "<f8", P[:, 2])]
+    flat = {}
+    for name, values in fields.items():
+        v = np.asarray(values).reshape(len(P), -1)
+        flat.update({name: v[:, 0]} if v.shape[1] == 1 else {f"{name}_{'xyz'[i]}": v[:, i] for i in range(v.shape[1])})
+    for name, v in flat.items():
+        if v.dtype.kind in "iub":
+            if len(v) and (v.min() < np.iinfo(np.int32).min or v.max() > np.iinfo(np.int32).max):
+                raise InputError(f"{path}: field {name} does not fit a PLY int")
+            columns.append((name, "<i4", v))
+        else:
+            columns.append((name, "<f8", v.astype(float)))
+    table = np.empty(len(P), dtype=[(n, t) for n, t, _ in columns])
+    for name, _, values in columns:
+        table[name] = values
+    ply_type = {"<f8": "double", "<i4": "int"}
+    header = ("ply\nformat binary_little_endian 1.0\n"
+              f"element vertex {len(P)}\n"
+              + "".join(f"property {ply_type[t]} {n}\n" for n, t, _ in columns)
+              + "end_header\n")
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(header.encode("ascii"))
+            fh.write(table.tobytes())

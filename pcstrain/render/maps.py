@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import atomic_open, atomic_path
+from pcstrain.io.atomic import atomic_open, atomic_path, make_folder
 
 os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
@@ -36,15 +36,20 @@ def rendering_available() -> bool:
 
 
 def _surface(points: np.ndarray, triangles: np.ndarray, fields: dict[str, np.ndarray]):
+    """PolyData of the points with a position (lost points are left out, never put at the origin)
+    and the triangles whose three corners have one."""
     import pyvista as pv
 
     P = np.asarray(points, float)
-    # Triangles with a lost corner are not drawn (their corner has no position in this frame).
-    tri = triangles[np.all(np.isfinite(P[triangles]), axis=(1, 2))]
+    keep = np.all(np.isfinite(P), axis=1)
+    index = np.cumsum(keep) - 1
+    tri = np.asarray(triangles, np.int64).reshape(-1, 3)
+    tri = index[tri[np.all(keep[tri], axis=1)]]
     faces = np.column_stack([np.full(len(tri), 3), tri]).ravel()
-    mesh = pv.PolyData(np.nan_to_num(P), faces)
+    mesh = pv.PolyData(np.ascontiguousarray(P[keep]), faces)
     for name, values in fields.items():
-        mesh.point_data[name] = np.asarray(values, float)
+        values = np.asarray(values)
+        mesh.point_data[name] = values[keep] if values.dtype.kind in "iu" else values[keep].astype(float)
     return mesh
 
 
@@ -91,8 +96,7 @@ def strain_map_series(positions: np.ndarray, triangles: np.ndarray, values: np.n
                       frames: list[int] | None = None, size: tuple[int, int] = (900, 700)) -> list[Path]:
     """One 3-D map per frame (``positions`` (F, N, 3), ``values`` (F, N)) on one colour scale and one
     camera (fixed on the first frame drawn), so frames compare and animate; returns the PNG paths."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    folder = make_folder(folder)
     frames = list(range(1, len(values))) if frames is None else frames
     if limits is None:
         sel = np.asarray(values)[frames]
@@ -105,16 +109,21 @@ def strain_map_series(positions: np.ndarray, triangles: np.ndarray, values: np.n
 
 
 def write_strain_vtk(points: np.ndarray, triangles: np.ndarray, fields: dict[str, np.ndarray], folder: str | os.PathLike,
-                     name: str = "strain") -> Path:
+                     name: str = "strain", ids: np.ndarray | None = None) -> Path:
     """One .vtp per frame (every field as point data) and a .pvd time index; returns the .pvd path.
 
-    ``points`` is (F, N, 3) and every field (F, N).
+    ``points`` is (F, N, 3) and every field (F, N); points whose position is NaN in a frame
+    are left out of that frame's file. ``ids`` (N,) integers are written as the ``id``
+    point field so each point can be followed across frames.
     """
     folder = Path(folder)
-    (folder / f"{name}_frames").mkdir(parents=True, exist_ok=True)
+    make_folder(folder / f"{name}_frames")
     entries = []
     for f in range(len(points)):
-        mesh = _surface(points[f], triangles, {k: v[f] for k, v in fields.items()})
+        per_frame = {k: v[f] for k, v in fields.items()}
+        if ids is not None:
+            per_frame = {"id": np.asarray(ids, np.int64), **per_frame}
+        mesh = _surface(points[f], triangles, per_frame)
         rel = f"{name}_frames/frame_{f:05d}.vtp"
         with atomic_path(folder / rel) as tmp:
             mesh.save(str(tmp))

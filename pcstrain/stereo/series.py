@@ -23,7 +23,9 @@ import numpy as np
 from pcstrain.camera.rig import Rig
 from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import atomic_open, atomic_path
+from pcstrain.io.atomic import atomic_open, atomic_path, make_folder
+from pcstrain.io.clouds import write_ply
+from pcstrain.io.jsonio import write_json
 from pcstrain.io.images import read_grey
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.series import PointSeries, write_points_csv, write_series_h5
@@ -45,7 +47,7 @@ def _fingerprint(frames: list[list[Path]], settings: DICSettings, rig: Rig, mode
 
 
 def _save_frame(path: Path, frame: StereoFrame, key: str) -> None:
-    with atomic_path(path) as tmp:
+    with atomic_path(path, keep=True) as tmp:  # kept when the run is interrupted: a rerun resumes
         with open(tmp, "wb") as fh:
             np.savez(fh, points=frame.points, valid=frame.valid, zncc=frame.zncc, ray_gap=frame.ray_gap,
                      reproj_px=frame.reproj_px, pixels=frame.pixels, key=np.array(key))
@@ -106,10 +108,7 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
     if reference == "previous" and mode != "dic":
         raise InputError("--reference previous applies to --mode dic (target dots are tracked frame to frame anyway)")
     outdir = Path(outdir)
-    try:
-        (outdir / "frames").mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{outdir}: cannot create the output folder ({exc.strerror})") from None
+    make_folder(outdir / "frames")
     _check_cell(rig)
     images0 = [read_grey(p) for p in frames[0]]
     key = _fingerprint(frames, settings, rig, (mode, reference))
@@ -140,11 +139,10 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
     series = PointSeries.from_arrays(np.stack([f.points for f in ordered]), ids=np.arange(n),
                                      valid=np.stack([f.valid for f in ordered]), quality=np.stack([f.zncc for f in ordered]))
     write_outputs(series, ordered, rig, outdir)
-    with atomic_open(outdir / "settings.json") as fh:  # what produced these results, for the report
-        json.dump({"mode": mode, "reference": reference, "dic": dataclasses.asdict(settings),
-                   "cameras": rig.names, "cell": rig.cell is not None, "frames": len(frames),
-                   "roi_bounds_px": None if roi is None else _bounds(roi),
-                   "first_frame": [str(p) for p in frames[0]], "fingerprint": key}, fh, indent=2)
+    write_json({"mode": mode, "reference": reference, "dic": dataclasses.asdict(settings),  # for the report
+                "cameras": rig.names, "cell": rig.cell is not None, "frames": len(frames),
+                "roi_bounds_px": None if roi is None else _bounds(roi),
+                "first_frame": [str(p) for p in frames[0]], "fingerprint": key}, outdir / "settings.json")
     return series
 
 
@@ -298,15 +296,15 @@ def write_outputs(series: PointSeries, frames: list[StereoFrame], rig: Rig, outd
     entries = []
     for k, f in enumerate(frames):
         ok = f.valid
-        cloud = pv.PolyData(np.ascontiguousarray(np.nan_to_num(f.points[ok])))
+        # Only the valid points, each with its id; a displacement with no frame-0 position stays NaN.
+        fields = {"id": series.ids[ok], "zncc": f.zncc[ok], "reprojection_px": f.reproj_px[ok],
+                  "displacement_mm": displacements[k][ok]}
+        cloud = pv.PolyData(np.ascontiguousarray(f.points[ok]))
         if ok.any():  # a frame that lost every point is an empty cloud
-            cloud.point_data["id"] = series.ids[ok]
-            cloud.point_data["zncc"] = f.zncc[ok]
-            cloud.point_data["reprojection_px"] = f.reproj_px[ok]
-            cloud.point_data["displacement_mm"] = np.nan_to_num(displacements[k][ok])
-        for suffix in ("vtp", "ply"):
-            with atomic_path(outdir / "frames" / f"frame_{k:05d}.{suffix}") as tmp:
-                cloud.save(str(tmp))
+            cloud.point_data.update(fields)
+        with atomic_path(outdir / "frames" / f"frame_{k:05d}.vtp") as tmp:
+            cloud.save(str(tmp))
+        write_ply(f.points[ok], fields, outdir / "frames" / f"frame_{k:05d}.ply")
         entries.append(f'    <DataSet timestep="{k}" file="frames/frame_{k:05d}.vtp"/>')
     with atomic_open(outdir / "points.pvd") as fh:
         fh.write('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
