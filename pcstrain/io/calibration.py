@@ -14,7 +14,7 @@ from pcstrain.camera.model import Camera
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.errors import InputError
 
-from pcstrain.io.atomic import atomic_open
+from pcstrain.io.jsonio import write_json
 
 log = logging.getLogger(__name__)
 
@@ -173,6 +173,4 @@ def save_rig(rig: Rig, path: str | os.PathLike) -> None:
     """Write calibration.json atomically, after the checks every reader applies (nothing unreadable is written)."""
     data = rig_to_dict(rig)
     rig_from_dict(data, f"{path}: not written")
-    with atomic_open(path, "w") as fh:
-        json.dump(data, fh, indent=2, allow_nan=False)
-        fh.write("\n")
+    write_json(data, path)
