@@ -14,6 +14,7 @@ The public API, layer by layer (data flows one way: images -> correspondences ->
 - 3-D points: :func:`triangulate`, :class:`StereoReconstructor`, :func:`reconstruct_series`,
   :class:`PointSeries` (:func:`read_series`, :func:`write_points_csv`);
 - strain: :func:`surface_strain`, cylinder zones (:func:`zone_strains`, :func:`secant_modulus`),
+  moving averages over frames (:func:`smooth_series`) and static-test precision (:func:`static_precision`),
   contact-patch sections (:func:`section`, :func:`find_section_peaks`, :func:`force_correlation`);
 - CAD: :func:`load_mesh`, :func:`compare`;
 - reports: the figures of :mod:`pcstrain.render.plots`, :func:`strain_map`, :func:`write_strain_vtk`,
@@ -39,6 +40,8 @@ from pcstrain.io.imports import import_calibration
 from pcstrain.stereo.triangulate import triangulate
 from pcstrain.analysis.contact_patch import find_section_peaks, force_correlation, section
 from pcstrain.analysis.cylinder import secant_modulus, zone_strains
+from pcstrain.analysis.precision import static_precision
+from pcstrain.analysis.smoothing import smooth_series
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.cad.compare import compare
 from pcstrain.cad.meshes import load_mesh
@@ -60,5 +63,5 @@ __all__ = [
     "detect", "find_section_peaks", "find_targets", "force_correlation", "import_calibration", "load_mesh", "load_rig",
     "load_sheet", "parse_board", "read_grey", "read_series", "reconstruct_series", "save_rig", "secant_modulus",
     "section", "strain_map", "surface_strain", "track_series", "track_targets", "triangulate", "write_points_csv",
-    "write_report", "write_strain_vtk", "zone_strains",
+    "write_report", "write_strain_vtk", "zone_strains", "smooth_series", "static_precision",
 ]

@@ -355,9 +355,11 @@ def triaxial_cmd(
     _write_zones(output, result, stress_kpa, e_at, nu_at)
     if static:
         from pcstrain.analysis.precision import static_precision
+        from pcstrain.io.zone_table import write_precision_csv
 
-        _write_precision(output, static_precision(pos, {k: v for k, v in result.items() if k != "global"},
-                                                  smooth if smooth > 1 else 5))
+        write_precision_csv(_sibling(output, "precision.csv"),
+                            static_precision(pos, {k: v for k, v in result.items() if k != "global"},
+                                             smooth if smooth > 1 else 5))
     last = {k: v.axial[-1] for k, v in result.items()}
     _say(f"{output}: {n_frames} frames, zones " + ", ".join(f"{k} (e_axial {v:+.6f} last frame)" for k, v in last.items()))
 
@@ -368,62 +370,19 @@ def _sibling(output: Path, suffix: str) -> Path:
 
 def _write_zones(output: Path, result: dict, stress_kpa, e_at: float, nu_at: float) -> None:
     """zones.csv, and with stress the Table-1 CSV and the E_sec plot beside it."""
-    import csv
+    from pcstrain.io.zone_table import write_table1_csv, write_zones_csv
 
-    import numpy as np
-
-    from pcstrain.io.atomic import atomic_open
-
-    cols = ["frame", "zone", "e_axial", "e_circ", "e_radial", "e_vol", "e_axial_gauge", "n_points"]
-    moduli = {}
-    if stress_kpa is not None:
-        from pcstrain.analysis.triaxial import moduli as zone_moduli
-
-        cols += ["E_sec_mpa", "nu"]
-        moduli = zone_moduli(result, stress_kpa)
-
-    def fmt(v) -> str:
-        return "" if not np.isfinite(v) else f"{v:.9g}"
-    with atomic_open(output, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(cols)
-        for k in range(len(next(iter(result.values())).axial)):
-            for name, z in result.items():
-                row = [k, name] + [fmt(v[k]) for v in (z.axial, z.circumferential, z.radial, z.volumetric,
-                                                        z.axial_gauge)]
-                row.append(int(z.n_points[k]) if name != "global" else "")
-                if moduli:
-                    E, nu = moduli[name]
-                    row += [fmt(E[k] / 1000.0), fmt(nu[k])]
-                w.writerow(row)
     if stress_kpa is None:
+        write_zones_csv(output, result)
         return
-    from pcstrain.analysis.triaxial import modulus_scatter, table1
+    from pcstrain.analysis.triaxial import modulus_scatter, moduli, table1
     from pcstrain.render.plots import modulus_plot
 
-    rows = table1(result, stress_kpa, e_at, nu_at)
-    with atomic_open(_sibling(output, "table1.csv"), "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["zone", f"E_sec_mpa_at_{e_at:g}", "E_scatter_pct", f"nu_at_{nu_at:g}"])
-        for r in rows:
-            w.writerow([r["zone"], fmt(r["E_sec_mpa"]), fmt(r["E_scatter_pct"]), fmt(r["nu"])])
-    modulus_plot({k: z.axial for k, z in result.items()}, {k: m[0] for k, m in moduli.items()},
-                 _sibling(output, "modulus.png"), {k: modulus_scatter(z.axial) for k, z in result.items()})
-
-
-def _write_precision(output: Path, report: list) -> None:
-    import csv
-
-    from pcstrain.analysis.precision import STRAINS
-    from pcstrain.io.atomic import atomic_open
-
-    with atomic_open(_sibling(output, "precision.csv"), "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["zone", "n_points", "point_mm", "point_mm_averaged"]
-                   + [f"{c}{s}" for c in STRAINS for s in ("", "_averaged")])
-        for p in report:
-            w.writerow([p.zone, p.n_points, f"{p.point_mm:.6g}", f"{p.point_mm_averaged:.6g}"]
-                       + [f"{d[c]:.6g}" for c in STRAINS for d in (p.strain, p.strain_averaged)])
+    mod = moduli(result, stress_kpa)
+    write_zones_csv(output, result, mod)
+    write_table1_csv(_sibling(output, "table1.csv"), table1(result, stress_kpa, e_at, nu_at), e_at, nu_at)
+    modulus_plot({k: z.axial for k, z in result.items()}, {k: m[0] for k, m in mod.items()},
+                 _sibling(output, "modulus.png"), {k: modulus_scatter(z) for k, z in result.items()})
 
 
 @app.command("cad-compare")

@@ -4,9 +4,10 @@ A triaxial cell (water-filled acrylic wall) with a speckled cylindrical specimen
 seen by two cameras. Each camera is calibrated from one image of a dot sheet wrapped
 on the cell wall; the specimen is then compressed axially in steps (with Poisson
 bulging), every frame is ray-traced through the wall, reconstructed in 3-D with
-refraction, and turned into axial, circumferential and radial strain, zone averages
-over H and H/3, and a secant modulus. Every figure printed is compared with the
-deformation that rendered the images.
+refraction, and turned into axial, circumferential and radial (hoop) strain, zone
+averages and LVDT-like gauge strains over H and H/3 (fixed material sets), a secant
+modulus from 0.01 % axial strain up and Poisson's ratio. Every figure printed is
+compared with the deformation that rendered the images.
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ import h5py
 import numpy as np
 
 from pcstrain.analysis.cylinder import secant_modulus, zone_strains
+from pcstrain.analysis.triaxial import modulus_scatter, table1
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.camera.sheet import calibrate_sheet_image, sheet_from_dict
@@ -29,6 +31,7 @@ from pcstrain.io.atomic import atomic_open
 from pcstrain.io.calibration import save_rig
 from pcstrain.io.images import read_grey
 from pcstrain.io.strain_table import write_strain_csv
+from pcstrain.io.zone_table import write_table1_csv, write_zones_csv
 from pcstrain.mesh.surfaces import unroll
 from pcstrain.render.maps import rendering_available, strain_map, strain_map_series, write_strain_vtk
 from pcstrain.render.animation import animate
@@ -39,9 +42,11 @@ from pcstrain.synth.rigs import CELL_SHEET, sheet_images, triaxial_rig
 from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_speckle
 
 CELL = Cell(r_inner=70.0, r_outer=80.0, n_wall=1.49, n_inside=1.33)
-AXIAL_STEPS = (0.0, -0.002, -0.005, -0.01)
+AXIAL_STEPS = (0.0, -0.0001, -0.002, -0.01)
 POISSON = 0.3
 MODULUS_KPA = 60_000.0
+#: Axial strain of the reported nu: where the radial strain (1.5e-3) is far above its noise.
+NU_LEVEL = 0.005
 
 
 def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
@@ -93,20 +98,30 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
     write_strain_csv(field, series.valid, outdir / "strain.csv")
     zones = zone_strains(field)
     stress = -MODULUS_KPA * np.array(AXIAL_STEPS)  # a linear material, compression positive
+    with atomic_open(outdir / "stress.csv") as fh:
+        fh.write("frame,q_kpa\n" + "".join(f"{k},{q:.6f}\n" for k, q in enumerate(stress)))
     rows = []
     moduli, axials = {}, {}
     for name, z in zones.items():
         E, nu = secant_modulus(stress, z.axial, z.radial)
-        moduli[name], axials[name] = E, z.axial
+        moduli[name], axials[name] = (E, nu), z.axial
         for k, ea in enumerate(AXIAL_STEPS):
             rows.append({"zone": name, "frame": k, "true_axial": ea, "axial": float(z.axial[k]),
                          "axial_gauge": float(z.axial_gauge[k]), "radial": float(z.radial[k]),
                          "true_radial": -POISSON * ea, "E_sec_kPa": float(E[k]), "nu": float(nu[k])})
     report["zones"] = rows
+    write_zones_csv(outdir / "zones.csv", zones, moduli)
+    # Table 1 of the triaxial paper: E_sec at 0.01 % axial strain, nu at NU_LEVEL.
+    t1 = table1(zones, stress, 1e-4, NU_LEVEL)
+    write_table1_csv(outdir / "zones_table1.csv", t1, 1e-4, NU_LEVEL)
+    report["table1"] = t1
     worst = max(abs(r["axial"] - r["true_axial"]) for r in rows)
     worst_r = max(abs(r["radial"] - r["true_radial"]) for r in rows)
+    worst_g = max(abs(r["axial_gauge"] - r["true_axial"]) for r in rows)
     report["max_axial_error"] = worst
     report["max_radial_error"] = worst_r
+    report["max_gauge_error"] = worst_g
+    moduli = {k: v[0] for k, v in moduli.items()}
 
     cyl = field.cylinders[0]
     ar = unroll(series.reference, cyl)
@@ -114,7 +129,7 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
     for comp in ("e_axial", "e_circ", "e_radial"):
         unrolled_map(ar[:, 0], ar[:, 1], field[comp][last], outdir / f"map_{comp}.png", comp,
                      title=f"frame {last}: axial {100 * AXIAL_STEPS[last]:.1f} % applied")
-    modulus_plot(axials, moduli, outdir / "modulus.png")
+    modulus_plot(axials, moduli, outdir / "modulus.png", {k: modulus_scatter(z) for k, z in zones.items()})
     # Every frame drawn with the same colour limits, then animated, so frames compare.
     lim = tuple(np.nanpercentile(field["e_axial"][1:], [1, 99]))
     pngs = []
@@ -147,8 +162,12 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
     for r in rows:
         lines.append(f"| {r['zone']} | {r['frame']} | {r['true_axial']:+.5f} | {r['axial']:+.5f} | {r['axial_gauge']:+.5f} | "
                      f"{r['true_radial']:+.5f} | {r['radial']:+.5f} | {r['E_sec_kPa'] / 1000:.2f} | {r['nu']:.3f} |")
-    lines += ["", f"Largest axial strain error {worst:.2e}, radial {worst_r:.2e} (true modulus {MODULUS_KPA / 1000:.0f} MPa, "
-              f"nu {POISSON}).", "", "![axial](map_e_axial.png) ![radial](map_e_radial.png) ![modulus](modulus.png)", ""]
+    lines += ["", f"Largest error: axial strain {worst:.2e}, gauge strain {worst_g:.2e}, radial strain {worst_r:.2e} "
+              f"(true modulus {MODULUS_KPA / 1000:.0f} MPa, nu {POISSON}). Radial strain is the hoop strain "
+              "(the change of radius of a surface of revolution); zones are fixed material sets.", "",
+              f"| zone | E_sec at 0.01 % (MPa) | E_sec scatter (%) | nu at {100 * NU_LEVEL:g} % |", "|---|---|---|---|"]
+    lines += [f"| {r['zone']} | {r['E_sec_mpa']:.2f} | {r['E_scatter_pct']:.1f} | {r['nu']:.4f} |" for r in t1]
+    lines += ["", "![axial](map_e_axial.png) ![radial](map_e_radial.png) ![modulus](modulus.png)", ""]
     with atomic_open(outdir / "report.md") as fh:
         fh.write("\n".join(lines))
     with atomic_open(outdir / "report.json") as fh:
@@ -158,8 +177,11 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
         if r["frame"] == last:
             say(f"    {r['zone']:4s}: axial {r['axial']:+.5f} (true {r['true_axial']:+.5f}), radial {r['radial']:+.5f} "
                 f"(true {r['true_radial']:+.5f}), E_sec {r['E_sec_kPa'] / 1000:.1f} MPa, nu {r['nu']:.3f}")
-    say(f"largest strain error: axial {worst:.1e}, radial {worst_r:.1e}")
+    for r in t1:
+        say(f"    {r['zone']:4s}: E_sec at 0.01 % axial {r['E_sec_mpa']:.2f} MPa (true {MODULUS_KPA / 1000:.0f}), "
+            f"nu at {100 * NU_LEVEL:g} % {r['nu']:.4f} (true {POISSON})")
+    say(f"largest strain error: axial {worst:.1e}, gauge {worst_g:.1e}, radial {worst_r:.1e}")
     say(f"wrote {outdir / 'report.html'} (everything on one page), report.md, strain maps map_*.png, maps/ and "
         f"e_axial.gif, map3d_e_axial.png, modulus.png, dic_quality.png, calibration_reprojection.png, points.csv, "
-        f"strain.csv, series.h5, points.pvd and strain.pvd (ParaView) in {outdir}")
+        f"strain.csv, zones.csv, zones_table1.csv, series.h5, points.pvd and strain.pvd (ParaView) in {outdir}")
     return report

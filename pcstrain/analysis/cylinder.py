@@ -30,11 +30,13 @@ import numpy as np
 from pcstrain.analysis.strain import StrainField
 from pcstrain.errors import InputError
 from pcstrain.io.tables import read_columns
-from pcstrain.mesh.surfaces import fit_cylinder
+from pcstrain.mesh.surfaces import fit_cylinder, unroll
 
 log = logging.getLogger(__name__)
 
 ZONES = {"H": (0.0, 1.0), "H/3": (1.0 / 3.0, 2.0 / 3.0)}
+#: Circumferential sectors whose spread gives a zone mean's standard error.
+SECTORS = 8
 #: A zone whose fixed material set keeps less than this fraction of its frame-0 points is warned about.
 MIN_KEPT = 0.5
 
@@ -51,6 +53,7 @@ class ZoneStrains:
     axial_gauge: np.ndarray
     n_points: np.ndarray
     members: np.ndarray | None = None  # (N,) bool: the zone's fixed material set
+    axial_se: np.ndarray | None = None  # (F,) standard error of ``axial`` from its circumferential sectors
 
 
 def parse_zones(text: str) -> dict[str, tuple[float, float]]:
@@ -132,6 +135,7 @@ def zone_strains_of(positions: np.ndarray, axial: np.ndarray, circ: np.ndarray, 
     kept = have.all(axis=0)  # the fixed material set: a strain in every frame
     cyl = fit_cylinder(positions[0][have[0]])
     z = (positions[0] - cyl.point) @ cyl.axis
+    arc = unroll(positions[0], cyl)[:, 0]
     lo, hi = np.nanmin(z[have[0]]), np.nanmax(z[have[0]])
     if not hi > lo:
         raise InputError("cylinder: the reference points have no height along the axis")
@@ -160,8 +164,20 @@ def zone_strains_of(positions: np.ndarray, axial: np.ndarray, circ: np.ndarray, 
         lam_a, lam_r = _to_stretch(mean[:, 0], measure), _to_stretch(mean[:, 2], measure)
         vol = lam_a * lam_r ** 2 - 1
         count = np.full(len(positions), int(members.sum()))
-        out[name] = ZoneStrains(name, mean[:, 0], mean[:, 1], mean[:, 2], vol, gauge, count, members)
+        out[name] = ZoneStrains(name, mean[:, 0], mean[:, 1], mean[:, 2], vol, gauge, count, members,
+                                _sector_error(strains[:, members, 0], arc[members]))
     return out
+
+
+def _sector_error(values: np.ndarray, arc: np.ndarray) -> np.ndarray:
+    """Standard error (F,) of the mean of ``values`` (F, M) from the spread of the means of equal-count
+    sectors along the arc: sectors share no points, so (unlike neighbouring CST strains) their
+    errors are nearly independent."""
+    if len(arc) < 2 * SECTORS:
+        return np.full(len(values), np.nan)
+    groups = np.array_split(np.argsort(arc), SECTORS)
+    means = np.stack([values[:, g].mean(axis=1) for g in groups], axis=1)
+    return means.std(axis=1, ddof=1) / np.sqrt(SECTORS)
 
 
 def _gauge(positions: np.ndarray, axes: np.ndarray, bottom: np.ndarray, top: np.ndarray,

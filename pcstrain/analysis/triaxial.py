@@ -99,14 +99,16 @@ def first_loading_value(axial: np.ndarray, values: np.ndarray, level: float) -> 
     return float((1 - w) * values[k - 1] + w * values[k])
 
 
-def modulus_scatter(axial: np.ndarray) -> np.ndarray:
-    """Relative scatter of E_sec per frame: the axial strain's noise over |e_a|.
-
-    The noise is estimated from the series' own second differences (a densely sampled,
-    smooth loading), so it needs at least 3 frames; NaN otherwise and at frame 0.
-    """
-    ea = np.asarray(axial, float)
-    sigma = noise_level(ea) if len(ea) >= 3 else np.nan
+def modulus_scatter(zone: ZoneStrains) -> np.ndarray:
+    """Relative scatter (one standard deviation) of E_sec per frame: the axial strain's standard error
+    over |e_a|. Zones use their circumferential sectors' spread (one frame suffices); the global
+    row, which has no sectors, the noise of its own series (second differences, a densely sampled
+    smooth loading). NaN at frame 0."""
+    ea = np.asarray(zone.axial, float)
+    if zone.axial_se is not None:
+        sigma = zone.axial_se
+    else:
+        sigma = np.full(len(ea), noise_level(ea) if len(ea) >= 3 else np.nan)
     with np.errstate(divide="ignore", invalid="ignore"):
         rel = sigma / np.abs(ea)
     rel[0] = np.nan
@@ -134,7 +136,7 @@ def table1(zones: dict[str, ZoneStrains], stress: np.ndarray, e_level: float = 1
         # Signed strains at the level, so compression (e_a < 0, q > 0) and extension both come out right.
         ea_e, q_at = (first_loading_value(z.axial, v, e_level) for v in (z.axial, q))
         ea_nu, er_at = (first_loading_value(z.axial, v, nu_level) for v in (z.axial, z.radial))
-        sigma = noise_level(z.axial) if len(z.axial) >= 3 else np.nan
+        sigma = first_loading_value(z.axial, modulus_scatter(z) * np.abs(z.axial), e_level)
         if np.isnan(q_at):
             log.warning("zone %s: the axial strain never reaches %.3g %%; no E_sec there", name, 100 * e_level)
         rows.append({"zone": name, "E_sec_mpa": -q_at / ea_e / 1000.0, "E_scatter_pct": 100 * sigma / e_level,
