@@ -52,6 +52,7 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "surface_strain": "analysis.strain", "secant_modulus": "analysis.cylinder", "zone_strains": "analysis.cylinder",
     "find_section_peaks": "analysis.contact_patch", "force_correlation": "analysis.contact_patch",
     "section": "analysis.contact_patch",
+    "smooth_series": "analysis.smoothing", "static_precision": "analysis.precision",
     # CAD and reports
     "compare": "cad.compare", "load_mesh": "cad.meshes",
     "animate": "render.animation", "strain_map": "render.maps", "write_strain_vtk": "render.maps",
