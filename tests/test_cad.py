@@ -5,11 +5,16 @@ import cv2
 import numpy as np
 import pytest
 import trimesh
+from scipy.optimize import brentq
+from scipy.stats import norm
 
 from pcstrain.cad.compare import compare, compare_many, error_statistics
 from pcstrain.cad.meshes import CadMesh, load_mesh
+from pcstrain.camera.model import Camera
 from pcstrain.cad.registration import register
 from pcstrain.errors import InputError
+from pcstrain.stereo.triangulate import triangulate
+from pcstrain.synth.rigs import look_at
 
 from test_cli_calibrate import _assert_one_line_error, _run
 
@@ -85,12 +90,42 @@ def test_signed_distance_against_trimesh(mesh):
     assert np.all(mesh.signed_distance(above) > 0)
 
 
+def _stereo_pair(baseline, distance=400.0, f_px=2000.0):
+    """Two cameras ``baseline`` apart, ``distance`` above the part, both aimed at its centre."""
+    cams = []
+    for side in (-0.5, 0.5):
+        R, t = look_at((side * baseline, 0.0, distance), (0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0))
+        cams.append(Camera(K=[[f_px, 0, 639.5], [0, f_px, 511.5], [0, 0, 1]], R=R, t=t, image_size=(1280, 1024)))
+    return cams
+
+
+def _predicted_p99(cams, X, normals, sigma_px):
+    """p99 of |normal distance| from first-order propagation of pixel noise through triangulation."""
+    h = 1e-4
+    J = np.stack([np.concatenate([(c.project(X + h * e) - c.project(X - h * e)) / (2 * h) for c in cams], axis=1)
+                  for e in np.eye(3)], axis=2)  # (N, 4, 3)
+    cov = sigma_px ** 2 * np.linalg.inv(np.einsum("nki,nkj->nij", J, J))
+    s = np.sqrt(np.einsum("ni,nij,nj->n", normals, cov, normals))
+    return brentq(lambda q: np.mean(2 * norm.cdf(q / s) - 1) - 0.99, 0.0, 10 * s.max())
+
+
 def test_two_clouds_side_by_side(mesh):
+    """The same part seen through a 40 mm and a 300 mm baseline with the same 0.1 px matching noise:
+    each cloud's p99 equals what triangulation geometry predicts, so the wide rig's is several times lower."""
     rng = np.random.default_rng(3)
-    narrow = _move(_sample(mesh, 5000, 0.2, rng), 0.5, (0.2, 0, 0))[0]
-    wide = _move(_sample(mesh, 5000, 0.05, rng), 0.5, (0.2, 0, 0))[0]
-    rep = compare_many({"narrow": narrow, "wide": wide}, mesh, init=np.eye(4))
-    assert rep["wide"]["p99_mm"] < rep["narrow"]["p99_mm"]
+    idx = rng.integers(0, len(mesh.faces), 5000)
+    X = np.einsum("nk,nkj->nj", rng.dirichlet([1, 1, 1], len(idx)), mesh.vertices[mesh.faces[idx]])
+    noise = rng.normal(0, 0.1, (2, len(X), 2))  # identical pixel noise for both rigs
+    clouds, predicted = {}, {}
+    for name, baseline in (("narrow", 40.0), ("wide", 300.0)):
+        cams = _stereo_pair(baseline)
+        P, _ = triangulate(cams, [c.project(X) + n for c, n in zip(cams, noise)])
+        clouds[name] = _move(P, 0.5, (0.2, 0, 0))[0]
+        predicted[name] = _predicted_p99(cams, X, mesh.face_normals[idx], 0.1)
+    rep = compare_many(clouds, mesh, init=np.eye(4))
+    for name in clouds:
+        assert rep[name]["p99_mm"] == pytest.approx(predicted[name], rel=0.05), (name, rep[name]["p99_mm"], predicted)
+    assert predicted["narrow"] > 4 * predicted["wide"]
 
 
 def test_error_statistics():

@@ -97,15 +97,23 @@ def test_ptv_dic_hybrid_with_blobs_lost_in_a_wrinkle():
 
 
 def test_local_contrast_rescaling_equalises_lighting():
+    """A spotlight on the current image only (gain 0.15 at the corners to 1.15 in the middle):
+    plain ZNCC loses the dim corners, rescaling both images keeps every point and the shift."""
     sp = Speckle.random(256, 256, seed=4)
-    img = render_speckle(sp, 256, 256, rng=np.random.default_rng(0)).astype(float)
-    ramp = np.linspace(0.3, 1.0, 256)[None, :]
-    dim = img * ramp
-    out = local_contrast(dim, 31)
-    left, right = out[:, 20:60], out[:, 200:240]
-    assert abs(left.std() - right.std()) < 0.1 * right.std()
-    res = correlate(dim, dim, DICSettings(step=32, contrast_window=31))
-    assert res.valid.all()
+    ref = render_speckle(sp, 256, 256, rng=np.random.default_rng(0)).astype(float)
+    u0, v0 = 0.4, -0.3
+    y, x = np.mgrid[0:256, 0:256]
+    spot = 0.15 + np.exp(-((x - 128) ** 2 + (y - 128) ** 2) / (2 * 30.0 ** 2))
+    cur = spot * render_speckle(sp, 256, 256, lambda x, y: (x - u0, y - v0), rng=np.random.default_rng(1))
+    out = local_contrast(cur, 31)
+    corner, middle = out[10:60, 10:60], out[103:153, 103:153]
+    assert cur[103:153, 103:153].std() > 4 * cur[10:60, 10:60].std()
+    assert corner.std() == pytest.approx(middle.std(), rel=0.25)
+    plain = correlate(ref, cur, DICSettings(step=16))
+    assert plain.valid.mean() < 0.8
+    rescaled = correlate(ref, cur, DICSettings(step=16, contrast_window=31))
+    assert rescaled.valid.all()
+    assert np.percentile(np.hypot(rescaled.u - u0, rescaled.v - v0), 95) < 0.04
 
 
 def test_speckle_rating_orders_patterns():
