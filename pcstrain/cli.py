@@ -75,12 +75,11 @@ def calibrate_stereo_cmd(
 
     from pcstrain.camera.boards import calibrate_stereo, parse_board
     from pcstrain.io.calibration import save_rig
-    from pcstrain.io.images import expand_glob, read_grey_u8
+    from pcstrain.io.images import expand_glob, pair_frames, read_grey_u8
 
     spec = parse_board(board)
     lf, rf = expand_glob(left, "left images"), expand_glob(right, "right images")
-    if len(lf) != len(rf):
-        raise InputError(f"{len(lf)} left images ({left}) but {len(rf)} right images ({right})")
+    pair_frames({"left": lf, "right": rf})  # refuses different counts, warns of names that disagree
     names = [f.name for f in lf]
     rig, report = calibrate_stereo(spec, [read_grey_u8(f) for f in lf], [read_grey_u8(f) for f in rf], names,
                                    flags=cv2.CALIB_FIX_K3 if fix_k3 else 0)
@@ -197,7 +196,7 @@ def reconstruct_cmd(
     from pcstrain.dic.engine import DICSettings
     from pcstrain.dic.roi import roi_mask
     from pcstrain.io.calibration import load_rig
-    from pcstrain.io.images import expand_glob
+    from pcstrain.io.images import expand_glob, pair_frames
     from pcstrain.stereo.series import reconstruct_series
 
     if mode not in ("dic", "ptv", "hybrid"):
@@ -216,11 +215,7 @@ def reconstruct_cmd(
     missing = [n for n in rig.names if n not in globs]
     if missing:
         raise InputError(f"camera {missing[0]} of {calibration} has no images (give --image {missing[0]}=GLOB)")
-    files = {n: expand_glob(globs[n], f"images for camera {n}") for n in rig.names}
-    counts = {n: len(f) for n, f in files.items()}
-    if len(set(counts.values())) != 1:
-        raise InputError("the globs have different frame counts: " + ", ".join(f"{n} {c}" for n, c in counts.items()))
-    frames = [[files[n][k] for n in rig.names] for k in range(counts[rig.names[0]])]
+    frames = pair_frames({n: expand_glob(globs[n], f"images for camera {n}") for n in rig.names})
     rect = _parse_roi(roi)
     w, h = rig.reference.image_size
     region = roi_mask((h, w), rect=rect)

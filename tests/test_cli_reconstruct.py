@@ -66,7 +66,8 @@ def test_reconstruct_bad_input(tyre_files, tmp_path, capsys):
     code, _, err = _run(args, capsys)
     _assert_one_line_error(code, err, "different frame counts")
     cal = json.loads((folder / "calibration.json").read_text())
-    cal["cameras"]["third"] = cal["cameras"]["left"]
+    right = cal["cameras"]["right"]
+    cal["cameras"]["third"] = {**right, "t": [v + 10.0 for v in right["t"]]}  # a camera of its own place
     (tmp_path / "three.json").write_text(json.dumps(cal))
     args = _args(folder, out)
     args[args.index("--calibration") + 1] = str(tmp_path / "three.json")

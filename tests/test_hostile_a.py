@@ -127,3 +127,197 @@ def test_cad_compare_refuses_a_non_rigid_init(cad_files, capsys, matrix, needle)
                          str(cad_files / "sphere.stl"), "-o", str(out), "--init", str(cad_files / "T.txt")], capsys)
     _assert_one_line_error(code, err, "T.txt", needle)
     assert not out.exists()
+
+
+# --- reconstruct: frame order, pairing, per-frame residuals, resume and the folder lock ----------------------------
+
+SHIFTS = (0.0, 0.3, 0.6)  # mm, across the epipolar lines, so a frame paired with the wrong moment shows
+
+
+@pytest.fixture(scope="module")
+def series_scene(tmp_path_factory):
+    """Three frames of a small tyre-paper layout, named so that text order differs from natural order."""
+    from pcstrain.synth.render import Plane, render
+    from pcstrain.synth.rigs import layout_rig
+    from pcstrain.synth.speckle import Speckle
+
+    rig, R0, t0 = layout_rig(350.0, np.sqrt(230.0 ** 2 - 175.0 ** 2), np.radians(59.0), 600.0, (344, 256))
+    folder = tmp_path_factory.mktemp("series")
+    speckle = Speckle.random(120, 100, radius=1.0, density=0.5, seed=5)
+    plane_t = R0 @ np.array([-60.0, -50.0, 0.0]) + t0
+    rng = np.random.default_rng(0)
+    for shift, lname, rname in zip(SHIFTS + (0.45,), ("L_1", "L_2", "L_10", None), ("R_01", "R_02", "R_10", "alt")):
+        for cam, name in (("left", lname), ("right", rname)):
+            if name is not None:
+                img = render(rig.cameras[cam], Plane(R0, plane_t + R0 @ [0, shift, 0]), speckle.evaluate, rng=rng,
+                             supersample=2)
+                cv2.imwrite(str(folder / f"{name}.png"), img)
+    save_rig(rig, folder / "calibration.json")
+    return folder, R0
+
+
+def _reconstruct(folder, out, left="L_*.png", right="R_*.png", calibration="calibration.json", roi=None):
+    return ["reconstruct", "--calibration", str(folder / calibration), "--left", str(folder / left), "--right",
+            str(folder / right), "-o", str(out), "--step", "16", "--subset", "21"] + (["--roi", roi] if roi else [])
+
+
+def _shifts(out):
+    from pcstrain.series import read_points_csv
+
+    s = read_points_csv(out / "points.csv")
+    d = s.positions - s.positions[0]
+    return np.array([np.nanmedian(np.linalg.norm(d[k], axis=1)) for k in range(s.n_frames)]), s
+
+
+@pytest.fixture(scope="module")
+def first_run(series_scene, tmp_path_factory):
+    """L_1, L_2, L_10 against R_01, R_02, R_10: paired by natural order, every frame right."""
+    import subprocess
+    import sys
+
+    folder, _ = series_scene
+    out = tmp_path_factory.mktemp("run") / "out"
+    proc = subprocess.run([sys.executable, "-m", "pcstrain"] + _reconstruct(folder, out), capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return out, proc.stderr
+
+
+def test_frames_follow_natural_order(first_run):
+    out, stderr = first_run
+    shifts, series = _shifts(out)
+    assert series.valid[0].sum() > 50
+    assert np.allclose(shifts, SHIFTS, atol=0.005), shifts
+    assert "redoing" not in stderr and "residual" not in stderr and "disagree" not in stderr
+
+
+def _copy_run(first_run, tmp_path):
+    import shutil
+
+    shutil.copytree(first_run[0], tmp_path / "out")
+    return tmp_path / "out"
+
+
+def test_resume_redoes_every_frame_when_the_roi_changes(series_scene, first_run, tmp_path, capsys, caplog):
+    folder, _ = series_scene
+    out = _copy_run(first_run, tmp_path)
+    code, _, err = _run(_reconstruct(folder, out, roi="0,0,343,180"), capsys)
+    assert code == 0, err
+    assert "redoing saved frames 1, 2: roi changed" in caplog.text and "resuming" not in caplog.text
+    assert np.allclose(_shifts(out)[0], SHIFTS, atol=0.005)
+
+
+def test_resume_redoes_every_frame_when_the_calibration_changes(series_scene, first_run, tmp_path, capsys, caplog):
+    folder, _ = series_scene
+    cal = json.loads((folder / "calibration.json").read_text())
+    cal["cameras"]["right"]["dist"][0] += 1e-3
+    (tmp_path / "cal.json").write_text(json.dumps(cal))
+    out = _copy_run(first_run, tmp_path)
+    code, _, err = _run(_reconstruct(folder, out, calibration=tmp_path / "cal.json"), capsys)
+    assert code == 0, err
+    assert "redoing saved frames 1, 2: calibration changed" in caplog.text
+
+
+def test_resume_redoes_only_the_frame_whose_image_was_replaced(series_scene, first_run, tmp_path, capsys, caplog):
+    import shutil
+
+    folder, _ = series_scene
+    imgs = tmp_path / "imgs"
+    imgs.mkdir()
+    for f in folder.glob("*.png"):
+        shutil.copy(f, imgs)
+    shutil.copy(folder / "calibration.json", imgs)
+    shutil.copy(folder / "alt.png", imgs / "R_10.png")  # frame 2's right view now of another moment
+    (imgs / "L_10.png").write_bytes((folder / "L_10.png").read_bytes())
+    out = _copy_run(first_run, tmp_path)
+    code, _, err = _run(_reconstruct(imgs, out), capsys)
+    assert code == 0, err
+    assert "redoing saved frame 2: images changed" in caplog.text
+    # The mispaired frame is computed from its new images and named: its rays no longer meet.
+    assert "frame 2 (L_10.png, R_10.png): median reprojection residual" in caplog.text
+
+
+def test_a_second_run_into_the_same_folder_is_refused(series_scene, tmp_path, capsys):
+    import subprocess
+    import sys
+
+    folder, _ = series_scene
+    out = tmp_path / "busy"
+    out.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", "import fcntl, os, sys, time\n"
+                               f"fd = os.open({str(out / '.pcstrain.lock')!r}, os.O_RDWR | os.O_CREAT)\n"
+                               "fcntl.flock(fd, fcntl.LOCK_EX)\nos.write(fd, b'pid %d on host h' % os.getpid())\n"
+                               "print('held', flush=True)\ntime.sleep(60)"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        code, _, err = _run(_reconstruct(folder, out), capsys)
+        _assert_one_line_error(code, err, str(out), "another pcstrain run", f"pid {holder.pid}")
+        assert not (out / "points.csv").exists() and not (out / "frames").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_a_lock_left_by_a_dead_run_is_taken_over(series_scene, first_run, tmp_path, capsys):
+    folder, _ = series_scene
+    out = _copy_run(first_run, tmp_path)
+    (out / ".pcstrain.lock").write_text("pid 999999 on host h, since 2026-01-01 00:00:00\n")
+    code, _, err = _run(_reconstruct(folder, out), capsys)
+    assert code == 0, err
+    assert not (out / ".pcstrain.lock").exists()
+
+
+def test_pairing_by_natural_order_warns_when_the_numbers_disagree(tmp_path, caplog):
+    from pcstrain.io.images import expand_glob, pair_frames
+
+    for name in ("L_0", "L_1", "L_2", "L_3", "R_1", "R_2", "R_3", "R_5", "S_01", "S_02", "S_03", "S_04"):
+        (tmp_path / f"{name}.png").write_bytes(b"")
+    left = expand_glob(str(tmp_path / "L_*.png"))
+    frames = pair_frames({"left": left, "right": expand_glob(str(tmp_path / "R_*.png"))})
+    assert [f[1].name for f in frames] == ["R_1.png", "R_2.png", "R_3.png", "R_5.png"]
+    assert "frame 3 pairs" in caplog.text and "R_5.png" in caplog.text
+    caplog.clear()
+    pair_frames({"left": left, "right": expand_glob(str(tmp_path / "S_*.png"))})  # counting from 1: no warning
+    assert caplog.text == ""
+    with pytest.raises(InputError, match="different frame counts: left 4, right 3"):
+        pair_frames({"left": left, "right": left[:3]})
+
+
+# --- surface models judged against the points' own noise ------------------------------------------------------------
+
+def _points_csv(path, ref, stretch=0.002, sigma=0.01, seed=0):
+    from pcstrain.series import PointSeries, write_points_csv
+
+    rng = np.random.default_rng(seed)
+    cur = ref * [1 + stretch, 1 + stretch, 1 - stretch]
+    noisy = np.stack([ref, cur]) + rng.normal(0, sigma, (2,) + ref.shape)
+    write_points_csv(PointSeries.from_arrays(noisy), path)
+    return path
+
+
+def _tube(arc_deg, r=37.5, h=60.0, step=2.0):
+    th, z = np.meshgrid(np.radians(np.arange(-arc_deg / 2, arc_deg / 2, np.degrees(step / r))), np.arange(0, h, step))
+    return np.column_stack([r * np.cos(th.ravel()), r * np.sin(th.ravel()), z.ravel()]) + [0, 0, 400.0]
+
+
+@pytest.mark.parametrize("shape, surface, needle", [
+    ("plate", "cylinder", "cylinder fit"),   # a flat plate has no cylinder axis or radius
+    ("tube", "plane", "folds"),              # a whole tube cannot be mapped onto one plane
+])
+def test_strain_refuses_a_surface_model_that_does_not_fit(tmp_path, capsys, shape, surface, needle):
+    g = np.mgrid[0:40:1.0, 0:30:1.0].reshape(2, -1).T
+    ref = np.column_stack([g, np.full(len(g), 300.0)]) if shape == "plate" else _tube(360)
+    src = _points_csv(tmp_path / "points.csv", ref)
+    out = tmp_path / "strain.csv"
+    code, _, err = _run(["strain", "--points", str(src), "--surface", surface, "-o", str(out)], capsys)
+    _assert_one_line_error(code, err, needle, "residual RMS", "noise")
+    assert not out.exists()
+
+
+def test_a_noisy_cylinder_passes_and_its_noise_is_measured(tmp_path, capsys):
+    from pcstrain.mesh.surfaces import local_geometry
+
+    ref = _tube(120)
+    assert local_geometry(ref + np.random.default_rng(1).normal(0, 0.01, ref.shape))[0] == pytest.approx(0.01, rel=0.2)
+    src = _points_csv(tmp_path / "points.csv", ref)
+    code, _, err = _run(["strain", "--points", str(src), "--surface", "cylinder", "-o", str(tmp_path / "s.csv")], capsys)
+    assert code == 0 and "warning" not in err, err

@@ -16,7 +16,8 @@ import numpy as np
 from pcstrain.errors import InputError
 from pcstrain.mesh.cst import MEASURES, TriangleFrames, components, strain_tensor, triangle_frames
 from pcstrain.mesh.rigid import RigidMotion, fit_rigid
-from pcstrain.mesh.surfaces import CylinderFit, fit_cylinder, fit_plane, plane_coords, unroll
+from pcstrain.mesh.surfaces import (CylinderFit, check_cylinder, check_plane, fit_cylinder, fit_plane, plane_coords,
+                                    unroll)
 from pcstrain.mesh.triangulation import Mesh, delaunay_mesh, star_mesh
 from pcstrain.series import PointSeries
 
@@ -93,6 +94,7 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
 
     if surface == "plane":
         plane = fit_plane(ref[ref_valid])
+        check_plane(ref[ref_valid], plane)
         n_ref = plane.normal if normal is None else np.asarray(normal, float) / np.linalg.norm(normal)
         uv = plane_coords(ref, plane)
 
@@ -102,6 +104,7 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
         cyl0 = None
     else:
         cyl0 = fit_cylinder(ref[ref_valid])
+        check_cylinder(ref[ref_valid], cyl0)  # frame 0's model; later frames may barrel
         uv = unroll(ref, cyl0)
 
         def axes_for(points, cyl=cyl0):  # noqa: ANN001

@@ -2,13 +2,17 @@
 from __future__ import annotations
 
 import glob as _glob
+import logging
 import os
+import re
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from pcstrain.errors import InputError
+
+log = logging.getLogger(__name__)
 
 
 def read_grey(path: str | os.PathLike) -> np.ndarray:
@@ -39,9 +43,68 @@ def read_grey_u8(path: str | os.PathLike) -> np.ndarray:
     return np.clip(np.round(img * (255.0 / top)), 0, 255).astype(np.uint8)
 
 
+def natural_key(path: str | os.PathLike) -> tuple:
+    """Sort key that compares the numbers in a path as numbers: ``L_2`` before ``L_10``.
+
+    Text runs compare as text and digit runs by value; equal values (``L_02``, ``L_2``)
+    fall back to the text, so the order is total.
+    """
+    text = str(path)
+    return tuple(int(part) if k % 2 else part for k, part in enumerate(re.split(r"(\d+)", text))), text
+
+
 def expand_glob(pattern: str, what: str = "images") -> list[Path]:
-    """Sorted files matching ``pattern``; an empty match is an error naming the pattern."""
-    files = sorted(Path(p) for p in _glob.glob(pattern) if Path(p).is_file())
+    """Files matching ``pattern`` in natural order; an empty match is an error naming the pattern."""
+    files = sorted((Path(p) for p in _glob.glob(pattern) if Path(p).is_file()), key=natural_key)
     if not files:
         raise InputError(f"{pattern}: no {what} match this pattern")
     return files
+
+
+def _frame_numbers(files: list[Path]) -> list[int] | None:
+    """The one number in the file names that changes from file to file, or None when that is unclear."""
+    numbers = [[int(v) for v in re.findall(r"\d+", f.name)] for f in files]
+    if len(files) < 2 or len({len(n) for n in numbers}) != 1:
+        return None
+    varying = [k for k in range(len(numbers[0])) if len({n[k] for n in numbers}) > 1]
+    return [n[varying[0]] for n in numbers] if len(varying) == 1 else None
+
+
+def pair_frames(files: dict[str, list[Path]]) -> list[list[Path]]:
+    """Pair each camera's files by their order into frames (one path per camera, in ``files``' order).
+
+    Different counts are refused. Where every camera's names carry one frame number,
+    a pairing whose numbers disagree (beyond one constant offset, e.g. counting from 0
+    against from 1) is warned about, naming the first such frame.
+
+    Parameters
+    ----------
+    files : dict of camera name to paths in frame order
+
+    Returns
+    -------
+    list of list of Path
+        ``frames[k][c]``: camera ``c``'s image of frame ``k``.
+
+    Raises
+    ------
+    InputError
+        When the cameras have different numbers of files.
+    """
+    names = list(files)
+    counts = {n: len(f) for n, f in files.items()}
+    if len(set(counts.values())) != 1:
+        raise InputError("the globs have different frame counts: " + ", ".join(f"{n} {c}" for n, c in counts.items()))
+    first = _frame_numbers(files[names[0]])
+    for name in names[1:]:
+        other = _frame_numbers(files[name])
+        if first is None or other is None:
+            continue
+        offset = other[0] - first[0]
+        wrong = [k for k, (a, b) in enumerate(zip(first, other)) if b - a != offset]
+        if wrong:
+            k = wrong[0]
+            log.warning("frame %d pairs %s with %s, whose numbers disagree with the other pairs' (%d frames so): "
+                        "check that both globs hold the same moments", k, files[names[0]][k], files[name][k],
+                        len(wrong))
+    return [[files[n][k] for n in names] for k in range(counts[names[0]])]

@@ -1,12 +1,26 @@
-"""Best-fit plane and circular cylinder, and the 2-D parameter domains they give a cloud."""
+"""Best-fit plane and circular cylinder, the 2-D parameter domains they give a cloud, and
+whether a fitted model suits the points at all (judged against the points' own noise)."""
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from pcstrain.errors import InputError
+
+log = logging.getLogger(__name__)
+
+#: A model fits when its RMS residual is within this many times the points' own noise ...
+FIT_FACTOR = 5.0
+#: ... or within this fraction of its size (cylinder radius, plane span): a real specimen's
+#: barrelling or wrinkles are shape, not a wrong model. Beyond half the limit a fit is warned about.
+SHAPE_FRACTION = 0.02
+#: Noise is never taken below this fraction of the cloud's extent (float round-off of exact data).
+NOISE_FLOOR = 1e-7
+#: A plane parameterises a surface only while every part of it faces the plane's normal within this.
+MAX_PLANE_TILT_DEG = 80.0
 
 
 @dataclass(frozen=True)
@@ -142,3 +156,113 @@ def plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     x = ex - (ex @ n) * n
     x /= np.linalg.norm(x)
     return x, np.cross(n, x)
+
+
+def local_geometry(points: np.ndarray, k: int = 20) -> tuple[float, np.ndarray]:
+    """The points' own noise and normals, from a local quadric fitted to each point's ``k`` neighbours.
+
+    The quadric takes up the surface's curvature, so what is left is scatter; each
+    neighbourhood's residual variance is corrected for the six fitted coefficients and
+    the median over neighbourhoods taken.
+
+    Parameters
+    ----------
+    points : (N, 3) array
+        Finite points.
+    k : int
+        Neighbours per point (at least 8).
+
+    Returns
+    -------
+    noise : float
+        RMS scatter about a smooth surface, mm.
+    normals : (N, 3) ndarray
+        Unit local normals (unoriented).
+    """
+    from scipy.spatial import cKDTree
+
+    P = np.asarray(points, float)
+    k = min(k, len(P))
+    if k < 8:
+        raise InputError(f"surface fit: {len(P)} points, too few to tell noise from shape (need 8)")
+    _, nn = cKDTree(P).query(P, k=k)
+    nbh = P[nn] - P[nn].mean(axis=1, keepdims=True)
+    axes = np.linalg.eigh(np.einsum("nki,nkj->nij", nbh, nbh))[1]  # columns: normal, then tangents
+    local = np.einsum("nki,nij->nkj", nbh, axes)
+    w, u, v = local[..., 0], local[..., 2], local[..., 1]
+    A = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=-1)
+    AtA = np.einsum("nki,nkj->nij", A, A) + 1e-12 * np.eye(6)
+    coef = np.linalg.solve(AtA, np.einsum("nki,nk->ni", A, w)[..., None])[..., 0]
+    res = w - np.einsum("nki,ni->nk", A, coef)
+    var = np.sum(res ** 2, axis=1) / max(k - 6, 1)
+    return float(np.sqrt(np.median(var))), axes[:, :, 0]
+
+
+def _limit(noise: float, size: float, P: np.ndarray) -> tuple[float, float]:
+    extent = float(np.linalg.norm(np.ptp(P, axis=0)))
+    noise = max(noise, NOISE_FLOOR * extent)
+    return noise, max(FIT_FACTOR * noise, SHAPE_FRACTION * size)
+
+
+def check_cylinder(points: np.ndarray, cyl: CylinderFit) -> None:
+    """Refuse a cylinder that does not describe the points; warn near the limit.
+
+    Parameters
+    ----------
+    points : (N, 3) array
+        The points the cylinder was fitted to.
+    cyl : CylinderFit
+
+    Raises
+    ------
+    InputError
+        When the residual exceeds :data:`FIT_FACTOR` times the points' noise and
+        :data:`SHAPE_FRACTION` of the radius, or when a plane fits the points within
+        their noise (a flat patch leaves a cylinder's axis and radius undetermined).
+    """
+    P = _finite(points, 8, "cylinder fit")
+    noise, _ = local_geometry(P)
+    noise, limit = _limit(noise, cyl.radius, P)
+    what = (f"cylinder fit: residual RMS {cyl.rms:.3g} mm (radius {cyl.radius:.4g} mm) against the points' own noise "
+            f"{noise:.3g} mm")
+    if cyl.rms > limit:
+        raise InputError(f"{what}: the points are not a cylinder (limit {limit:.3g} mm); use --surface plane or check "
+                         "the points")
+    flat = fit_plane(P)
+    if flat.rms <= FIT_FACTOR * noise:
+        raise InputError(f"cylinder fit: a plane fits the points within their noise (plane residual RMS {flat.rms:.3g} "
+                         f"mm, noise {noise:.3g} mm), so no cylinder axis or radius is determined; use --surface plane")
+    if cyl.rms > 0.5 * limit:
+        log.warning("%s: near the limit %.3g mm of a cylinder that suits them", what, limit)
+
+
+def check_plane(points: np.ndarray, plane: PlaneFit) -> None:
+    """Refuse a plane that cannot parameterise the points; warn when they are far from flat.
+
+    Strains are measured in each triangle's own plane, so a curved surface is measured
+    right as long as the best-fit plane maps it one to one; a surface that turns edge-on
+    to the plane (a tube seen all round) folds in it and is refused.
+
+    Parameters
+    ----------
+    points : (N, 3) array
+    plane : PlaneFit
+
+    Raises
+    ------
+    InputError
+        When part of the surface turns more than :data:`MAX_PLANE_TILT_DEG` from the plane's normal.
+    """
+    P = _finite(points, 8, "plane fit")
+    noise, normals = local_geometry(P)
+    span = float(np.linalg.norm(np.ptp(plane_coords(P, plane), axis=0)))
+    noise, limit = _limit(noise, span, P)
+    what = f"plane fit: residual RMS {plane.rms:.3g} mm against the points' own noise {noise:.3g} mm"
+    tilt = np.degrees(np.arccos(np.clip(np.abs(normals @ plane.normal), 0, 1)))
+    edge_on = float(np.mean(tilt > MAX_PLANE_TILT_DEG))
+    if edge_on > 0.01:
+        raise InputError(f"{what}, and {100 * edge_on:.0f} % of the surface turns more than {MAX_PLANE_TILT_DEG:.0f} "
+                         "degrees from the plane: it folds in the plane's coordinates; use --surface cylinder")
+    if plane.rms > limit:
+        log.warning("%s (limit %.3g mm): the surface is curved; strains are still measured in each triangle's plane, "
+                    "but check whether --surface cylinder suits it", what, limit)

@@ -1,8 +1,10 @@
 """A series of frames to a point-cloud series, with per-frame files that make reruns resume.
 
-Each finished frame is written atomically to ``OUTDIR/frames/frame_NNNNN.npz``; a rerun
-skips the frames already there (after checking they belong to the same reference),
-so an interrupted test costs nothing. With subset DIC every frame starts from frame 0's
+Each finished frame is written atomically to ``OUTDIR/frames/frame_NNNNN.npz`` with the
+digests of every input that shaped it (:mod:`pcstrain.stereo.resume`); a rerun skips the
+frames already there whose inputs all match and redoes the rest, saying what changed,
+so an interrupted test costs nothing and a changed input never mixes with old frames.
+One run at a time writes to a folder (a lock file names the other run). With subset DIC every frame starts from frame 0's
 matches only, so frames are independent: processed in order or in parallel by dask
 workers, the results are the same. Target dots (``ptv``, ``hybrid``) are tracked
 frame to frame, in order.
@@ -10,7 +12,6 @@ frame to frame, in order.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
 import os
@@ -28,38 +29,49 @@ from pcstrain.io.images import read_grey
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.series import PointSeries, write_points_csv, write_series_h5
 from pcstrain.dic.series import iter_track
+from pcstrain.stereo.resume import OutdirLock, changed, frame_inputs, inputs_key
 from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor, triangulate_pixels
 from pcstrain.stereo.targets import reconstruct_targets
 
 log = logging.getLogger(__name__)
 
 
-def _fingerprint(frames: list[list[Path]], settings: DICSettings, rig: Rig, mode: str) -> str:
-    h = hashlib.sha256()
-    for cams in frames[:1]:
-        for p in cams:
-            h.update(Path(p).read_bytes())
-    h.update(repr((settings, mode)).encode())
-    h.update(json.dumps({n: c.K.tolist() + c.R.tolist() + c.t.tolist() for n, c in rig.cameras.items()}).encode())
-    return h.hexdigest()[:16]
-
-
-def _save_frame(path: Path, frame: StereoFrame, key: str) -> None:
+def _save_frame(path: Path, frame: StereoFrame, inputs: dict[str, str]) -> None:
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, points=frame.points, valid=frame.valid, zncc=frame.zncc, ray_gap=frame.ray_gap,
-                     reproj_px=frame.reproj_px, pixels=frame.pixels, key=np.array(key))
+                     reproj_px=frame.reproj_px, pixels=frame.pixels, key=np.array(inputs_key(inputs)),
+                     inputs=np.array(json.dumps(inputs)))
 
 
-def _load_frame(path: Path, key: str) -> StereoFrame | None:
+def _load_frame(path: Path, inputs: dict[str, str]) -> tuple[StereoFrame | None, list[str]]:
+    """The saved frame if every input it was made from matches ``inputs``; else None and what differs."""
+    if not path.is_file():
+        return None, []
     try:
         with np.load(path) as z:
-            if str(z["key"]) != key:
-                return None
-            return StereoFrame(z["points"], z["valid"], z["zncc"], z["ray_gap"], z["reproj_px"], z["pixels"])
+            if str(z["key"]) != inputs_key(inputs):
+                return None, changed(json.loads(str(z["inputs"])) if "inputs" in z.files else None, inputs)
+            return StereoFrame(z["points"], z["valid"], z["zncc"], z["ray_gap"], z["reproj_px"], z["pixels"]), []
     except (OSError, ValueError, KeyError):
-        return None  # a damaged file is simply redone
+        return None, ["a damaged frame file"]
 
+
+def _report_redone(outdir: Path, redone: dict[int, list[str]]) -> None:
+    """One warning naming the saved frames that are redone and the inputs that changed since."""
+    if not redone:
+        return
+    what = sorted({name for names in redone.values() for name in names})
+    ks = sorted(redone)
+    log.warning("%s: redoing saved frame%s %s: %s changed since %s saved", outdir, "s" if len(ks) > 1 else "",
+                ", ".join(map(str, ks[:10])) + (" ..." if len(ks) > 10 else ""), ", ".join(what),
+                "they were" if len(ks) > 1 else "it was")
+
+
+#: A frame whose median reprojection residual exceeds frame 0's by this factor and by
+#: RESIDUAL_FLOOR_PX is warned about: its cameras' images disagree about where the points are.
+RESIDUAL_JUMP = 3.0
+RESIDUAL_FLOOR_PX = 0.1
 
 _RECONSTRUCTORS: dict[str, StereoReconstructor] = {}
 
@@ -73,7 +85,7 @@ def _read_checked(path: Path, shape: tuple[int, int]) -> np.ndarray:
 
 
 def _frame_task(recon: StereoReconstructor | Path, paths: list[Path], shapes: list[tuple[int, int]], outdir: Path,
-                key: str, k: int, threads: int) -> tuple[int, StereoFrame]:
+                inputs: dict[str, str], k: int, threads: int) -> tuple[int, StereoFrame]:
     """One frame on a worker: ``recon`` itself, or the file it was pickled to (loaded once per process)."""
     if isinstance(recon, Path):
         if str(recon) not in _RECONSTRUCTORS:
@@ -85,7 +97,7 @@ def _frame_task(recon: StereoReconstructor | Path, paths: list[Path], shapes: li
 
         numba.set_num_threads(threads)
     frame, _ = recon.frame([_read_checked(p, shape) for p, shape in zip(paths, shapes)])
-    _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
+    _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, inputs)
     return k, frame
 
 
@@ -107,12 +119,20 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
         raise InputError("--reference previous applies to --mode dic (target dots are tracked frame to frame anyway)")
     outdir = Path(outdir)
     try:
-        (outdir / "frames").mkdir(parents=True, exist_ok=True)
+        outdir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{outdir}: cannot create the output folder ({exc.strerror})") from None
+    with OutdirLock(outdir):
+        (outdir / "frames").mkdir(exist_ok=True)
+        return _reconstruct_locked(rig, frames, outdir, settings, roi, workers, scheduler, progress, mode, reference)
+
+
+def _reconstruct_locked(rig: Rig, frames: list[list[Path]], outdir: Path, settings: DICSettings,
+                        roi: np.ndarray | None, workers: int, scheduler: str | None,
+                        progress: Callable[[int, int], None] | None, mode: str, reference: str) -> PointSeries:
     _check_cell(rig)
     images0 = [read_grey(p) for p in frames[0]]
-    key = _fingerprint(frames, settings, rig, (mode, reference))
+    inputs = frame_inputs(rig, frames, settings, roi, mode, reference)
 
     def read(k: int, c: int) -> np.ndarray:
         return _read_checked(frames[k][c], images0[c].shape)
@@ -128,11 +148,11 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
         ordered = reconstruct_targets(rig, [camera_frames(c) for c in range(len(rig.cameras))], images0,
                                       refine=mode == "hybrid", roi=roi)
         for k, frame in enumerate(ordered):
-            _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
+            _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, inputs[k])
     elif reference == "previous":
-        ordered = _incremental_frames(rig, frames, images0, read, outdir, key, settings, roi, progress)
+        ordered = _incremental_frames(rig, frames, images0, read, outdir, inputs, settings, roi, progress)
     elif mode == "dic":
-        ordered = _dic_frames(rig, frames, images0, read, outdir, key, settings, roi, workers, scheduler, progress)
+        ordered = _dic_frames(rig, frames, images0, read, outdir, inputs, settings, roi, workers, scheduler, progress)
     else:
         raise InputError(f"--mode {mode}: choose dic, ptv or hybrid")
     _check_frames(rig, ordered, frames)
@@ -140,12 +160,21 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
     series = PointSeries.from_arrays(np.stack([f.points for f in ordered]), ids=np.arange(n),
                                      valid=np.stack([f.valid for f in ordered]), quality=np.stack([f.zncc for f in ordered]))
     write_outputs(series, ordered, rig, outdir)
+    _remove_stale_frames(outdir, len(frames))
     with atomic_open(outdir / "settings.json") as fh:  # what produced these results, for the report
         json.dump({"mode": mode, "reference": reference, "dic": dataclasses.asdict(settings),
                    "cameras": rig.names, "cell": rig.cell is not None, "frames": len(frames),
                    "roi_bounds_px": None if roi is None else _bounds(roi),
-                   "first_frame": [str(p) for p in frames[0]], "fingerprint": key}, fh, indent=2)
+                   "first_frame": [str(p) for p in frames[0]], "fingerprint": inputs_key(inputs[0])}, fh, indent=2)
     return series
+
+
+def _remove_stale_frames(outdir: Path, n_frames: int) -> None:
+    """Frame files beyond this series (left by a longer earlier run) go, so the folder holds one run."""
+    for path in (outdir / "frames").glob("frame_*.*"):
+        stem = path.name.split(".")[0][len("frame_"):]
+        if stem.isdigit() and int(stem) >= n_frames and path.suffix in (".npz", ".vtp", ".ply"):
+            path.unlink(missing_ok=True)
 
 
 def _bounds(mask: np.ndarray) -> list[int]:
@@ -177,6 +206,17 @@ def _check_frames(rig: Rig, ordered: list[StereoFrame], frames: list[list[Path]]
     if reproj > MAX_REPROJ_PX:
         log.warning("the calibration does not fit these images: median reprojection residual %.1f px at frame 0 "
                     "(a fitting calibration gives well under %.0f px)", reproj, MAX_REPROJ_PX)
+    jumps = []
+    for k, f in enumerate(ordered[1:], start=1):
+        if f.valid.any():
+            med = float(np.median(f.reproj_px[f.valid]))
+            if med > max(RESIDUAL_JUMP * reproj, reproj + RESIDUAL_FLOOR_PX):
+                jumps.append((k, med))
+    if jumps:
+        k, med = jumps[0]
+        log.warning("frame %d (%s): median reprojection residual %.2f px against %.2f px at frame 0 (%d frames so): "
+                    "its images may not be a pair of one moment, or the rig moved", k,
+                    ", ".join(p.name for p in frames[k]), med, reproj, len(jumps))
     n0 = int(f0.valid.sum())
     poor = [k for k, f in enumerate(ordered) if f.valid.sum() < 0.5 * n0]
     if poor:
@@ -185,8 +225,9 @@ def _check_frames(rig: Rig, ordered: list[StereoFrame], frames: list[list[Path]]
 
 
 def _incremental_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray],
-                        read: Callable[[int, int], np.ndarray], outdir: Path, key: str, settings: DICSettings,
-                        roi: np.ndarray | None, progress: Callable[[int, int], None] | None) -> list[StereoFrame]:
+                        read: Callable[[int, int], np.ndarray], outdir: Path, inputs: list[dict[str, str]],
+                        settings: DICSettings, roi: np.ndarray | None,
+                        progress: Callable[[int, int], None] | None) -> list[StereoFrame]:
     """Frame 0 by stereo DIC; then each camera's view of the points tracked frame to frame.
 
     Each frame is saved as it is done; a rerun resumes after the last unbroken finished
@@ -195,10 +236,12 @@ def _incremental_frames(rig: Rig, frames: list[list[Path]], images0: list[np.nda
     """
     recon = StereoReconstructor(rig, images0, settings, roi)
     out = [recon.frame0]
-    _save_frame(outdir / "frames" / "frame_00000.npz", recon.frame0, key)
+    _save_frame(outdir / "frames" / "frame_00000.npz", recon.frame0, inputs[0])
     for k in range(1, len(frames)):
-        done = _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", key)
+        done, why = _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", inputs[k])
         if done is None:
+            # Every later frame is tracked from this one: all of them are redone.
+            _report_redone(outdir, {j: why for j in range(k, len(frames))} if why else {})
             break
         out.append(done)
     K = len(out) - 1
@@ -225,7 +268,7 @@ def _incremental_frames(rig: Rig, frames: list[list[Path]], images0: list[np.nda
         zn = np.fmin.reduce(np.stack([v.zncc for v in views]), axis=0)
         X, gap, reproj, ok = triangulate_pixels(rig, np.where(valid[None, :, None], pixels, np.nan))
         frame = StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels)
-        _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
+        _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, inputs[k])
         out.append(frame)
         if progress:
             progress(k, len(frames) - 1)
@@ -233,19 +276,22 @@ def _incremental_frames(rig: Rig, frames: list[list[Path]], images0: list[np.nda
 
 
 def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], read: Callable[[int, int], np.ndarray],
-                outdir: Path, key: str, settings: DICSettings, roi: np.ndarray | None, workers: int,
+                outdir: Path, inputs: list[dict[str, str]], settings: DICSettings, roi: np.ndarray | None, workers: int,
                 scheduler: str | None, progress: Callable[[int, int], None] | None) -> list[StereoFrame]:
     """Subset-DIC frames, each from frame 0's matches alone: skipped when already done, else run in any order."""
     recon = StereoReconstructor(rig, images0, settings, roi)
     results: dict[int, StereoFrame] = {0: recon.frame0}
-    _save_frame(outdir / "frames" / "frame_00000.npz", recon.frame0, key)
-    todo = []
+    _save_frame(outdir / "frames" / "frame_00000.npz", recon.frame0, inputs[0])
+    todo, redone = [], {}
     for k in range(1, len(frames)):
-        done = _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", key)
+        done, why = _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", inputs[k])
         if done is not None:
             results[k] = done
         else:
             todo.append(k)
+            if why:
+                redone[k] = why
+    _report_redone(outdir, redone)
     if len(todo) < len(frames) - 1:
         log.warning("resuming: %d of %d frames already done", len(frames) - 1 - len(todo), len(frames) - 1)
 
@@ -259,7 +305,7 @@ def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], r
 
             with Client(scheduler) as client:
                 shared = client.scatter(recon, broadcast=True)
-                tasks = [delayed(_frame_task)(shared, frames[k], shapes, outdir, key, k, 0) for k in todo]
+                tasks = [delayed(_frame_task)(shared, frames[k], shapes, outdir, inputs[k], k, 0) for k in todo]
                 out = client.compute(tasks, sync=True)
         else:
             # Each worker process unpickles the reconstructor once (not once per frame) and
@@ -268,7 +314,7 @@ def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], r
             with atomic_path(shared) as tmp:
                 tmp.write_bytes(pickle.dumps(recon, protocol=pickle.HIGHEST_PROTOCOL))
             threads = max(1, (os.cpu_count() or 1) // workers)
-            tasks = [delayed(_frame_task)(shared, frames[k], shapes, outdir, key, k, threads) for k in todo]
+            tasks = [delayed(_frame_task)(shared, frames[k], shapes, outdir, inputs[k], k, threads) for k in todo]
             try:
                 out = dask.compute(*tasks, scheduler="processes", num_workers=workers)
             finally:
@@ -277,11 +323,11 @@ def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], r
     else:
         for k in todo:
             frame, _ = recon.frame([read(k, c) for c in range(len(images0))])
-            _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
+            _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, inputs[k])
             # Not kept: memory stays flat over a long series; the files are read back at the end.
             if progress:
                 progress(k, len(frames) - 1)
-    return [results[k] if k in results else _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", key)
+    return [results[k] if k in results else _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", inputs[k])[0]
             for k in range(len(frames))]
 
 
