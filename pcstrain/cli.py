@@ -92,12 +92,11 @@ def calibrate_stereo_cmd(
 
     from pcstrain.camera.boards import calibrate_stereo, parse_board
     from pcstrain.io.calibration import save_rig
-    from pcstrain.io.images import expand_glob, read_grey_u8
+    from pcstrain.io.images import expand_glob, pair_frames, read_grey_u8
 
     spec = parse_board(board)
     lf, rf = expand_glob(left, "left images"), expand_glob(right, "right images")
-    if len(lf) != len(rf):
-        raise InputError(f"{len(lf)} left images ({left}) but {len(rf)} right images ({right})")
+    pair_frames({"left": lf, "right": rf})  # refuses different counts, warns of names that disagree
     check_outputs({"-o": output}, {**{f"--left {f}": f for f in lf}, **{f"--right {f}": f for f in rf}})
     names = [f.name for f in lf]
     rig, report = calibrate_stereo(spec, [read_grey_u8(f) for f in lf], [read_grey_u8(f) for f in rf], names,
@@ -229,7 +228,7 @@ def reconstruct_cmd(
     from pcstrain.dic.engine import DICSettings
     from pcstrain.dic.roi import roi_mask
     from pcstrain.io.calibration import load_rig
-    from pcstrain.io.images import expand_glob
+    from pcstrain.io.images import expand_glob, pair_frames
     from pcstrain.stereo.series import reconstruct_series
 
     if mode not in ("dic", "ptv", "hybrid"):
@@ -256,10 +255,7 @@ def reconstruct_cmd(
     if missing:
         raise InputError(f"camera {missing[0]} of {calibration} has no images (give --image {missing[0]}=GLOB)")
     files = {n: expand_glob(globs[n], f"images for camera {n}") for n in rig.names}
-    counts = {n: len(f) for n, f in files.items()}
-    if len(set(counts.values())) != 1:
-        raise InputError("the globs have different frame counts: " + ", ".join(f"{n} {c}" for n, c in counts.items()))
-    frames = [[files[n][k] for n in rig.names] for k in range(counts[rig.names[0]])]
+    frames = pair_frames(files)
     check_outputs({}, {"--calibration": calibration, **{f"(an image of camera {n})": f for n, fs in files.items() for f in fs}},
                   files=[output / n for n in ("points.csv", "series.h5", "points.pvd", "settings.json")],
                   owned=[output / "frames"], folders={"-o": output})
