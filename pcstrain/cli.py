@@ -121,7 +121,7 @@ def calibrate_sheet_cmd(
     from pcstrain.io.calibration import save_rig
     from pcstrain.io.images import read_grey
 
-    check_outputs({"-o": output}, {"--sheet": sheet, **{f"--image {i}": i.partition("=")[2] for i in image}})
+    check_outputs({"-o": output}, {"--sheet": sheet, **{f"--image {i}": i.partition("=")[2] or None for i in image}})
     spec = load_sheet(sheet)
     cell_block = None
     if cell is not None:
@@ -130,13 +130,16 @@ def calibrate_sheet_cmd(
         except ValueError:
             raise InputError(f"--cell {cell!r}: expected R_INNER,R_OUTER,N_WALL,N_INSIDE") from None
         cell_block = Cell(r_inner=r_in, r_outer=r_out, n_wall=n_wall, n_inside=n_in)
-    cameras, worst = {}, 0.0
-    for item in image:
+    views = {}
+    for item in image:  # every --image checked before any work
         name, sep, path = item.partition("=")
         if not sep or not name or not path:
             raise InputError(f"--image {item!r}: expected CAMERA=IMAGE")
-        if name in cameras:
+        if name in views:
             raise InputError(f"--image {item!r}: camera {name!r} given twice")
+        views[name] = path
+    cameras, worst = {}, 0.0
+    for name, path in views.items():
         fit, det = calibrate_sheet_image(spec, read_grey(path), name=path)
         cameras[name] = fit.camera
         worst = max(worst, fit.rms_px)
@@ -295,7 +298,9 @@ def strain_cmd(
     from pcstrain.render.maps import write_strain_vtk
     from pcstrain.series import read_series
 
-    unused = _given(ctx, "normal") if surface == "cylinder" else _given(ctx, "axis") if surface == "plane" else []
+    if surface not in ("plane", "cylinder"):
+        raise InputError(f"--surface {surface!r}: choose plane or cylinder")
+    unused = _given(ctx, "normal") if surface == "cylinder" else _given(ctx, "axis")
     if unused:
         raise InputError(f"{unused[0]} does not apply to --surface {surface}")
     pvd_path = output.parent / f"{output.stem}.pvd"
@@ -402,16 +407,23 @@ def _click_module():
     return sys.modules[typer.BadParameter.__module__]
 
 
-def _usage_error(exc) -> int:
+def _usage_error(exc, argv: list[str]) -> int:
     """A mistyped command line: the error, the usage line and where help is (exit 2)."""
-    ctx = getattr(exc, "ctx", None)
     if isinstance(exc, getattr(_click_module(), "NoArgsIsHelpError", ())):
         typer.echo(exc.format_message(), err=True)  # no arguments at all: the help, on stderr
         return 2
+    ctx = getattr(exc, "ctx", None)
+    if ctx is None:  # an error found while splitting the arguments: the (sub)command they name
+        command, path = typer.main.get_command(app), ["pcstrain"]
+        for word in argv:
+            sub = getattr(command, "commands", {}).get(word)
+            if sub is None:
+                break
+            command, path = sub, path + [word]
+        ctx = command.make_context(" ".join(path), [], resilient_parsing=True)
     typer.echo(f"pcstrain: error: {exc.format_message()}", err=True)
-    if ctx is not None:
-        typer.echo(ctx.get_usage(), err=True)
-        typer.echo(f"Try '{ctx.command_path} --help' for help.", err=True)
+    typer.echo(ctx.get_usage(), err=True)
+    typer.echo(f"Try '{ctx.command_path} --help' for help.", err=True)
     return 2
 
 
@@ -440,7 +452,7 @@ def main(argv: Optional[list[str]] = None) -> None:
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except clicks.UsageError as exc:
-        sys.exit(_usage_error(exc))
+        sys.exit(_usage_error(exc, list(sys.argv[1:] if argv is None else argv)))
     except clicks.ClickException as exc:
         typer.echo(f"pcstrain: error: {exc.format_message()}", err=True)
         sys.exit(exc.exit_code or 2)

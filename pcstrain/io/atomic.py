@@ -13,6 +13,7 @@ import os
 import shutil
 import signal
 import tempfile
+import threading
 from pathlib import Path
 from typing import IO, Iterator
 
@@ -73,15 +74,25 @@ _JOURNAL: contextvars.ContextVar[_Journal | None] = contextvars.ContextVar("pcst
 
 @contextlib.contextmanager
 def _signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM wait until a commit or rollback is complete."""
-    if not hasattr(signal, "pthread_sigmask"):  # not on Windows
-        yield
+    """SIGINT and SIGTERM that arrive in this block are handled when it ends (by the handlers in
+    place before it), so a rename and its record, or a commit, are never cut in two."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers run in the main thread only
         return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    pending: list[int] = []
+    held = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, lambda signum, frame: pending.append(signum)) for s in held}
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        for s in pending:
+            handler = previous[s]
+            if callable(handler):
+                handler(s, None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(s)
 
 
 @contextlib.contextmanager
