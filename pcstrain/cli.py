@@ -248,8 +248,9 @@ def strain_cmd(
                                                     "which on a surface of revolution is the change of radius: no axis "
                                                     "fit, immune to rigid motion) or axis (change of distance to an "
                                                     "axis, see --axis; the default once --axis is given)"),
-    smooth: int = typer.Option(1, help="average every point's position over N frames first (centred moving "
-                                       "average; lost points stay lost)"),
+    smooth: int = typer.Option(1, help="average every point's position over N frames first (N odd; centred, "
+                                       "shrinking at the ends so frame 0 stays the reference; lost points stay "
+                                       "lost)"),
 ) -> None:
     """Constant-strain-triangle strains per point and frame, relative to frame 0.
 
@@ -304,7 +305,8 @@ def triaxial_cmd(
                                                                   "when the specimen shrinks): rows zone=global"),
     height: Optional[float] = typer.Option(None, help="specimen height in mm (for --global)"),
     measure: str = typer.Option("stretch", help="the strain measure strain.csv was written with"),
-    smooth: int = typer.Option(1, help="average the point strains and positions over N frames first"),
+    smooth: int = typer.Option(1, help="average the point strains and positions over N frames first (N odd, "
+                                       "centred as in pcstrain strain --smooth)"),
     static: bool = typer.Option(False, help="the series is a static test: write OUT_precision.csv (per zone, "
                                             "point scatter in mm after rigid-motion removal and strain scatter, "
                                             "raw and averaged over --smooth frames, 5 if not given)"),
@@ -329,8 +331,8 @@ def triaxial_cmd(
 
     if measure not in MEASURES:
         raise InputError(f"--measure {measure!r}: choose one of {', '.join(MEASURES)}")
-    if smooth < 1:
-        raise InputError(f"--smooth {smooth}: the window must be at least 1 frame")
+    if smooth < 1 or smooth % 2 == 0:
+        raise InputError(f"--smooth {smooth}: the window must be an odd number of frames (a centred average)")
     inputs = [p for p in (strain, stress, global_) if p is not None]
     if any(output.resolve() == p.resolve() for p in inputs):
         raise InputError(f"-o {output}: is one of the inputs")

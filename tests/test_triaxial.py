@@ -149,9 +149,35 @@ def test_static_series_precision_and_smoothing(tmp_path, capsys):
     assert report["H/3"].strain_averaged["e_axial"] < 0.6 * report["H/3"].strain["e_axial"]
     smoothed = smooth_series(series, 5)
     assert np.std(smoothed.positions[5:-5] - pos[0]) == pytest.approx(sigma / np.sqrt(5), rel=0.1)
+    assert np.array_equal(smoothed.positions[0], series.positions[0])  # the reference stays itself
     path = _strain_csv(tmp_path, static)
     code, _, _ = _run(["triaxial", "--strain", str(path), "-o", str(tmp_path / "z.csv"), "--static"], capsys)
     assert code == 0
     pr = pd.read_csv(tmp_path / "z_precision.csv")
     assert pr.zone.tolist() == ["H", "H/3"] and np.allclose(pr.point_mm, [report["H"].point_mm, report["H/3"].point_mm],
                                                            rtol=1e-4)
+
+
+def test_strain_command_radial_and_smooth_options(tmp_path, capsys):
+    import pandas as pd
+
+    from pcstrain.series import write_points_csv
+    from test_cli_calibrate import _assert_one_line_error, _run
+
+    pos, _ = _compressed()
+    pos[1:] += [0.5, 0.0, 0.0]
+    points = tmp_path / "points.csv"
+    write_points_csv(PointSeries.from_arrays(pos), points)
+    out = tmp_path / "s.csv"
+    base = ["strain", "--points", str(points), "--surface", "cylinder", "-o", str(out)]
+    for extra, radial_ok in (([], True), (["--axis", "reference"], False), (["--smooth", "3"], True)):
+        code, _, _ = _run(base + extra, capsys)
+        assert code == 0
+        mid = pd.read_csv(out).query("frame == 2")  # a centred average of a linear series keeps its middle
+        assert (np.abs(mid.e_radial - 0.3 * 0.004).max() < 1e-3 * 0.3 * 0.004) == radial_ok, extra
+    for extra, what in ((["--smooth", "0"], "--smooth"), (["--radial", "sideways"], "--radial")):
+        code, _, err = _run(base + extra, capsys)
+        _assert_one_line_error(code, err, what)
+    code, _, err = _run(["strain", "--points", str(points), "--surface", "plane", "-o", str(out), "--radial", "hoop"],
+                        capsys)
+    _assert_one_line_error(code, err, "apply to --surface cylinder")

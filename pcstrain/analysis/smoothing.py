@@ -44,16 +44,33 @@ def averaged_precision(noise: np.ndarray | float, n: int) -> np.ndarray:
 
 
 def smooth_frames(values: np.ndarray, n: int) -> np.ndarray:
-    """Centred N-frame moving average along axis 0 of a per-frame series (F, ...).
+    """Centred N-frame moving average along axis 0 of a per-frame series (F, ...), N odd.
 
-    The window skips frames where a sample is lost, but a sample lost in its own frame
-    stays NaN: smoothing never fills in a lost point. ``n = 1`` returns a copy.
+    Near the ends the window shrinks symmetrically so it stays centred: a linear trend is
+    kept exactly at every frame and frame 0 (the reference) stays itself, so a loading
+    series is never measured from a reference mixed with loaded frames. Samples lost in
+    the window are skipped, and a sample lost in its own frame stays NaN: smoothing
+    never fills in a lost point.
+
+    Raises
+    ------
+    InputError
+        If ``n`` is not a positive odd number.
     """
+    if n < 1 or n % 2 == 0:
+        raise InputError(f"--smooth {n}: the window must be an odd number of frames (a centred average)")
     v = np.asarray(values, float)
-    if n == 1:
-        return v.copy()
-    out = moving_average(v, n, axis=0)
-    out[~np.isfinite(v)] = np.nan
+    finite = np.isfinite(v)
+    zero = np.zeros((1,) + v.shape[1:])
+    total = np.concatenate([zero, np.cumsum(np.where(finite, v, 0.0), axis=0)])
+    count = np.concatenate([zero, np.cumsum(finite, axis=0)])
+    F = len(v)
+    k = np.arange(F)
+    half = np.minimum(np.minimum(k, F - 1 - k), n // 2)
+    lo, hi = k - half, k + half + 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = (total[hi] - total[lo]) / (count[hi] - count[lo])
+    out[~finite] = np.nan
     return out
 
 
@@ -64,7 +81,7 @@ def smooth_series(series: "PointSeries", n: int) -> "PointSeries":
     ----------
     series : PointSeries
     n : int
-        Window in frames (>= 1); centred, the ends average the frames that exist.
+        Window in frames, odd; centred, shrinking symmetrically at the ends (see :func:`smooth_frames`).
 
     Returns
     -------
@@ -73,10 +90,8 @@ def smooth_series(series: "PointSeries", n: int) -> "PointSeries":
     Raises
     ------
     InputError
-        If ``n`` < 1.
+        If ``n`` is not a positive odd number.
     """
     from pcstrain.series import PointSeries
 
-    if n < 1:
-        raise InputError(f"--smooth {n}: the window must be at least 1 frame")
     return PointSeries.from_arrays(smooth_frames(series.positions, n), series.ids, series.valid, series.quality)

@@ -156,3 +156,20 @@ class CurvedPatch:
         q = o + v * s[:, None]
         s = np.where(s > 0, s, np.nan)
         return s, q[:, 0] / (1 + self.stretch), q[:, 1]
+
+
+def compressed_cell_images(cameras: list[Camera], cell: Cell, axial: list[float], nu: float = 0.3,
+                           shift=(0.0, 0.0, 0.0), barrel: float = 0.0, seed: int = 0,
+                           noise: float = 1.0) -> list[list[np.ndarray]]:
+    """Images (one list per state, one float image per camera) of the speckled specimen of
+    :class:`CylinderSpecimen` compressed to each axial strain (compression negative) with
+    radial strain ``-nu * axial``; every state but an unstrained one is also moved by ``shift``."""
+    specimen = CylinderSpecimen()
+    speckle = specimen_speckle(specimen, 0.4, seed=3)
+    rng = np.random.default_rng(seed)
+    out = []
+    for ea in axial:
+        state = specimen.deformed(axial=ea, radial=-nu * ea, shift=shift if ea else (0.0, 0.0, 0.0),
+                                  barrel=barrel * abs(ea))
+        out.append([render_specimen(c, state, speckle, cell, rng=rng, noise=noise).astype(float) for c in cameras])
+    return out
