@@ -309,7 +309,8 @@ def triaxial_cmd(
                                        "centred as in pcstrain strain --smooth)"),
     static: bool = typer.Option(False, help="the series is a static test: write OUT_precision.csv (per zone, "
                                             "point scatter in mm after rigid-motion removal and strain scatter, "
-                                            "raw and averaged over --smooth frames, 5 if not given)"),
+                                            "raw and averaged over --smooth frames, 5 if not given) and "
+                                            "OUT_point_precision.csv (per point, mm)"),
     e_at: float = typer.Option(1e-4, help="axial strain of Table 1's E_sec (0.01 %)"),
     nu_at: float = typer.Option(5e-4, help="axial strain of Table 1's nu (0.05 %)"),
 ) -> None:
@@ -341,7 +342,7 @@ def triaxial_cmd(
     if global_ is not None and (height is None or not height > 0):
         raise InputError("--global needs --height (the specimen's initial height in mm, > 0)")
     table = parse_zones(zones) if zones is not None else None
-    _, pos, e = read_strain_csv(strain)
+    ids, pos, e = read_strain_csv(strain)
     n_frames = len(pos)
     stress_kpa = read_stress_csv(stress, n_frames) if stress is not None else None
     if smooth > 1 and not static:  # a static series keeps its raw scatter: the window is the report's
@@ -356,12 +357,13 @@ def triaxial_cmd(
         result["global"] = read_global_csv(global_, n_frames, height, fit_cylinder(pos[0][ok]).radius)
     _write_zones(output, result, stress_kpa, e_at, nu_at)
     if static:
-        from pcstrain.analysis.precision import static_precision
-        from pcstrain.io.zone_table import write_precision_csv
+        from pcstrain.analysis.precision import point_precision, static_precision
+        from pcstrain.io.zone_table import write_point_precision_csv, write_precision_csv
 
+        window = smooth if smooth > 1 else 5
         write_precision_csv(_sibling(output, "precision.csv"),
-                            static_precision(pos, {k: v for k, v in result.items() if k != "global"},
-                                             smooth if smooth > 1 else 5))
+                            static_precision(pos, {k: v for k, v in result.items() if k != "global"}, window))
+        write_point_precision_csv(_sibling(output, "point_precision.csv"), ids, *point_precision(pos, window))
     last = {k: v.axial[-1] for k, v in result.items()}
     _say(f"{output}: {n_frames} frames, zones " + ", ".join(f"{k} (e_axial {v:+.6f} last frame)" for k, v in last.items()))
 

@@ -18,6 +18,10 @@ def test_demo_pipeline(tmp_path):
     last = [r for r in report["zones"] if r["frame"] == len(AXIAL_STEPS) - 1]
     for r in last:
         assert abs(r["nu"] - POISSON) < 0.03
+    # Gauge strains over fixed material points equal the truth at every frame; Table 1's nu within 0.5 %.
+    assert report["max_gauge_error"] < 1e-5
+    assert all(abs(r["nu"] - POISSON) <= 0.005 * POISSON for r in report["table1"])
+    assert (tmp_path / "zones.csv").is_file() and (tmp_path / "zones_table1.csv").is_file()
     for png in ("map_e_axial.png", "map_e_radial.png", "modulus.png"):
         img = cv2.imread(str(tmp_path / png))
         assert img is not None and img.shape[0] > 300 and img.shape[1] > 400

@@ -156,6 +156,10 @@ def test_static_series_precision_and_smoothing(tmp_path, capsys):
     pr = pd.read_csv(tmp_path / "z_precision.csv")
     assert pr.zone.tolist() == ["H", "H/3"] and np.allclose(pr.point_mm, [report["H"].point_mm, report["H/3"].point_mm],
                                                            rtol=1e-4)
+    per_point = pd.read_csv(tmp_path / "z_point_precision.csv")
+    assert len(per_point) == static.shape[1]
+    assert np.median(per_point.precision_mm) == pytest.approx(np.sqrt(3) * sigma, rel=0.1)
+    assert np.median(per_point.precision_mm_averaged) == pytest.approx(np.sqrt(3) * sigma / np.sqrt(5), rel=0.2)
 
 
 def test_strain_command_radial_and_smooth_options(tmp_path, capsys):

@@ -39,13 +39,25 @@ def rigid_removed(positions: np.ndarray) -> np.ndarray:
     return np.stack([positions[0]] + [fit_rigid(positions[0], p).remove(p) for p in positions[1:]])
 
 
-def _scatter(values: np.ndarray, n: int) -> tuple[float, float]:
-    """Standard deviation over axis 0 (per column, RMS over columns), raw and after an n-frame average."""
-    def sd(v):
-        return float(np.sqrt(np.nanmean(np.nanvar(v, axis=0))))
+def _sd(v: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.nanvar(v, axis=0))
+
+
+def _averaged(values: np.ndarray, n: int) -> np.ndarray:
+    """The frames of an n-frame centred moving average whose whole window exists."""
     half = n // 2
-    averaged = moving_average(values, n, axis=0)[half:len(values) - half]
-    return sd(values), sd(averaged) if len(averaged) > 1 else float("nan")
+    return moving_average(values, n, axis=0)[half:len(values) - half]
+
+
+def point_precision(positions: np.ndarray, n: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """Each point's 3-D scatter (N,) in mm over a static series, after every frame's rigid motion onto
+    frame 0 is removed: raw, and after an ``n``-frame moving average. NaN for a point seen in fewer
+    than two frames."""
+    still = rigid_removed(np.asarray(positions, float))
+    with np.errstate(invalid="ignore"):
+        raw = np.sqrt(np.sum(_sd(still) ** 2, axis=-1))
+        avg = np.sqrt(np.sum(_sd(_averaged(still, n)) ** 2, axis=-1))
+    return raw, avg
 
 
 def static_precision(positions: np.ndarray, zones: dict[str, ZoneStrains], n: int = 5) -> list[ZonePrecision]:
@@ -67,17 +79,17 @@ def static_precision(positions: np.ndarray, zones: dict[str, ZoneStrains], n: in
         With fewer than ``n + 2`` frames (too few to see the averaged scatter).
     """
     F = len(positions)
-    if n < 1:
-        raise InputError(f"--smooth {n}: the window must be at least 1 frame")
+    if n < 1 or n % 2 == 0:
+        raise InputError(f"--smooth {n}: the window must be an odd number of frames (a centred average)")
     if F < n + 2:
         raise InputError(f"precision: {F} frames, need at least {n + 2} for an average over {n}")
-    still = rigid_removed(np.asarray(positions, float))
+    raw, avg = point_precision(positions, n)
     out = []
     for name, z in zones.items():
-        pts = still[:, z.members]  # (F, M, 3): the scatter of each coordinate, summed per point
-        raw, avg = (np.sqrt(3) * s for s in _scatter(pts.reshape(F, -1), n))
         strain, strain_avg = {}, {}
         for col, attr in STRAINS.items():
-            strain[col], strain_avg[col] = _scatter(getattr(z, attr)[1:, None], n)
-        out.append(ZonePrecision(name, int(z.members.sum()), raw, avg, strain, strain_avg))
+            series = getattr(z, attr)[1:]  # frame 0 is the reference itself: no scatter of its own
+            strain[col], strain_avg[col] = float(_sd(series)), float(_sd(_averaged(series, n)))
+        rms = lambda v: float(np.sqrt(np.nanmean(v[z.members] ** 2)))  # noqa: E731
+        out.append(ZonePrecision(name, int(z.members.sum()), rms(raw), rms(avg), strain, strain_avg))
     return out

@@ -57,3 +57,12 @@ def write_precision_csv(path: str | os.PathLike, report: list[ZonePrecision]) ->
         for p in report:
             w.writerow([p.zone, p.n_points, _fmt(p.point_mm), _fmt(p.point_mm_averaged)]
                        + [_fmt(d[c]) for c in STRAINS for d in (p.strain, p.strain_averaged)])
+
+
+def write_point_precision_csv(path: str | os.PathLike, ids: np.ndarray, raw: np.ndarray, averaged: np.ndarray) -> None:
+    """``id,precision_mm,precision_mm_averaged``: each point's 3-D scatter over a static series."""
+    with atomic_open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", "precision_mm", "precision_mm_averaged"])
+        for i, a, b in zip(ids, raw, averaged):
+            w.writerow([int(i), _fmt(a), _fmt(b)])
