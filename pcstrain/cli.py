@@ -355,15 +355,19 @@ def triaxial_cmd(
 
         ok = np.all(np.isfinite(pos[0]), axis=1)
         result["global"] = read_global_csv(global_, n_frames, height, fit_cylinder(pos[0][ok]).radius)
-    _write_zones(output, result, stress_kpa, e_at, nu_at)
-    if static:
+    precision = None
+    if static:  # computed before anything is written, so a refused report leaves no zones.csv either
         from pcstrain.analysis.precision import point_precision, static_precision
-        from pcstrain.io.zone_table import write_point_precision_csv, write_precision_csv
 
         window = smooth if smooth > 1 else 5
-        write_precision_csv(_sibling(output, "precision.csv"),
-                            static_precision(pos, {k: v for k, v in result.items() if k != "global"}, window))
-        write_point_precision_csv(_sibling(output, "point_precision.csv"), ids, *point_precision(pos, window))
+        precision = (static_precision(pos, {k: v for k, v in result.items() if k != "global"}, window),
+                     point_precision(pos, window))
+    _write_zones(output, result, stress_kpa, e_at, nu_at)
+    if precision is not None:
+        from pcstrain.io.zone_table import write_point_precision_csv, write_precision_csv
+
+        write_precision_csv(_sibling(output, "precision.csv"), precision[0])
+        write_point_precision_csv(_sibling(output, "point_precision.csv"), ids, *precision[1])
     last = {k: v.axial[-1] for k, v in result.items()}
     _say(f"{output}: {n_frames} frames, zones " + ", ".join(f"{k} (e_axial {v:+.6f} last frame)" for k, v in last.items()))
 

@@ -185,3 +185,35 @@ def test_strain_command_radial_and_smooth_options(tmp_path, capsys):
     code, _, err = _run(["strain", "--points", str(points), "--surface", "plane", "-o", str(out), "--radial", "hoop"],
                         capsys)
     _assert_one_line_error(code, err, "apply to --surface cylinder")
+
+
+def test_triaxial_command_refuses_bad_input(tmp_path, capsys):
+    from test_cli_calibrate import _assert_one_line_error, _run
+
+    pos, _ = _compressed()
+    good = _strain_csv(tmp_path, pos)
+    text = good.read_text().splitlines()
+    cases = {
+        "plane.csv": ("frame,id,X,Y,Z,e_xx,e_yy,e_xy\n0,0,1,2,3,0,0,0\n", "missing column e_axial"),
+        "empty.csv": ("", "not a CSV file"),
+        "text.csv": ("\n".join(text[:5] + [text[5].replace(text[5].split(",")[5], "abc", 1)] + text[6:]), "line 6: e_axial"),
+        "dup.csv": ("\n".join(text + [text[1]]), "appears twice"),
+        "noref.csv": ("\n".join([text[0]] + [r for r in text[1:] if not r.startswith("0,")]), "no frame 0"),
+        "gap.csv": ("\n".join([r for r in text if not r.startswith("2,")]), "frame 2 is missing"),
+        "badid.csv": ("\n".join(text + ["1,99999,1,2,3,0,0,0"]), "id 99999 is not in frame 0"),
+    }
+    for name, (body, what) in cases.items():
+        (tmp_path / name).write_text(body)
+        code, _, err = _run(["triaxial", "--strain", str(tmp_path / name), "-o", str(tmp_path / "z.csv")], capsys)
+        _assert_one_line_error(code, err, what)
+    (tmp_path / "q.csv").write_text("frame,q_kpa\n0,0\n1,5\n")
+    (tmp_path / "g.csv").write_text("frame,force\n0,0\n")
+    for args, what in ((["--stress", str(tmp_path / "q.csv")], "no stress for frame 2"),
+                       (["--global", str(tmp_path / "g.csv"), "--height", "150"], "ram_mm"),
+                       (["--smooth", "4"], "odd"), (["--measure", "cauchy"], "--measure"),
+                       (["--static", "--smooth", "5"], "need at least 7"),
+                       (["-o", str(tmp_path / "nowhere" / "z.csv")], "does not exist")):
+        out = [] if args[0] == "-o" else ["-o", str(tmp_path / "z.csv")]
+        code, _, err = _run(["triaxial", "--strain", str(good), *out, *args], capsys)
+        _assert_one_line_error(code, err, what)
+    assert not (tmp_path / "z.csv").exists()
