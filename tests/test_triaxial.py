@@ -10,9 +10,10 @@ from pcstrain.series import PointSeries
 AXIAL = np.array([0.0, -0.002, -0.004, -0.006, -0.008])
 
 
-def _compressed(nu=0.3, barrel=0.0, shift=(0.0, 0.0, 0.0)):
+def _compressed(nu=0.3, barrel=0.0, shift=(0.0, 0.0, 0.0), coarse=False):
     """A 120 degree arc of a cylinder compressed in steps; ``barrel`` adds radial strain largest at mid-height."""
-    th, z = np.meshgrid(np.radians(np.arange(-60, 60.1, 4.0)), np.arange(0, 150.1, 3.0))
+    d_th, d_z = (8.0, 6.0) if coarse else (4.0, 3.0)
+    th, z = np.meshgrid(np.radians(np.arange(-60, 60.1, d_th)), np.arange(0, 150.1, d_z))
     th, z = th.ravel(), z.ravel()
     frames = []
     for ea in AXIAL:
@@ -72,7 +73,8 @@ def test_zone_parsing_and_refusals():
             parse_zones(bad)
     pos, _ = _compressed()
     e = np.zeros(pos.shape[:2])
-    e[2] = np.nan  # every point lost in one frame: no fixed material set is left
+    for f in range(3):  # a third of the points lost in each of three frames, a different third each time
+        e[1 + f, f::3] = np.nan
     with pytest.raises(InputError, match="zone H: none of its"):
         zone_strains_of(pos, e, e, e)
 
@@ -91,7 +93,7 @@ def test_triaxial_command_zones_table1_global(tmp_path, capsys):
 
     from test_cli_calibrate import _assert_one_line_error, _run
 
-    pos, z = _compressed()
+    pos, z = _compressed(coarse=True)
     valid = np.ones(pos.shape[:2], bool)
     valid[3, np.flatnonzero(z == 0.0)[:4]] = False  # bottom band points lost in one frame
     path = _strain_csv(tmp_path, pos, valid)
@@ -136,7 +138,7 @@ def test_static_series_precision_and_smoothing(tmp_path, capsys):
     from pcstrain.analysis.smoothing import smooth_series
     from test_cli_calibrate import _run
 
-    pos, _ = _compressed()
+    pos, _ = _compressed(coarse=True)
     rng = np.random.default_rng(2)
     sigma = 0.002
     static = pos[0][None] + rng.normal(0, sigma, (25, *pos.shape[1:]))
@@ -168,7 +170,7 @@ def test_strain_command_radial_and_smooth_options(tmp_path, capsys):
     from pcstrain.series import write_points_csv
     from test_cli_calibrate import _assert_one_line_error, _run
 
-    pos, _ = _compressed()
+    pos, _ = _compressed(coarse=True)
     pos[1:] += [0.5, 0.0, 0.0]
     points = tmp_path / "points.csv"
     write_points_csv(PointSeries.from_arrays(pos), points)
@@ -190,7 +192,7 @@ def test_strain_command_radial_and_smooth_options(tmp_path, capsys):
 def test_triaxial_command_refuses_bad_input(tmp_path, capsys):
     from test_cli_calibrate import _assert_one_line_error, _run
 
-    pos, _ = _compressed()
+    pos, _ = _compressed(coarse=True)
     good = _strain_csv(tmp_path, pos)
     text = good.read_text().splitlines()
     cases = {
@@ -217,3 +219,15 @@ def test_triaxial_command_refuses_bad_input(tmp_path, capsys):
         code, _, err = _run(["triaxial", "--strain", str(good), *out, *args], capsys)
         _assert_one_line_error(code, err, what)
     assert not (tmp_path / "z.csv").exists()
+
+
+def test_a_frame_that_lost_most_points_is_left_out_not_the_material(caplog):
+    pos, _ = _compressed()
+    valid = np.ones(pos.shape[:2], bool)
+    valid[2, 40:] = False  # a blurred frame: almost everything lost
+    zones = zone_strains(surface_strain(PointSeries.from_arrays(pos, valid=valid), "cylinder"))
+    z = zones["H"]
+    assert np.isnan(z.axial[2]) and np.isnan(z.axial_gauge[2]) and z.n_points[2] == 0
+    keep = [0, 1, 3, 4]
+    assert np.abs(z.axial_gauge - AXIAL)[keep].max() < 1e-12 and z.n_points[0] == pos.shape[1]
+    assert "frames 2:" in caplog.text

@@ -7,8 +7,10 @@ reference point: the whole height H is (0, 1), the middle third H/3 is (1/3, 2/3
 Every zone is a fixed set of material points: the points of the zone that have a
 strain in every frame of the series. A point lost in any frame is left out of every
 frame, so a zone mean or a gauge length never jumps because a point happens to be
-lost in one frame, and every frame of the series describes the same material. The
-zone gives, per frame:
+lost in one frame, and every frame of the series describes the same material. A frame
+that lost more than half of frame 0's points (a textureless or blurred image) is left
+out instead (its rows NaN, warned about), so it cannot shrink every other frame's set.
+The zone gives, per frame:
 
 - the mean of the CST point strains of that set (``axial``, ``circumferential``,
   ``radial``; the radial column is whatever estimator the strain field used, see
@@ -132,7 +134,14 @@ def zone_strains_of(positions: np.ndarray, axial: np.ndarray, circ: np.ndarray, 
     positions = np.asarray(positions, float)
     strains = np.stack([np.asarray(axial, float), np.asarray(circ, float), np.asarray(radial, float)], axis=-1)
     have = np.all(np.isfinite(strains), axis=2) & np.all(np.isfinite(positions), axis=2)
-    kept = have.all(axis=0)  # the fixed material set: a strain in every frame
+    # A frame that lost most of its points (a textureless or blurred image) is left out (NaN) rather
+    # than allowed to shrink every frame's material set to the few points it kept.
+    usable = have[:, have[0]].mean(axis=1) >= MIN_KEPT if have[0].any() else np.zeros(len(have), bool)
+    if not usable.all():
+        bad = np.flatnonzero(~usable)
+        log.warning("frames %s: fewer than %d %% of frame 0's points have a strain; left out of the zones (NaN)",
+                    ", ".join(map(str, bad[:10])) + (" ..." if len(bad) > 10 else ""), int(100 * MIN_KEPT))
+    kept = have[usable].all(axis=0)  # the fixed material set: a strain in every usable frame
     cyl = fit_cylinder(positions[0][have[0]])
     z = (positions[0] - cyl.point) @ cyl.axis
     arc = unroll(positions[0], cyl)[:, 0]
@@ -142,8 +151,8 @@ def zone_strains_of(positions: np.ndarray, axial: np.ndarray, circ: np.ndarray, 
     H = hi - lo
     # Each frame's own axis direction (well determined even on a partial arc, unlike its position), so a
     # tilting specimen does not shorten the gauge.
-    axes = np.array([cyl.axis] + [fit_cylinder(p[kept], axis_guess=cyl.axis).axis if kept.sum() >= 6 else cyl.axis
-                                  for p in positions[1:]])
+    axes = np.array([fit_cylinder(p[kept], axis_guess=cyl.axis).axis if f and ok and kept.sum() >= 6 else cyl.axis
+                     for f, (p, ok) in enumerate(zip(positions, usable))])
     out = {}
     for name, (a, b) in zones.items():
         if not 0 <= a < b <= 1:
@@ -157,15 +166,18 @@ def zone_strains_of(positions: np.ndarray, axial: np.ndarray, circ: np.ndarray, 
             log.warning("zone %s: only %d of its %d points have a strain in every frame; its means and gauge use "
                         "those", name, int(members.sum()), int(inside.sum()))
         mean = strains[:, members].mean(axis=1)
+        mean[~usable] = np.nan
         gauge = _gauge(positions, axes, members & (z <= zl + band * H), members & (z >= zh - band * H), measure)
         if gauge is None:
             log.warning("zone %s: a gauge end band has no point with a strain in every frame; no gauge strain", name)
             gauge = np.full(len(positions), np.nan)
+        gauge[~usable] = np.nan
         lam_a, lam_r = _to_stretch(mean[:, 0], measure), _to_stretch(mean[:, 2], measure)
         vol = lam_a * lam_r ** 2 - 1
-        count = np.full(len(positions), int(members.sum()))
-        out[name] = ZoneStrains(name, mean[:, 0], mean[:, 1], mean[:, 2], vol, gauge, count, members,
-                                _sector_error(strains[:, members, 0], arc[members]))
+        count = np.where(usable, int(members.sum()), 0)
+        se = _sector_error(strains[:, members, 0], arc[members])
+        se[~usable] = np.nan
+        out[name] = ZoneStrains(name, mean[:, 0], mean[:, 1], mean[:, 2], vol, gauge, count, members, se)
     return out
 
 
