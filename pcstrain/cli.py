@@ -290,8 +290,9 @@ def strain_cmd(
                                                     "which on a surface of revolution is the change of radius: no axis "
                                                     "fit, immune to rigid motion) or axis (change of distance to an "
                                                     "axis, see --axis; the default once --axis is given)"),
-    smooth: int = typer.Option(1, help="average every point's position over N frames first (centred moving "
-                                       "average; lost points stay lost)"),
+    smooth: int = typer.Option(1, help="average every point's position over N frames first (N odd; centred, "
+                                       "shrinking at the ends so frame 0 stays the reference; lost points stay "
+                                       "lost)"),
 ) -> None:
     """Constant-strain-triangle strains per point and frame, relative to frame 0.
 
@@ -353,10 +354,12 @@ def triaxial_cmd(
                                                                   "when the specimen shrinks): rows zone=global"),
     height: Optional[float] = typer.Option(None, help="specimen height in mm (for --global)"),
     measure: str = typer.Option("stretch", help="the strain measure strain.csv was written with"),
-    smooth: int = typer.Option(1, help="average the point strains and positions over N frames first"),
+    smooth: int = typer.Option(1, help="average the point strains and positions over N frames first (N odd, "
+                                       "centred as in pcstrain strain --smooth)"),
     static: bool = typer.Option(False, help="the series is a static test: write OUT_precision.csv (per zone, "
                                             "point scatter in mm after rigid-motion removal and strain scatter, "
-                                            "raw and averaged over --smooth frames, 5 if not given)"),
+                                            "raw and averaged over --smooth frames, 5 if not given) and "
+                                            "OUT_point_precision.csv (per point, mm)"),
     e_at: float = typer.Option(1e-4, help="axial strain of Table 1's E_sec (0.01 %)"),
     nu_at: float = typer.Option(5e-4, help="axial strain of Table 1's nu (0.05 %)"),
 ) -> None:
@@ -378,8 +381,8 @@ def triaxial_cmd(
 
     if measure not in MEASURES:
         raise InputError(f"--measure {measure!r}: choose one of {', '.join(MEASURES)}")
-    if smooth < 1:
-        raise InputError(f"--smooth {smooth}: the window must be at least 1 frame")
+    if smooth < 1 or smooth % 2 == 0:
+        raise InputError(f"--smooth {smooth}: the window must be an odd number of frames (a centred average)")
     inputs = [p for p in (strain, stress, global_) if p is not None]
     if any(output.resolve() == p.resolve() for p in inputs):
         raise InputError(f"-o {output}: is one of the inputs")
@@ -388,7 +391,7 @@ def triaxial_cmd(
     if global_ is not None and (height is None or not height > 0):
         raise InputError("--global needs --height (the specimen's initial height in mm, > 0)")
     table = parse_zones(zones) if zones is not None else None
-    _, pos, e = read_strain_csv(strain)
+    ids, pos, e = read_strain_csv(strain)
     n_frames = len(pos)
     stress_kpa = read_stress_csv(stress, n_frames) if stress is not None else None
     if smooth > 1 and not static:  # a static series keeps its raw scatter: the window is the report's
@@ -401,14 +404,19 @@ def triaxial_cmd(
 
         ok = np.all(np.isfinite(pos[0]), axis=1)
         result["global"] = read_global_csv(global_, n_frames, height, fit_cylinder(pos[0][ok]).radius)
-    _write_zones(output, result, stress_kpa, e_at, nu_at)
-    if static:
-        from pcstrain.analysis.precision import static_precision
-        from pcstrain.io.zone_table import write_precision_csv
+    precision = None
+    if static:  # computed before anything is written, so a refused report leaves no zones.csv either
+        from pcstrain.analysis.precision import point_precision, static_precision
 
-        write_precision_csv(_sibling(output, "precision.csv"),
-                            static_precision(pos, {k: v for k, v in result.items() if k != "global"},
-                                             smooth if smooth > 1 else 5))
+        window = smooth if smooth > 1 else 5
+        precision = (static_precision(pos, {k: v for k, v in result.items() if k != "global"}, window),
+                     point_precision(pos, window))
+    _write_zones(output, result, stress_kpa, e_at, nu_at)
+    if precision is not None:
+        from pcstrain.io.zone_table import write_point_precision_csv, write_precision_csv
+
+        write_precision_csv(_sibling(output, "precision.csv"), precision[0])
+        write_point_precision_csv(_sibling(output, "point_precision.csv"), ids, *precision[1])
     last = {k: v.axial[-1] for k, v in result.items()}
     _say(f"{output}: {n_frames} frames, zones " + ", ".join(f"{k} (e_axial {v:+.6f} last frame)" for k, v in last.items()))
 

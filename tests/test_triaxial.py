@@ -10,9 +10,10 @@ from pcstrain.series import PointSeries
 AXIAL = np.array([0.0, -0.002, -0.004, -0.006, -0.008])
 
 
-def _compressed(nu=0.3, barrel=0.0, shift=(0.0, 0.0, 0.0)):
+def _compressed(nu=0.3, barrel=0.0, shift=(0.0, 0.0, 0.0), coarse=False):
     """A 120 degree arc of a cylinder compressed in steps; ``barrel`` adds radial strain largest at mid-height."""
-    th, z = np.meshgrid(np.radians(np.arange(-60, 60.1, 4.0)), np.arange(0, 150.1, 3.0))
+    d_th, d_z = (8.0, 6.0) if coarse else (4.0, 3.0)
+    th, z = np.meshgrid(np.radians(np.arange(-60, 60.1, d_th)), np.arange(0, 150.1, d_z))
     th, z = th.ravel(), z.ravel()
     frames = []
     for ea in AXIAL:
@@ -72,7 +73,8 @@ def test_zone_parsing_and_refusals():
             parse_zones(bad)
     pos, _ = _compressed()
     e = np.zeros(pos.shape[:2])
-    e[2] = np.nan  # every point lost in one frame: no fixed material set is left
+    for f in range(3):  # a third of the points lost in each of three frames, a different third each time
+        e[1 + f, f::3] = np.nan
     with pytest.raises(InputError, match="zone H: none of its"):
         zone_strains_of(pos, e, e, e)
 
@@ -91,7 +93,7 @@ def test_triaxial_command_zones_table1_global(tmp_path, capsys):
 
     from test_cli_calibrate import _assert_one_line_error, _run
 
-    pos, z = _compressed()
+    pos, z = _compressed(coarse=True)
     valid = np.ones(pos.shape[:2], bool)
     valid[3, np.flatnonzero(z == 0.0)[:4]] = False  # bottom band points lost in one frame
     path = _strain_csv(tmp_path, pos, valid)
@@ -136,7 +138,7 @@ def test_static_series_precision_and_smoothing(tmp_path, capsys):
     from pcstrain.analysis.smoothing import smooth_series
     from test_cli_calibrate import _run
 
-    pos, _ = _compressed()
+    pos, _ = _compressed(coarse=True)
     rng = np.random.default_rng(2)
     sigma = 0.002
     static = pos[0][None] + rng.normal(0, sigma, (25, *pos.shape[1:]))
@@ -149,9 +151,83 @@ def test_static_series_precision_and_smoothing(tmp_path, capsys):
     assert report["H/3"].strain_averaged["e_axial"] < 0.6 * report["H/3"].strain["e_axial"]
     smoothed = smooth_series(series, 5)
     assert np.std(smoothed.positions[5:-5] - pos[0]) == pytest.approx(sigma / np.sqrt(5), rel=0.1)
+    assert np.array_equal(smoothed.positions[0], series.positions[0])  # the reference stays itself
     path = _strain_csv(tmp_path, static)
     code, _, _ = _run(["triaxial", "--strain", str(path), "-o", str(tmp_path / "z.csv"), "--static"], capsys)
     assert code == 0
     pr = pd.read_csv(tmp_path / "z_precision.csv")
     assert pr.zone.tolist() == ["H", "H/3"] and np.allclose(pr.point_mm, [report["H"].point_mm, report["H/3"].point_mm],
                                                            rtol=1e-4)
+    per_point = pd.read_csv(tmp_path / "z_point_precision.csv")
+    assert len(per_point) == static.shape[1]
+    assert np.median(per_point.precision_mm) == pytest.approx(np.sqrt(3) * sigma, rel=0.1)
+    assert np.median(per_point.precision_mm_averaged) == pytest.approx(np.sqrt(3) * sigma / np.sqrt(5), rel=0.2)
+
+
+def test_strain_command_radial_and_smooth_options(tmp_path, capsys):
+    import pandas as pd
+
+    from pcstrain.series import write_points_csv
+    from test_cli_calibrate import _assert_one_line_error, _run
+
+    pos, _ = _compressed(coarse=True)
+    pos[1:] += [0.5, 0.0, 0.0]
+    points = tmp_path / "points.csv"
+    write_points_csv(PointSeries.from_arrays(pos), points)
+    out = tmp_path / "s.csv"
+    base = ["strain", "--points", str(points), "--surface", "cylinder", "-o", str(out)]
+    for extra, radial_ok in (([], True), (["--axis", "reference"], False), (["--smooth", "3"], True)):
+        code, _, _ = _run(base + extra, capsys)
+        assert code == 0
+        mid = pd.read_csv(out).query("frame == 2")  # a centred average of a linear series keeps its middle
+        assert (np.abs(mid.e_radial - 0.3 * 0.004).max() < 1e-3 * 0.3 * 0.004) == radial_ok, extra
+    for extra, what in ((["--smooth", "0"], "--smooth"), (["--radial", "sideways"], "--radial")):
+        code, _, err = _run(base + extra, capsys)
+        _assert_one_line_error(code, err, what)
+    code, _, err = _run(["strain", "--points", str(points), "--surface", "plane", "-o", str(out), "--radial", "hoop"],
+                        capsys)
+    _assert_one_line_error(code, err, "apply to --surface cylinder")
+
+
+def test_triaxial_command_refuses_bad_input(tmp_path, capsys):
+    from test_cli_calibrate import _assert_one_line_error, _run
+
+    pos, _ = _compressed(coarse=True)
+    good = _strain_csv(tmp_path, pos)
+    text = good.read_text().splitlines()
+    cases = {
+        "plane.csv": ("frame,id,X,Y,Z,e_xx,e_yy,e_xy\n0,0,1,2,3,0,0,0\n", "missing column e_axial"),
+        "empty.csv": ("", "not a CSV file"),
+        "text.csv": ("\n".join(text[:5] + [text[5].replace(text[5].split(",")[5], "abc", 1)] + text[6:]), "line 6: e_axial"),
+        "dup.csv": ("\n".join(text + [text[1]]), "appears twice"),
+        "noref.csv": ("\n".join([text[0]] + [r for r in text[1:] if not r.startswith("0,")]), "no frame 0"),
+        "gap.csv": ("\n".join([r for r in text if not r.startswith("2,")]), "frame 2 is missing"),
+        "badid.csv": ("\n".join(text + ["1,99999,1,2,3,0,0,0"]), "id 99999 is not in frame 0"),
+    }
+    for name, (body, what) in cases.items():
+        (tmp_path / name).write_text(body)
+        code, _, err = _run(["triaxial", "--strain", str(tmp_path / name), "-o", str(tmp_path / "z.csv")], capsys)
+        _assert_one_line_error(code, err, what)
+    (tmp_path / "q.csv").write_text("frame,q_kpa\n0,0\n1,5\n")
+    (tmp_path / "g.csv").write_text("frame,force\n0,0\n")
+    for args, what in ((["--stress", str(tmp_path / "q.csv")], "no stress for frame 2"),
+                       (["--global", str(tmp_path / "g.csv"), "--height", "150"], "ram_mm"),
+                       (["--smooth", "4"], "odd"), (["--measure", "cauchy"], "--measure"),
+                       (["--static", "--smooth", "5"], "need at least 7"),
+                       (["-o", str(tmp_path / "nowhere" / "z.csv")], "does not exist")):
+        out = [] if args[0] == "-o" else ["-o", str(tmp_path / "z.csv")]
+        code, _, err = _run(["triaxial", "--strain", str(good), *out, *args], capsys)
+        _assert_one_line_error(code, err, what)
+    assert not (tmp_path / "z.csv").exists()
+
+
+def test_a_frame_that_lost_most_points_is_left_out_not_the_material(caplog):
+    pos, _ = _compressed()
+    valid = np.ones(pos.shape[:2], bool)
+    valid[2, 40:] = False  # a blurred frame: almost everything lost
+    zones = zone_strains(surface_strain(PointSeries.from_arrays(pos, valid=valid), "cylinder"))
+    z = zones["H"]
+    assert np.isnan(z.axial[2]) and np.isnan(z.axial_gauge[2]) and z.n_points[2] == 0
+    keep = [0, 1, 3, 4]
+    assert np.abs(z.axial_gauge - AXIAL)[keep].max() < 1e-12 and z.n_points[0] == pos.shape[1]
+    assert "frames 2:" in caplog.text
