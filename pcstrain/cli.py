@@ -69,6 +69,8 @@ def calibrate_stereo_cmd(
     right: str = typer.Option(..., help="glob of the right camera's board images"),
     output: Path = typer.Option(..., "-o", "--output", help="calibration.json to write"),
     fix_k3: bool = typer.Option(False, help="hold k3 at zero (narrow lenses, few views)"),
+    lens: str = typer.Option("standard", help="lens model: standard (Brown k1, k2, p1, p2, k3), rational "
+                             "(k1-k6 and thin prism, wide angle) or fisheye"),
 ) -> None:
     """Stereo calibration from board images (Zhang's method); the world frame is the left camera's."""
     import cv2
@@ -77,13 +79,16 @@ def calibrate_stereo_cmd(
     from pcstrain.io.calibration import save_rig
     from pcstrain.io.images import expand_glob, read_grey_u8
 
+    if lens not in ("standard", "rational", "fisheye"):
+        raise InputError(f"--lens {lens}: choose standard, rational or fisheye")
     spec = parse_board(board)
     lf, rf = expand_glob(left, "left images"), expand_glob(right, "right images")
     if len(lf) != len(rf):
         raise InputError(f"{len(lf)} left images ({left}) but {len(rf)} right images ({right})")
     names = [f.name for f in lf]
     rig, report = calibrate_stereo(spec, [read_grey_u8(f) for f in lf], [read_grey_u8(f) for f in rf], names,
-                                   flags=cv2.CALIB_FIX_K3 if fix_k3 else 0)
+                                   flags=(cv2.fisheye.CALIB_FIX_K3 if lens == "fisheye" else cv2.CALIB_FIX_K3) if fix_k3 else 0,
+                                   lens=lens)
     save_rig(rig, output)
     for line in report.lines()[:-1]:
         _say(line)

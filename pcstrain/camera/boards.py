@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from pcstrain.camera.corners import corner_sigma, refine_corners
-from pcstrain.camera.model import Camera
+from pcstrain.camera.model import LENS_MODELS, Camera
 from pcstrain.camera.rig import Rig
 from pcstrain.errors import InputError
 
@@ -199,9 +199,59 @@ def _need_views(n: int, what: str) -> None:
         raise InputError(f"{what}: only {n} usable views, need at least {MIN_VIEWS}")
 
 
-def _view_rms(obj, img, rvec, tvec, K, dist) -> float:
-    proj = cv2.projectPoints(obj, rvec, tvec, K, dist)[0].reshape(-1, 2)
-    return float(np.sqrt(np.mean(np.sum((proj - img) ** 2, axis=1))))
+def _view_rms(obj, img, rvec, tvec, K, dist, lens: str = "standard") -> float:
+    cam = Camera(K=K, dist=np.ravel(dist)[:LENS_MODELS[lens]], R=cv2.Rodrigues(np.asarray(rvec, float))[0],
+                 t=np.ravel(tvec), model=lens)
+    proj = cam.project(np.asarray(obj, float).reshape(-1, 3))
+    return float(np.sqrt(np.mean(np.sum((proj - np.asarray(img, float).reshape(-1, 2)) ** 2, axis=1))))
+
+
+#: OpenCV flags of each lens model for calibrateCamera / stereoCalibrate.
+_LENS_FLAGS = {"standard": 0, "rational": cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL}
+_FISHEYE_FLAGS = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+
+
+def _check_lens(lens: str) -> None:
+    if lens not in LENS_MODELS:
+        raise InputError(f"lens model {lens!r} is not one of {', '.join(LENS_MODELS)}")
+
+
+def _calibrate_mono(obj: list, img: list, size: tuple[int, int], lens: str, flags: int):
+    """One camera's (rms, K, dist, rvecs, tvecs) by OpenCV's calibration for ``lens``."""
+    if lens == "fisheye":
+        rms, K, dist, rvecs, tvecs = cv2.fisheye.calibrate(
+            [o.reshape(-1, 1, 3).astype(np.float64) for o in obj], [p.reshape(-1, 1, 2).astype(np.float64) for p in img],
+            size, None, None, flags=_FISHEYE_FLAGS | flags, criteria=_CRITERIA)
+    else:
+        rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, size, None, None, flags=flags | _LENS_FLAGS[lens])
+    return rms, K, np.ravel(dist)[:LENS_MODELS[lens]], rvecs, tvecs
+
+
+def _calibrate_pair(obj: list, il: list, ir: list, size_l, size_r, lens: str, flags: int):
+    """(rms, K1, d1, K2, d2, R, T, per-view RMS) of a stereo pair: each camera alone, then refined together."""
+    _, K1, d1, _, _ = _calibrate_mono(obj, il, size_l, lens, flags)
+    _, K2, d2, _, _ = _calibrate_mono(obj, ir, size_r, lens, flags)
+    if lens == "fisheye":
+        o64 = [o.reshape(-1, 1, 3).astype(np.float64) for o in obj]
+        out = cv2.fisheye.stereoCalibrate(
+            o64, [p.reshape(-1, 1, 2).astype(np.float64) for p in il], [p.reshape(-1, 1, 2).astype(np.float64) for p in ir],
+            K1, d1, K2, d2, size_l, flags=_FISHEYE_FLAGS | cv2.fisheye.CALIB_USE_INTRINSIC_GUESS | flags,
+            criteria=_CRITERIA)
+        rms, K1, d1, K2, d2, R, T, rvecs, tvecs = out
+        R, T = np.asarray(R, float), np.ravel(T)
+        Rv = [cv2.Rodrigues(np.asarray(r, float))[0] for r in rvecs]
+        errs = np.array([np.hypot(_view_rms(o, a, r, t, K1, d1, lens), _view_rms(o, b, cv2.Rodrigues(R @ Rr)[0],
+                                                                                    R @ np.ravel(t) + T, K2, d2, lens))
+                         / np.sqrt(2) for o, a, b, r, t, Rr in zip(obj, il, ir, rvecs, tvecs, Rv)])
+        return rms, K1, np.ravel(d1), K2, np.ravel(d2), R, T, errs
+    out = cv2.stereoCalibrateExtended(
+        obj, il, ir, K1, d1, K2, d2, size_l, None, None,
+        flags=flags | _LENS_FLAGS[lens] | cv2.CALIB_USE_INTRINSIC_GUESS, criteria=_CRITERIA)
+    rms, K1, d1, K2, d2, R, T = out[:7]
+    per_view = np.asarray(out[-1], float).reshape(len(obj), -1)
+    n = LENS_MODELS[lens]
+    return rms, K1, np.ravel(d1)[:n], K2, np.ravel(d2)[:n], R, np.ravel(T), np.sqrt(np.mean(per_view ** 2, axis=1))
 
 
 def _detect_all(spec: BoardSpec, images: list[np.ndarray], names: list[str]) -> tuple[list, list[str]]:
@@ -224,12 +274,13 @@ def _image_size(images: list[np.ndarray], names: list[str]) -> tuple[int, int]:
 
 
 def calibrate_camera(spec: BoardSpec, images: list[np.ndarray], names: list[str] | None = None,
-                     flags: int = 0) -> tuple[Camera, CalibrationReport]:
+                     flags: int = 0, lens: str = "standard") -> tuple[Camera, CalibrationReport]:
     """Calibrate one camera from views of a board (8-bit grey images).
 
     The camera's extrinsics are those of the first accepted view (board frame to
-    camera frame).
+    camera frame). ``lens`` is the lens model to fit (standard, rational or fisheye).
     """
+    _check_lens(lens)
     names = names or [f"view {i}" for i in range(len(images))]
     size = _image_size(images, names)
     dets, skipped = _detect_all(spec, images, names)
@@ -240,26 +291,30 @@ def calibrate_camera(spec: BoardSpec, images: list[np.ndarray], names: list[str]
         _need_views(len(keep), "calibration")
         obj = [obj_all[dets[i].ids].astype(np.float32) for i in keep]
         img = [dets[i].image_points.astype(np.float32) for i in keep]
-        rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, size, None, None, flags=flags)
-        errs = np.array([_view_rms(o, p, r, t, K, dist) for o, p, r, t in zip(obj, img, rvecs, tvecs)])
+        rms, K, dist, rvecs, tvecs = _calibrate_mono(obj, img, size, lens, flags)
+        errs = np.array([_view_rms(o, p, r, t, K, dist, lens) for o, p, r, t in zip(obj, img, rvecs, tvecs)])
         bad = _outliers(errs)
         if not bad.any():
             break
         rejected += [names[i] for i, b in zip(keep, bad) if b]
         log.warning("outlier views rejected: %s", ", ".join(names[i] for i, b in zip(keep, bad) if b))
         keep = [i for i, b in zip(keep, bad) if not b]
-    cam = Camera(K=K, dist=np.asarray(dist).ravel()[:5], R=cv2.Rodrigues(rvecs[0])[0], t=np.ravel(tvecs[0]), image_size=size)
+    cam = Camera(K=K, dist=dist, R=cv2.Rodrigues(np.asarray(rvecs[0], float))[0], t=np.ravel(tvecs[0]),
+                 image_size=size, model=lens)
     report = CalibrationReport(float(rms), [names[i] for i in keep], errs.tolist(), skipped, rejected)
     return cam, report
 
 
 def calibrate_stereo(spec: BoardSpec, left: list[np.ndarray], right: list[np.ndarray],
-                     names: list[str] | None = None, flags: int = 0) -> tuple[Rig, CalibrationReport]:
+                     names: list[str] | None = None, flags: int = 0,
+                     lens: str = "standard") -> tuple[Rig, CalibrationReport]:
     """Calibrate a stereo pair; the world frame is the left camera's.
 
     Each camera is calibrated alone first, then all parameters are refined together
     by ``stereoCalibrate`` on the views where both cameras see the same targets.
+    ``lens`` is the lens model fitted to both cameras (standard, rational or fisheye).
     """
+    _check_lens(lens)
     if len(left) != len(right):
         raise InputError(f"stereo calibration: {len(left)} left images but {len(right)} right images")
     names = names or [f"pair {i}" for i in range(len(left))]
@@ -278,20 +333,12 @@ def calibrate_stereo(spec: BoardSpec, left: list[np.ndarray], right: list[np.nda
             pairs.append((i, obj_all[common].astype(np.float32), a.image_points[ia].astype(np.float32),
                           b.image_points[ib].astype(np.float32)))
     rejected: list[str] = []
-    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
     while True:
         _need_views(len(pairs), "stereo calibration")
         obj = [p[1] for p in pairs]
         il = [p[2] for p in pairs]
         ir = [p[3] for p in pairs]
-        _, K1, d1, _, _ = cv2.calibrateCamera(obj, il, size_l, None, None, flags=flags)
-        _, K2, d2, _, _ = cv2.calibrateCamera(obj, ir, size_r, None, None, flags=flags)
-        out = cv2.stereoCalibrateExtended(
-            obj, il, ir, K1, d1, K2, d2, size_l, None, None,
-            flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS, criteria=criteria)
-        rms, K1, d1, K2, d2, R, T = out[:7]
-        per_view = np.asarray(out[-1], float).reshape(len(pairs), -1)
-        errs = np.sqrt(np.mean(per_view ** 2, axis=1))
+        rms, K1, d1, K2, d2, R, T, errs = _calibrate_pair(obj, il, ir, size_l, size_r, lens, flags)
         bad = _outliers(errs)
         if not bad.any():
             break
@@ -300,8 +347,8 @@ def calibrate_stereo(spec: BoardSpec, left: list[np.ndarray], right: list[np.nda
         rejected += dropped
         pairs = [p for p, b in zip(pairs, bad) if not b]
     cams = {
-        "left": Camera(K=K1, dist=np.ravel(d1)[:5], image_size=size_l),
-        "right": Camera(K=K2, dist=np.ravel(d2)[:5], R=R, t=np.ravel(T), image_size=size_r),
+        "left": Camera(K=K1, dist=d1, image_size=size_l, model=lens),
+        "right": Camera(K=K2, dist=d2, R=R, t=T, image_size=size_r, model=lens),
     }
     report = CalibrationReport(float(rms), [names[p[0]] for p in pairs], errs.tolist(), skipped, rejected)
     return Rig(cameras=cams, rms_px=float(rms)), report

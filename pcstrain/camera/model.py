@@ -1,9 +1,19 @@
-"""Pinhole camera with Brown distortion: the one place the projection convention lives.
+"""Pinhole camera with lens distortion: the one place the projection convention lives.
 
 A world point X maps to the camera frame as ``x_cam = R @ X + t``; normalised
-coordinates ``(x, y) = x_cam[:2] / x_cam[2]`` are distorted with OpenCV's
-(k1, k2, p1, p2, k3) model and mapped to pixels by K. Pixel (row i, column j) has its
-centre at x = j, y = i (OpenCV).
+coordinates ``(x, y) = x_cam[:2] / x_cam[2]`` are distorted by the lens model and
+mapped to pixels by K. Pixel (row i, column j) has its centre at x = j, y = i (OpenCV).
+
+Lens models, with their coefficients in OpenCV's order:
+
+- ``standard``: Brown (k1, k2, p1, p2, k3);
+- ``rational``: (k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4), radial
+  (1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6), tangential p1, p2 and
+  thin prism s1..s4 (``cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL``);
+- ``fisheye``: (k1, k2, k3, k4) on the ray angle theta = atan(r),
+  theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8) (``cv2.fisheye``).
+
+The standard model is the rational one with k4..s4 zero, so both share one kernel.
 """
 from __future__ import annotations
 
@@ -19,23 +29,66 @@ from pcstrain.errors import InputError
 _UNDISTORT_TOL = 1e-12
 _UNDISTORT_MAX_ITER = 50
 
+#: Lens model name -> number of coefficients in calibration.json's ``dist``.
+LENS_MODELS = {"standard": 5, "rational": 12, "fisheye": 4}
+_FISHEYE = 2  # kernel code; standard and rational both run the rational branch (code 0)
+
+
+def lens_coefficients(model: str, dist) -> np.ndarray:
+    """Validate a lens model name and its coefficients; missing trailing terms are zero.
+
+    Parameters
+    ----------
+    model : str
+        One of :data:`LENS_MODELS`.
+    dist : array_like
+        Coefficients in OpenCV's order for that model.
+
+    Returns
+    -------
+    ndarray
+        The coefficients padded to the model's full length.
+
+    Raises
+    ------
+    InputError
+        For an unknown model, too many or non-finite coefficients.
+    """
+    if model not in LENS_MODELS:
+        raise InputError(f"lens model {model!r} is not one of {', '.join(LENS_MODELS)}")
+    dist = np.asarray(dist, dtype=float).ravel()
+    n = LENS_MODELS[model]
+    if dist.size > n:
+        raise InputError(f"distortion has {dist.size} coefficients; the {model} lens model has {n}")
+    if not np.all(np.isfinite(dist)):
+        raise InputError(f"distortion coefficients of the {model} lens model contain NaN or Inf")
+    return np.pad(dist, (0, n - dist.size))
+
+
+def _kernel_args(model: str, dist: np.ndarray) -> tuple[int, np.ndarray]:
+    if model == "fisheye":
+        return _FISHEYE, np.ascontiguousarray(dist, dtype=float)
+    return 0, np.ascontiguousarray(np.pad(np.asarray(dist, float), (0, 12 - len(dist))))
+
 
 @dataclass
 class Camera:
-    """Intrinsics K, distortion (k1, k2, p1, p2, k3), extrinsics R, t, image size.
+    """Intrinsics K, lens model and distortion, extrinsics R, t, image size.
 
     Parameters
     ----------
     K : (3, 3) array_like
         Camera matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``.
-    dist : (5,) array_like
-        Brown distortion coefficients in OpenCV order.
+    dist : array_like
+        Distortion coefficients of ``model`` in OpenCV order (trailing zeros may be left out).
     R : (3, 3) array_like
         World-to-camera rotation.
     t : (3,) array_like
         World-to-camera translation, mm.
     image_size : (int, int)
         (width, height) in pixels.
+    model : str
+        Lens model: ``standard``, ``rational`` or ``fisheye`` (see the module docstring).
     """
 
     K: np.ndarray
@@ -43,13 +96,11 @@ class Camera:
     R: np.ndarray = field(default_factory=lambda: np.eye(3))
     t: np.ndarray = field(default_factory=lambda: np.zeros(3))
     image_size: tuple[int, int] = (0, 0)
+    model: str = "standard"
 
     def __post_init__(self) -> None:
         self.K = np.asarray(self.K, dtype=float).reshape(3, 3)
-        dist = np.asarray(self.dist, dtype=float).ravel()
-        if dist.size > 5:
-            raise InputError(f"distortion has {dist.size} coefficients; pcstrain uses (k1, k2, p1, p2, k3)")
-        self.dist = np.pad(dist, (0, 5 - dist.size))
+        self.dist = lens_coefficients(self.model, self.dist)
         self.R = np.asarray(self.R, dtype=float).reshape(3, 3)
         self.t = np.asarray(self.t, dtype=float).reshape(3)
         self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
@@ -69,12 +120,12 @@ class Camera:
         return np.asarray(X, dtype=float) @ self.R.T + self.t
 
     def distort(self, xn: np.ndarray) -> np.ndarray:
-        """Apply lens distortion to normalised coordinates (N, 2)."""
-        return distort_normalized(xn, self.dist)
+        """Apply lens distortion to normalised coordinates (N, 2); NaN beyond a fold of the model."""
+        return distort_normalized(xn, self.dist, self.model)
 
     def undistort(self, xd: np.ndarray) -> np.ndarray:
         """Invert :meth:`distort` by Newton iteration (N, 2) -> (N, 2)."""
-        return undistort_normalized(xd, self.dist)
+        return undistort_normalized(xd, self.dist, self.model)
 
     def normalized_to_pixels(self, xn: np.ndarray) -> np.ndarray:
         """Distort normalised coordinates and map them to pixels."""
@@ -115,48 +166,94 @@ class Camera:
         return self.center, d
 
 
-def distort_normalized(xn: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    """OpenCV's Brown model on normalised coordinates (N, 2)."""
-    k1, k2, p1, p2, k3 = dist
-    x, y = xn[:, 0], xn[:, 1]
-    r2 = x * x + y * y
-    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    return np.column_stack([x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
-                            y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y])
+def distort_normalized(xn: np.ndarray, dist: np.ndarray, model: str = "standard") -> np.ndarray:
+    """The lens model on normalised coordinates (N, 2).
+
+    Points beyond a fold of the model (where it stops being one-to-one, so the
+    point would not be imaged there) come back NaN.
+    """
+    xn = np.ascontiguousarray(np.asarray(xn, dtype=float).reshape(-1, 2))
+    code, coeffs = _kernel_args(model, lens_coefficients(model, dist))
+    return _distort_kernel(xn, code, coeffs)
 
 
-def undistort_normalized(xd: np.ndarray, dist: np.ndarray) -> np.ndarray:
+def undistort_normalized(xd: np.ndarray, dist: np.ndarray, model: str = "standard") -> np.ndarray:
     """Invert :func:`distort_normalized` by Newton's method with the analytic Jacobian.
 
     Converges to machine precision in a few iterations for any distortion a real
     lens has; points where the model folds over (no inverse) come back NaN.
     """
     xd = np.ascontiguousarray(np.asarray(xd, dtype=float).reshape(-1, 2))
+    dist = lens_coefficients(model, dist)
     if not np.any(dist):
-        return xd.copy()
-    return _undistort_kernel(xd, np.asarray(dist, dtype=float))
+        return xd.copy() if model != "fisheye" else _undistort_kernel(xd, _FISHEYE, dist)
+    code, coeffs = _kernel_args(model, dist)
+    return _undistort_kernel(xd, code, coeffs)
+
+
+@numba.njit(cache=True, inline="always")
+def _distort_point(x, y, code, d):
+    """Distorted (xd, yd) of one normalised point and the Jacobian d(xd, yd)/d(x, y)."""
+    r2 = x * x + y * y
+    if code == _FISHEYE:
+        r = np.sqrt(r2)
+        if r < 1e-12:
+            return x, y, 1.0, 0.0, 0.0, 1.0
+        th = np.arctan(r)
+        t2 = th * th
+        poly = 1 + t2 * (d[0] + t2 * (d[1] + t2 * (d[2] + t2 * d[3])))
+        dpoly = 1 + t2 * (3 * d[0] + t2 * (5 * d[1] + t2 * (7 * d[2] + t2 * 9 * d[3])))  # d(th*poly)/dth
+        s = th * poly / r
+        ds_dr = (dpoly / (1 + r2) - s) / r
+        return (s * x, s * y, s + ds_dr * x * x / r, ds_dr * x * y / r,
+                ds_dr * x * y / r, s + ds_dr * y * y / r)
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11]
+    num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+    dnum = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+    dden = k4 + r2 * (2 * k5 + 3 * k6 * r2)
+    radial = num / den
+    drad = (dnum * den - num * dden) / (den * den)  # d radial / d r2
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r2 * r2
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r2 * r2
+    px = s1 + 2 * s2 * r2  # d(prism_x)/d r2
+    py = s3 + 2 * s4 * r2
+    j11 = radial + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x + 2 * x * px
+    j12 = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y + 2 * y * px
+    j21 = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y + 2 * x * py
+    j22 = radial + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x + 2 * y * py
+    return xd, yd, j11, j12, j21, j22
 
 
 @numba.njit(parallel=True, cache=True)
-def _undistort_kernel(xd: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
+def _distort_kernel(xn, code, d):
+    out = np.empty_like(xn)
+    for i in numba.prange(xn.shape[0]):
+        xd, yd, j11, j12, j21, j22 = _distort_point(xn[i, 0], xn[i, 1], code, d)
+        # Beyond a fold the point has a twin nearer the centre: it is not imaged here.
+        if not j11 * j22 - j12 * j21 > 0:
+            xd = np.nan
+            yd = np.nan
+        out[i, 0] = xd
+        out[i, 1] = yd
+    return out
+
+
+@numba.njit(parallel=True, cache=True)
+def _undistort_kernel(xd, code, d):
     out = np.empty_like(xd)
     for i in numba.prange(xd.shape[0]):
         tx, ty = xd[i, 0], xd[i, 1]
         u, v = tx, ty
         ok = False
+        det = 1.0
         for _ in range(_UNDISTORT_MAX_ITER):
-            r2 = u * u + v * v
-            radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-            dradial = k1 + r2 * (2 * k2 + 3 * k3 * r2)
-            fx = u * radial + 2 * p1 * u * v + p2 * (r2 + 2 * u * u) - tx
-            fy = v * radial + p1 * (r2 + 2 * v * v) + 2 * p2 * u * v - ty
-            j11 = radial + 2 * u * u * dradial + 2 * p1 * v + 6 * p2 * u
-            j12 = 2 * u * v * dradial + 2 * p1 * u + 2 * p2 * v
-            j22 = radial + 2 * v * v * dradial + 6 * p1 * v + 2 * p2 * u
-            det = j11 * j22 - j12 * j12
+            fx, fy, j11, j12, j21, j22 = _distort_point(u, v, code, d)
+            fx -= tx
+            fy -= ty
+            det = j11 * j22 - j12 * j21
             du = (j22 * fx - j12 * fy) / det
-            dv = (j11 * fy - j12 * fx) / det
+            dv = (j11 * fy - j21 * fx) / det
             u -= du
             v -= dv
             if abs(du) < _UNDISTORT_TOL and abs(dv) < _UNDISTORT_TOL:

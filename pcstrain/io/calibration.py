@@ -10,13 +10,15 @@ from typing import Any
 
 import numpy as np
 
-from pcstrain.camera.model import Camera
+from pcstrain.camera.model import LENS_MODELS, Camera, lens_coefficients
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.errors import InputError
 
 log = logging.getLogger(__name__)
 from pcstrain.io.atomic import atomic_open
 
+_DIST_NAMES = {"standard": "k1, k2, p1, p2, k3", "rational": "k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4",
+               "fisheye": "k1, k2, k3, k4"}
 _CELL_KEYS = ("axis_point", "axis_dir", "r_inner", "r_outer", "n_outside", "n_wall", "n_inside")
 
 
@@ -42,12 +44,16 @@ def _camera(src: str, name: str, d: Any) -> Camera:
     K = _matrix(src, f"{where}.K", d["K"], (3, 3))
     if K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1 or np.any(K[1:, 0] != 0) or K[2, 1] != 0:
         raise InputError(f"{src}: {where}.K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
+    model = d.get("model", "standard")
+    if model not in LENS_MODELS:
+        raise InputError(f"{src}: {where}.model must be one of {', '.join(LENS_MODELS)}, got {model!r}")
     try:
         dist = np.asarray(d["dist"], dtype=float).ravel()
     except (TypeError, ValueError):
         dist = np.zeros(0)
-    if not 4 <= dist.size <= 5 or not np.all(np.isfinite(dist)):
-        raise InputError(f"{src}: {where}.dist must be [k1, k2, p1, p2, k3]")
+    if not min(4, LENS_MODELS[model]) <= dist.size <= LENS_MODELS[model] or not np.all(np.isfinite(dist)):
+        raise InputError(f"{src}: {where}.dist must be the {LENS_MODELS[model]} coefficients of the {model} "
+                         f"lens model ({_DIST_NAMES[model]})")
     R = _matrix(src, f"{where}.R", d["R"], (3, 3))
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
         raise InputError(f"{src}: {where}.R is not a proper rotation matrix")
@@ -55,7 +61,8 @@ def _camera(src: str, name: str, d: Any) -> Camera:
     size = _matrix(src, f"{where}.image_size", d["image_size"], (2,))
     if np.any(size < 1) or np.any(size != np.round(size)):
         raise InputError(f"{src}: {where}.image_size must be [width, height] in whole pixels")
-    return Camera(K=K, dist=dist, R=R, t=t, image_size=(int(size[0]), int(size[1])))
+    return Camera(K=K, dist=lens_coefficients(model, dist), R=R, t=t, image_size=(int(size[0]), int(size[1])),
+                  model=model)
 
 
 def rig_from_dict(data: Any, src: str = "calibration.json") -> Rig:
@@ -102,6 +109,8 @@ def rig_to_dict(rig: Rig) -> dict:
         out["cameras"][name] = {
             "K": cam.K.tolist(), "dist": cam.dist.tolist(), "R": cam.R.tolist(),
             "t": cam.t.tolist(), "image_size": list(cam.image_size)}
+        if cam.model != "standard":  # absent = standard, so older readers keep working on Brown rigs
+            out["cameras"][name]["model"] = cam.model
     if rig.rms_px is not None:
         out["rms_px"] = float(rig.rms_px)
     if rig.cell is not None:

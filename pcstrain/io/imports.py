@@ -135,8 +135,20 @@ def _opencv(path: Path, image_size) -> Rig:
             raise InputError(f"{path}: image size not in the file; give it with --image-size WIDTHxHEIGHT")
         image_size = tuple(int(v) for v in np.ravel(size)[:2])
     d1, d2 = np.ravel(D1), np.ravel(D2)
-    if np.any(d1[5:]) or np.any(d2[5:]):
-        raise InputError(f"{path}: distortion beyond (k1, k2, p1, p2, k3) is not supported")
-    cams = {"left": Camera(K=K1, dist=d1[:5], image_size=image_size),
-            "right": Camera(K=K2, dist=d2[:5], R=R, t=np.ravel(T), image_size=image_size)}
+    cams = {"left": Camera(K=K1, image_size=image_size, **_opencv_lens(path, d1)),
+            "right": Camera(K=K2, R=R, t=np.ravel(T), image_size=image_size, **_opencv_lens(path, d2))}
     return Rig(cams, extra={"imported_from": f"OpenCV {path.name}"})
+
+
+def _opencv_lens(path: Path, d: np.ndarray) -> dict:
+    """OpenCV's distortion vector as a lens model: 4/5 terms Brown, 8/12/14 rational (tilt must be zero).
+
+    A 4-term vector is read as Brown (k1, k2, p1, p2), as OpenCV's calibrateCamera writes it;
+    fisheye files carry no marker of their own, so a fisheye rig is written by pcstrain itself.
+    """
+    if d.size <= 5 or not np.any(d[5:]):
+        return {"dist": d[:5], "model": "standard"}
+    if d.size in (8, 12, 14) and not np.any(d[12:]):
+        return {"dist": d[:12], "model": "rational"}
+    raise InputError(f"{path}: {d.size} distortion coefficients with a tilted sensor (tauX, tauY) are not supported"
+                     if d.size == 14 else f"{path}: {d.size} distortion coefficients is not an OpenCV lens model")

@@ -71,7 +71,8 @@ def supersample_offsets(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def render(camera: Camera, surface: Surface, pattern: Pattern, *, supersample: int = 3,
            dark: float = 30.0, bright: float = 220.0, background: float = 90.0, noise: float = 0.5,
-           bits: int = 8, rng: np.random.Generator | None = None, rows_per_chunk: int = 64) -> np.ndarray:
+           bits: int = 8, rng: np.random.Generator | None = None, rows_per_chunk: int = 64,
+           box: tuple[int, int, int, int] | None = None) -> np.ndarray:
     """Image of ``surface`` with ``pattern`` seen by ``camera``.
 
     Parameters
@@ -84,14 +85,18 @@ def render(camera: Camera, surface: Surface, pattern: Pattern, *, supersample: i
         Standard deviation of additive Gaussian noise in grey levels.
     bits : int
         8 or 16; the result is rounded and clipped to that range (uint8 or uint16).
+    box : (x0, y0, x1, y1), optional
+        Trace only the pixels with x0 <= x < x1 and y0 <= y < y1 (the caller knows the
+        surface lies within); the rest of the image is ``background``.
     """
     rng = np.random.default_rng() if rng is None else rng
     w, h = camera.image_size
+    x0, y0, x1, y1 = (0, 0, w, h) if box is None else (max(0, box[0]), max(0, box[1]), min(w, box[2]), min(h, box[3]))
     ox, oy = supersample_offsets(supersample)
-    out = np.empty((h, w))
-    for r0 in range(0, h, rows_per_chunk):
-        r1 = min(h, r0 + rows_per_chunk)
-        yy, xx = np.mgrid[r0:r1, 0:w].astype(float)
+    out = np.full((h, w), float(background))
+    for r0 in range(y0, y1, rows_per_chunk):
+        r1 = min(y1, r0 + rows_per_chunk)
+        yy, xx = np.mgrid[r0:r1, x0:x1].astype(float)
         u = (xx[..., None] + ox).ravel()
         v = (yy[..., None] + oy).ravel()
         origin, d = camera.rays(np.column_stack([u, v]))
@@ -100,7 +105,7 @@ def render(camera: Camera, surface: Surface, pattern: Pattern, *, supersample: i
             refl = pattern(a, b)
         hit = np.isfinite(s) & np.isfinite(refl)
         val = np.where(hit, dark + (bright - dark) * np.nan_to_num(refl), background)
-        out[r0:r1] = val.reshape(r1 - r0, w, -1).mean(axis=2)
+        out[r0:r1, x0:x1] = val.reshape(r1 - r0, x1 - x0, -1).mean(axis=2)
     out += rng.normal(0.0, noise, out.shape)
     top = 2 ** bits - 1
     return np.clip(np.round(out), 0, top).astype(np.uint8 if bits == 8 else np.uint16)

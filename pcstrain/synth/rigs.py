@@ -114,3 +114,78 @@ def sheet_images(rig: Rig, spec: SheetSpec | None = None, seed: int = 0, noise: 
     pattern = sheet_pattern(spec)
     return {name: render(cam, surface, pattern, rng=rng, noise=noise, supersample=supersample)
             for name, cam in rig.cameras.items()}
+
+
+#: Wide-angle lenses on a 1280 x 1024 sensor at f = 729 px (the tyre paper's 3.5 mm lens on 4.8 um
+#: pixels): 86 degrees across, 103 on the diagonal, barrel distortion 10.8 % (rational) and 10.6 %
+#: (fisheye) of the radius at the image corners.
+WIDE_LENSES = {
+    "rational": [-0.03, 0.004, 2e-4, -1e-4, 0.0, 0.05, 0.0, 0.0, 3e-4, 0.0, -2e-4, 0.0],
+    "fisheye": [0.30, 0.02, -0.01, 0.002],
+}
+
+
+def wide_angle_camera(model: str = "rational", f_px: float = 729.0, size: tuple[int, int] = (1280, 1024),
+                      R=np.eye(3), t=np.zeros(3)) -> Camera:
+    """A camera with one of :data:`WIDE_LENSES`, principal point slightly off centre."""
+    w, h = size
+    return Camera(K=[[f_px, 0, w / 2 - 0.5 + 3.2], [0, f_px * 1.0005, h / 2 - 0.5 - 2.1], [0, 0, 1]],
+                  dist=WIDE_LENSES[model], R=R, t=t, image_size=size, model=model)
+
+
+def wide_angle_stereo_rig(model: str = "rational", baseline: float = 100.0, toe_in_deg: float = 8.0) -> Rig:
+    """Two wide-angle cameras ``baseline`` apart along x, the right one turned ``toe_in_deg`` towards
+    the left one's axis; the left camera is the world frame."""
+    a = np.radians(toe_in_deg)
+    R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])  # optical axis (-sin a, 0, cos a)
+    return Rig({"left": wide_angle_camera(model),
+                "right": wide_angle_camera(model, R=R, t=-R @ np.array([baseline, 0.0, 0.0]))})
+
+
+def field_board_poses(rig: Rig, spec: BoardSpec, distance: float = 300.0, grid: tuple[int, int] = (3, 3),
+                      reach: float = 0.65, seed: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Board poses (R, t) spread over the whole field of the first camera.
+
+    The board centres sit on a ``grid`` of directions spanning the image (out to
+    ``reach`` of each half-width) of a camera like the first one placed midway between
+    the cameras and looking along their mean axis, ``distance`` ahead along each ray,
+    tilted at random up to 30 degrees; a last view faces the rig square-on at the centre.
+    """
+    rng = np.random.default_rng(seed)
+    centre = object_points(spec)[:, :2].mean(axis=0)
+    middle = np.mean([c.center for c in rig.cameras.values()], axis=0)
+    axis = np.mean([c.R[2] for c in rig.cameras.values()], axis=0)
+    R_mid, t_mid = look_at(middle, middle + axis, up=-rig.reference.R[1])
+    cam0 = Camera(K=rig.reference.K, dist=rig.reference.dist, R=R_mid, t=t_mid, image_size=rig.reference.image_size,
+                  model=rig.reference.model)
+    w, h = cam0.image_size
+    gx, gy = grid
+    uv = [(w / 2 + reach * (w / 2) * fx, h / 2 + reach * (h / 2) * fy)
+          for fy in np.linspace(-1, 1, gy) for fx in np.linspace(-1, 1, gx)] + [(w / 2, h / 2)]
+    origin, d = cam0.rays(np.array(uv))
+    poses = []
+    for k, direction in enumerate(d):
+        target = origin + direction * (distance / (direction @ axis) * np.linalg.norm(axis))
+        tilt = (0.0, 0.0) if k == len(d) - 1 else (rng.uniform(-30, 30), rng.uniform(-30, 30))
+        poses.append(look_at_pose(middle, target, tilt, rng.uniform(-15, 15), centre))
+    return poses
+
+
+def field_board_views(rig: Rig, spec: BoardSpec, poses: list[tuple[np.ndarray, np.ndarray]], seed: int = 1,
+                      noise: float = 0.5, supersample: int = 2) -> tuple[list[np.ndarray], ...]:
+    """Every camera's image of the board at each pose (see :func:`field_board_poses`)."""
+    rng = np.random.default_rng(seed)
+    pattern = board_pattern(spec)
+    views: dict[str, list[np.ndarray]] = {name: [] for name in rig.cameras}
+    for R, t in poses:
+        sheet = object_points(spec)[:, :2]
+        lo, hi = sheet.min(axis=0) - 3 * spec.pitch, sheet.max(axis=0) + 3 * spec.pitch
+        a, b = np.meshgrid(np.linspace(lo[0], hi[0], 30), np.linspace(lo[1], hi[1], 30))
+        outline = np.column_stack([a.ravel(), b.ravel(), np.zeros(a.size)]) @ R.T + t
+        for name, cam in rig.cameras.items():
+            uv = cam.project(outline)  # the sheet lies inside this box, so only it is traced
+            box = (int(np.nanmin(uv[:, 0])) - 2, int(np.nanmin(uv[:, 1])) - 2,
+                   int(np.nanmax(uv[:, 0])) + 3, int(np.nanmax(uv[:, 1])) + 3) if np.isfinite(uv).any() else None
+            views[name].append(render(cam, Plane(R, t), pattern, rng=rng, noise=noise, supersample=supersample,
+                                      box=box))
+    return tuple(views.values())
