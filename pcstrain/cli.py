@@ -277,6 +277,94 @@ def strain_cmd(
          f"last frame mean {means}; {lost} points without strain there; ParaView series {pvd}")
 
 
+@app.command("contact-patch")
+def contact_patch_cmd(
+    strain: Path = typer.Option(..., help="strain.csv of a plane surface (frame,id,X,Y,Z,e_xx,e_yy,e_xy)"),
+    output: Path = typer.Option(..., "-o", "--output", help="output folder"),
+    band: str = typer.Option("-2:2", help="Y0:Y1 lateral band of the sections, mm from the patch centroid"),
+    force: Optional[Path] = typer.Option(None, help="CSV frame,force[,deflection_mm]: force correlation and stiffness"),
+    smooth: int = typer.Option(5, help="moving-average window along the sections (points)"),
+) -> None:
+    """Tyre contact patch: sections along the rolling direction, peaks, maps per load, force correlation."""
+    import json
+
+    import numpy as np
+
+    from pcstrain.analysis.contact_patch import analyse_sections, force_correlation, patch_coordinates, vertical_stiffness
+    from pcstrain.io.atomic import atomic_open
+    from pcstrain.io.strain_table import read_strain_csv
+    from pcstrain.io.tables import read_columns
+    from pcstrain.render.plots import field_map, load_plot, section_plot
+
+    try:
+        y0, y1 = (float(v) for v in band.split(":"))
+        assert y0 < y1
+    except (ValueError, AssertionError):
+        raise InputError(f"--band {band!r}: expected Y0:Y1 with Y0 < Y1 (mm)") from None
+    if smooth < 1:
+        raise InputError(f"--smooth {smooth}: must be at least 1")
+    if output.resolve() == strain.resolve() or (force is not None and output.resolve() == force.resolve()):
+        raise InputError(f"-o {output}: is one of the inputs")
+    ids, positions, strains = read_strain_csv(strain)
+    comps = [c for c in ("e_xx", "e_yy") if c in strains]
+    if not comps:
+        raise InputError(f"{strain}: no e_xx or e_yy column (contact-patch needs a plane strain.csv)")
+    coords = patch_coordinates(positions[0])
+    results = {c: analyse_sections(coords, strains[c], (y0, y1), c, smooth) for c in comps}
+    F = positions.shape[0]
+    frames = np.arange(F)
+    fit, stiffness = {}, None
+    if force is not None:
+        fk, fv = read_columns(force, "frame")
+        for c, res in results.items():
+            for what, values in (("at_origin", res.at_origin), ("peak", res.peak_value)):
+                corr = force_correlation(values, frames, fv, fk)
+                fit[f"{c}_{what}"] = {"slope": corr.slope, "intercept": corr.intercept, "r2": corr.r2, "n": corr.n}
+        import pandas as pd
+
+        if "deflection_mm" in pd.read_csv(force, nrows=0).columns:
+            dk, dv = read_columns(force, "frame", "deflection_mm")
+            stiffness = vertical_stiffness(fv, dv, float(np.min(dv)), float(np.max(dv)))
+    output.mkdir(parents=True, exist_ok=True)
+    (output / "maps").mkdir(exist_ok=True)
+    with atomic_open(output / "sections.csv", "w") as fh:
+        fh.write("frame,component,s_mm,raw,smooth,id\n")
+        for c, res in results.items():
+            for k, sec in enumerate(res.sections):
+                for s_, r_, m_, i_ in zip(sec.s, sec.raw, sec.smooth, ids[sec.index]):
+                    fh.write(f"{k},{c},{s_:.6g},{r_:.9g},{m_:.9g},{i_}\n".replace("nan", ""))
+    with atomic_open(output / "peaks.csv", "w") as fh:
+        fh.write("frame,component,kind,s_mm,value,prominence\n")
+        for c, res in results.items():
+            for k, found in enumerate(res.peaks):
+                for p in found:
+                    fh.write(f"{k},{c},{p.kind},{p.s:.6g},{p.value:.9g},{p.prominence:.9g}\n")
+    for c, res in results.items():
+        limits = tuple(np.nanpercentile(strains[c][1:], [1, 99])) if F > 1 else None
+        for k in range(1, F):  # every load on the same colour scale, so the maps compare
+            field_map(coords[:, 0], coords[:, 1], strains[c][k], output / "maps" / f"{c}_{k:02d}.png", c, limits,
+                      f"frame {k}", "longitudinal (mm)", "lateral (mm)")
+        section_plot({f"frame {k}": res.sections[k] for k in range(1, F)}, output / f"section_{c}.png", c,
+                     {f"frame {k}": res.peaks[k] for k in range(1, F)},
+                     f"{smooth}-point moving average, lateral band {y0:g}..{y1:g} mm")
+        if force is not None:
+            f = fit[f"{c}_peak"]
+            _, i, j = np.intersect1d(frames, fk.astype(int), return_indices=True)
+            load_plot(res.peak_value[i], fv[j], f["slope"], f["intercept"], f["r2"],
+                      output / f"force_vs_{c}_peak.png", f"peak {c}", "force")
+    summary = {"band_mm": [y0, y1], "smooth_points": smooth,
+               "at_origin": {c: r.at_origin.tolist() for c, r in results.items()},
+               "peak": {c: r.peak_value.tolist() for c, r in results.items()},
+               "force_correlation": fit, "vertical_stiffness_per_mm": stiffness}
+    with atomic_open(output / "contact_patch.json", "w") as fh:
+        json.dump(summary, fh, indent=2, allow_nan=True)
+    best = max(fit.items(), key=lambda kv: kv[1]["r2"]) if fit else None
+    _say(f"{output}: {F} frames, sections of {', '.join(comps)} in band {y0:g}..{y1:g} mm, "
+         f"{sum(len(p) for r in results.values() for p in r.peaks)} peaks"
+         + (f"; best force fit {best[0]} R^2 {best[1]['r2']:.4f}" if best else "")
+         + (f"; vertical stiffness {stiffness:.4g} per mm" if stiffness is not None else ""))
+
+
 @app.command("cad-compare")
 def cad_compare_cmd(
     points: Path = typer.Option(..., help="measured cloud: PLY, PCD, CSV with X,Y,Z, or points.csv"),

@@ -92,3 +92,71 @@ def vertical_stiffness(load: np.ndarray, deflection: np.ndarray, d1: float, d2: 
     if d1 == d2:
         raise InputError("stiffness: the two deflections must differ")
     return float((np.interp(d2, d, F) - np.interp(d1, d, F)) / (d2 - d1))
+
+
+def patch_coordinates(reference: np.ndarray) -> np.ndarray:
+    """In-surface coordinates (N, 2) of reference points: longitudinal and lateral, mm.
+
+    The axes are the plane convention of the strain fields (x: world X projected on
+    the best-fit plane of the points, y = n x x), so sections and strains agree; the
+    origin is the points' centroid. Lost points (NaN) stay NaN.
+    """
+    from pcstrain.mesh.surfaces import fit_plane, plane_coords
+
+    finite = np.all(np.isfinite(reference), axis=1)
+    if finite.sum() < 3:
+        raise InputError(f"contact patch: {int(finite.sum())} reference points with positions, need at least 3")
+    xy = plane_coords(reference, fit_plane(reference[finite]))
+    return xy - np.nanmean(xy[finite], axis=0)
+
+
+@dataclass
+class PatchAnalysis:
+    """Per frame: the longitudinal section in the band, its peaks, the strain at the origin and the peak value."""
+
+    component: str
+    sections: list[Section]
+    peaks: list[list[Peak]]
+    at_origin: np.ndarray
+    peak_value: np.ndarray
+
+
+def analyse_sections(coords: np.ndarray, strain: np.ndarray, band: tuple[float, float], component: str,
+                     smooth: int = 5, prominence: float | None = None) -> PatchAnalysis:
+    """Sections of one strain component (F, N) in a lateral band, frame by frame.
+
+    Parameters
+    ----------
+    coords : (N, 2) ndarray
+        Longitudinal and lateral coordinates of the points (see :func:`patch_coordinates`).
+    strain : (F, N) ndarray
+        The component per frame (NaN: no strain).
+    band : (float, float)
+        Lateral band, mm.
+    smooth : int
+        Moving-average window along the section (points).
+    prominence : float, optional
+        How far a peak must stand out; default 4 times the noise of frame-to-frame
+        differences of neighbouring section values, at least 1e-4.
+
+    Returns
+    -------
+    PatchAnalysis
+        ``at_origin`` is the smoothed value nearest the longitudinal origin (a virtual
+        gauge at a fixed place); ``peak_value`` the smoothed extreme of largest magnitude.
+    """
+    sections, peaks, origin, extreme = [], [], [], []
+    for values in np.asarray(strain, float):
+        sec = section(coords, values, band, smooth)
+        ok = np.isfinite(sec.smooth)
+        if ok.sum() == 0:
+            sections.append(sec), peaks.append([]), origin.append(np.nan), extreme.append(np.nan)
+            continue
+        noise = np.nanstd(np.diff(sec.raw[np.isfinite(sec.raw)])) / np.sqrt(2) if np.isfinite(sec.raw).sum() > 2 else 0
+        prom = prominence if prominence is not None else max(4 * noise / np.sqrt(smooth), 1e-4)
+        sections.append(sec)
+        peaks.append(find_section_peaks(sec, prom))
+        idx = np.flatnonzero(ok)
+        origin.append(float(sec.smooth[idx[np.argmin(np.abs(sec.s[idx]))]]))
+        extreme.append(float(sec.smooth[idx[np.argmax(np.abs(sec.smooth[idx]))]]))
+    return PatchAnalysis(component, sections, peaks, np.array(origin), np.array(extreme))
