@@ -93,8 +93,8 @@ def test_a_second_process_loads_kernels_from_the_cache():
 
     from pcstrain.camera.undistort import undistort_kernel
 
-    undistort_kernel(np.zeros((3, 2)), np.full(5, 0.01))  # fills the cache if this checkout has none yet
+    undistort_kernel(np.zeros((3, 2)), 0, np.full(12, 0.01))  # fills the cache if this checkout has none yet
     out = _run("import numpy as np\nfrom pcstrain.camera.undistort import undistort_kernel as k\n"
-               "k(np.zeros((3, 2)), np.full(5, 0.01))\n"
+               "k(np.zeros((3, 2)), 0, np.full(12, 0.01))\n"
                "print(sum(k.stats.cache_misses.values()), sum(k.stats.cache_hits.values()))")
     assert tuple(map(int, out.split())) == (0, 1)

@@ -27,13 +27,15 @@ def write_strain_csv(field: StrainField, valid: np.ndarray, path: str | os.PathL
         pd.DataFrame(data).to_csv(fh, index=False, float_format="%.9g", na_rep="")
 
 
-def read_strain_csv(path: str | os.PathLike, surface: str = "cylinder") -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+def read_strain_csv(path: str | os.PathLike, surface: str | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Read a strain.csv written by ``pcstrain strain`` (or any tool writing its columns).
 
     Parameters
     ----------
     path : path of the CSV (``frame,id,X,Y,Z,`` then the surface's strain columns).
-    surface : "plane" or "cylinder": which strain columns are required.
+    surface : "plane" or "cylinder": which strain columns are required; None takes the
+        surface whose columns the file has.
 
     Returns
     -------
@@ -56,6 +58,8 @@ def read_strain_csv(path: str | os.PathLike, surface: str = "cylinder") -> tuple
         df = pd.read_csv(path, skipinitialspace=True)
     except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError):
         raise InputError(f"{path}: not a CSV file") from None
+    if surface is None:
+        surface = next((name for name, cols in COLUMNS.items() if set(cols) <= set(df.columns)), "plane")
     need = ("frame", "id", "X", "Y", "Z") + COLUMNS[surface]
     missing = [c for c in need if c not in df.columns]
     if missing:
