@@ -12,7 +12,6 @@ API only.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import cv2
@@ -21,6 +20,7 @@ import trimesh
 
 import pcstrain
 from pcstrain.dic.roi import roi_mask
+from pcstrain.io.jsonio import write_json
 from pcstrain.render.plots import histogram_plot
 from pcstrain.synth.render import render
 from pcstrain.synth.rigs import look_at
@@ -62,8 +62,7 @@ def run(outdir: Path, step: int = 12) -> dict:
         hist[label] = (report["histogram"]["edges_mm"], report["histogram"]["counts"])
     histogram_plot(hist, outdir / "cad_error_histograms.png",
                    marks={f"p99 {k.split()[0]}": v["p99_mm"] for k, v in reports.items()})
-    with open(outdir / "cad_comparison.json", "w") as fh:
-        json.dump(reports, fh, indent=2)
+    write_json(reports, outdir / "cad_comparison.json")
     pcstrain.write_report(outdir, "CAD accuracy: narrow against wide baseline")
     return reports
 

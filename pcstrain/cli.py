@@ -403,7 +403,7 @@ def _on_signal(signum, frame) -> None:
 
 
 def _click_module():
-    """The click that typer runs on: its own bundled copy in typer >= 0.20, the click package before."""
+    """The click that typer runs on (recent typer bundles its own copy; older ones use the click package)."""
     return sys.modules[typer.BadParameter.__module__]
 
 

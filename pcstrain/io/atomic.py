@@ -59,7 +59,7 @@ class _Journal:
 
     def rollback(self) -> None:
         for path, backup in reversed(self.files.items()):
-            with contextlib.suppress(FileNotFoundError):
+            with contextlib.suppress(OSError):  # best effort: one stuck file must not keep the rest
                 if backup is None:
                     os.unlink(path)
                 else:

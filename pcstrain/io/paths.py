@@ -82,7 +82,7 @@ def check_outputs(outputs: Mapping[str, PathLike | None], inputs: Mapping[str, P
         if not any(_inside(out, Path(f)) for f in folders.values()):
             parent = out.parent if str(out.parent) else Path(".")
             if not parent.is_dir():
-                raise InputError(f"{flag} {out}: output folder {parent} does not exist")
+                raise InputError(f"{parent}: output folder does not exist (for {flag} {out})")
             _writable_folder(parent, flag)
     for folder in owned:
         if Path(folder).exists() and not Path(folder).is_dir():
