@@ -13,14 +13,13 @@ import dataclasses
 import hashlib
 import json
 import logging
-import os
-import pickle
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from pcstrain.camera.rig import Rig
+from pcstrain.cluster import check_address, cluster, host_threads
 from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
 from pcstrain.io.atomic import atomic_open, atomic_path
@@ -61,9 +60,6 @@ def _load_frame(path: Path, key: str) -> StereoFrame | None:
         return None  # a damaged file is simply redone
 
 
-_RECONSTRUCTORS: dict[str, StereoReconstructor] = {}
-
-
 def _read_checked(path: Path, shape: tuple[int, int]) -> np.ndarray:
     img = read_grey(path)
     if img.shape != shape:
@@ -72,20 +68,19 @@ def _read_checked(path: Path, shape: tuple[int, int]) -> np.ndarray:
     return img
 
 
-def _frame_task(recon: StereoReconstructor | Path, paths: list[Path], shapes: list[tuple[int, int]], outdir: Path,
-                key: str, k: int, threads: int) -> tuple[int, StereoFrame]:
-    """One frame on a worker: ``recon`` itself, or the file it was pickled to (loaded once per process)."""
-    if isinstance(recon, Path):
-        if str(recon) not in _RECONSTRUCTORS:
-            _RECONSTRUCTORS.clear()
-            _RECONSTRUCTORS[str(recon)] = pickle.loads(recon.read_bytes())
-        recon = _RECONSTRUCTORS[str(recon)]
-    if threads:
-        import numba
+def _frame_task(recon: StereoReconstructor, paths: list[Path], shapes: list[tuple[int, int]], k: int,
+                totals: dict[str, int]) -> tuple[int, StereoFrame]:
+    """One frame on a dask worker; the client saves what it returns (workers need no access to OUTDIR)."""
+    from distributed import get_worker
 
-        numba.set_num_threads(threads)
+    from pcstrain.cluster import use_core_share
+
+    use_core_share(totals)
+    for p in paths:
+        if not Path(p).is_file():
+            raise InputError(f"dask worker {get_worker().address} cannot read {p}: the workers need the images at the "
+                             f"same path as this machine (a shared filesystem)")
     frame, _ = recon.frame([_read_checked(p, shape) for p, shape in zip(paths, shapes)])
-    _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
     return k, frame
 
 
@@ -236,6 +231,8 @@ def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], r
                 outdir: Path, key: str, settings: DICSettings, roi: np.ndarray | None, workers: int,
                 scheduler: str | None, progress: Callable[[int, int], None] | None) -> list[StereoFrame]:
     """Subset-DIC frames, each from frame 0's matches alone: skipped when already done, else run in any order."""
+    if scheduler:
+        check_address(scheduler)  # before frame 0's work, not after it
     recon = StereoReconstructor(rig, images0, settings, roi)
     results: dict[int, StereoFrame] = {0: recon.frame0}
     _save_frame(outdir / "frames" / "frame_00000.npz", recon.frame0, key)
@@ -250,30 +247,9 @@ def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], r
         log.warning("resuming: %d of %d frames already done", len(frames) - 1 - len(todo), len(frames) - 1)
 
     if workers > 1 or scheduler:
-        import dask
-        from dask import delayed
-
-        shapes = [img.shape for img in images0]
-        if scheduler:
-            from distributed import Client
-
-            with Client(scheduler) as client:
-                shared = client.scatter(recon, broadcast=True)
-                tasks = [delayed(_frame_task)(shared, frames[k], shapes, outdir, key, k, 0) for k in todo]
-                out = client.compute(tasks, sync=True)
-        else:
-            # Each worker process unpickles the reconstructor once (not once per frame) and
-            # gets its share of the cores, so frames run side by side without oversubscription.
-            shared = outdir / "frames" / "reconstructor.pkl"
-            with atomic_path(shared) as tmp:
-                tmp.write_bytes(pickle.dumps(recon, protocol=pickle.HIGHEST_PROTOCOL))
-            threads = max(1, (os.cpu_count() or 1) // workers)
-            tasks = [delayed(_frame_task)(shared, frames[k], shapes, outdir, key, k, threads) for k in todo]
-            try:
-                out = dask.compute(*tasks, scheduler="processes", num_workers=workers)
-            finally:
-                shared.unlink(missing_ok=True)
-        results.update(dict(out))
+        if todo:
+            with cluster(workers, scheduler) as client:
+                _cluster_frames(client, recon, frames, todo, [img.shape for img in images0], outdir, key, progress)
     else:
         for k in todo:
             frame, _ = recon.frame([read(k, c) for c in range(len(images0))])
@@ -283,6 +259,37 @@ def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], r
                 progress(k, len(frames) - 1)
     return [results[k] if k in results else _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", key)
             for k in range(len(frames))]
+
+
+def _cluster_frames(client, recon: StereoReconstructor, frames: list[list[Path]], todo: list[int],
+                    shapes: list[tuple[int, int]], outdir: Path, key: str,
+                    progress: Callable[[int, int], None] | None) -> None:
+    """Frames ``todo`` on a dask cluster, each saved here as it arrives.
+
+    The reconstructor goes to every worker once; a worker that dies mid-run has its
+    frames redone elsewhere (also on a worker that joins later), and since frames are
+    independent the files are the same whichever worker made them. Paths go out
+    absolute, so workers started in another folder find the same files.
+    """
+    from distributed import KilledWorker, as_completed
+
+    shared = client.scatter(recon, broadcast=True, hash=False)
+    totals = host_threads(client)
+    futures = {client.submit(_frame_task, shared, [Path(p).absolute() for p in frames[k]], shapes, k, totals,
+                             pure=False): k for k in todo}
+    try:
+        for fut in as_completed(list(futures)):
+            try:
+                k, frame = fut.result()
+            except KilledWorker as exc:
+                raise InputError(f"{frames[futures[fut]][0]}: this frame's task ended {exc.allowed_failures + 1} dask "
+                                 "workers in turn (out of memory?)") from None
+            fut.release()  # the worker may drop it: memory stays flat over a long series
+            _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, key)
+            if progress:
+                progress(k, len(frames) - 1)
+    finally:
+        client.cancel(list(futures) + [shared])
 
 
 def write_outputs(series: PointSeries, frames: list[StereoFrame], rig: Rig, outdir: Path) -> None:
