@@ -456,7 +456,6 @@ def contact_patch_cmd(
     smooth: int = typer.Option(5, help="moving-average window along the sections (points)"),
 ) -> None:
     """Tyre contact patch: sections along the rolling direction, peaks, maps per load, force correlation."""
-    import json
 
     import numpy as np
 
