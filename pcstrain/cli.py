@@ -321,7 +321,10 @@ def triaxial_cmd(
     (e_radial is whichever estimator strain.csv used: the hoop strain by default);
     e_vol = (1 + e_axial)(1 + e_radial)^2 - 1; e_axial_gauge is the change of the axial
     distance between the centroids of the zone's end bands (5 % of H each), as LVDTs
-    read it; E_sec_mpa = q / -e_axial and nu = -e_radial / e_axial.
+    read it; E_sec_mpa = q / -e_axial_gauge and nu = -e_radial / e_axial_gauge (the
+    gauge strain is the paper's average over the zone's height; global rows use the
+    apparatus' axial strain). OUT_table1.csv: E_sec at --e-at and nu at --nu-at with
+    E_sec's scatter (the zone's 8 circumferential sectors' spread: a lower bound).
     """
     import numpy as np
 

@@ -20,7 +20,7 @@ import h5py
 import numpy as np
 
 from pcstrain.analysis.cylinder import secant_modulus, zone_strains
-from pcstrain.analysis.triaxial import modulus_scatter, table1
+from pcstrain.analysis.triaxial import modulus_scatter, table1, zone_axial
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.camera.sheet import calibrate_sheet_image, sheet_from_dict
@@ -103,7 +103,7 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
     rows = []
     moduli, axials = {}, {}
     for name, z in zones.items():
-        E, nu = secant_modulus(stress, z.axial, z.radial)
+        E, nu = secant_modulus(stress, zone_axial(z), z.radial)  # the zone's average strain: its gauge
         moduli[name], axials[name] = (E, nu), z.axial
         for k, ea in enumerate(AXIAL_STEPS):
             rows.append({"zone": name, "frame": k, "true_axial": ea, "axial": float(z.axial[k]),

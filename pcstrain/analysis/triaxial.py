@@ -99,25 +99,30 @@ def first_loading_value(axial: np.ndarray, values: np.ndarray, level: float) -> 
     return float((1 - w) * values[k - 1] + w * values[k])
 
 
-def modulus_scatter(zone: ZoneStrains) -> np.ndarray:
-    """Relative scatter (one standard deviation) of E_sec per frame: the axial strain's standard error
-    over |e_a|. Zones use their circumferential sectors' spread (one frame suffices); the global
-    row, which has no sectors, the noise of its own series (second differences, a densely sampled
-    smooth loading). NaN at frame 0."""
-    ea = np.asarray(zone.axial, float)
+def axial_sigma(zone: ZoneStrains) -> np.ndarray:
+    """Standard deviation (F,) of a zone's axial strain: from its circumferential sectors' spread
+    (one frame suffices), or for the apparatus' global row, which has no sectors, the noise of its
+    own series (second differences: a densely sampled smooth loading)."""
     if zone.axial_se is not None:
-        sigma = zone.axial_se
-    else:
-        sigma = np.full(len(ea), noise_level(ea) if len(ea) >= 3 else np.nan)
+        return np.asarray(zone.axial_se, float)
+    ea = np.asarray(zone.axial, float)
+    return np.full(len(ea), noise_level(ea) if len(ea) >= 3 else np.nan)
+
+
+def modulus_scatter(zone: ZoneStrains) -> np.ndarray:
+    """Relative scatter (one standard deviation) of E_sec per frame: :func:`axial_sigma` over |e_a|;
+    NaN at frame 0. The sectors' spread is the random part of the error: an error common to the
+    whole zone is not in it, so read it as a lower bound."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        rel = sigma / np.abs(ea)
+        rel = axial_sigma(zone) / np.abs(np.asarray(zone.axial, float))
     rel[0] = np.nan
     return rel
 
 
 def table1(zones: dict[str, ZoneStrains], stress: np.ndarray, e_level: float = 1e-4,
            nu_level: float = 5e-4) -> list[dict]:
-    """The paper's Table 1 per zone: E_sec at |e_a| = ``e_level`` and nu at ``nu_level``.
+    """The paper's Table 1 per zone: E_sec at |e_a| = ``e_level`` and nu at ``nu_level``, with e_a
+    the zone's :func:`zone_axial` strain.
 
     Parameters
     ----------
@@ -134,9 +139,11 @@ def table1(zones: dict[str, ZoneStrains], stress: np.ndarray, e_level: float = 1
     q = np.asarray(stress, float) - stress[0]
     for name, z in zones.items():
         # Signed strains at the level, so compression (e_a < 0, q > 0) and extension both come out right.
-        ea_e, q_at = (first_loading_value(z.axial, v, e_level) for v in (z.axial, q))
-        ea_nu, er_at = (first_loading_value(z.axial, v, nu_level) for v in (z.axial, z.radial))
-        sigma = first_loading_value(z.axial, modulus_scatter(z) * np.abs(z.axial), e_level)
+        ea = zone_axial(z)
+        ea_e, q_at = (first_loading_value(ea, v, e_level) for v in (ea, q))
+        ea_nu, er_at = (first_loading_value(ea, v, nu_level) for v in (ea, z.radial))
+        beyond = np.flatnonzero(np.abs(ea) >= e_level)
+        sigma = axial_sigma(z)[beyond[0]] if beyond.size else np.nan  # the first frame at the level or beyond
         if np.isnan(q_at):
             log.warning("zone %s: the axial strain never reaches %.3g %%; no E_sec there", name, 100 * e_level)
         rows.append({"zone": name, "E_sec_mpa": -q_at / ea_e / 1000.0, "E_scatter_pct": 100 * sigma / e_level,
@@ -144,6 +151,13 @@ def table1(zones: dict[str, ZoneStrains], stress: np.ndarray, e_level: float = 1
     return rows
 
 
+def zone_axial(zone: ZoneStrains) -> np.ndarray:
+    """The axial strain E_sec and nu are taken from: a zone's gauge strain (the change of its length
+    over its length, the triaxial paper's average over H or H/3 and what LVDTs read), or the
+    apparatus' own axial strain for the global row."""
+    return zone.axial if zone.members is None else zone.axial_gauge
+
+
 def moduli(zones: dict[str, ZoneStrains], stress: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """E_sec (kPa) and nu per frame for every zone: from its mean axial and radial strains."""
-    return {name: secant_modulus(stress, z.axial, z.radial) for name, z in zones.items()}
+    """E_sec (kPa) and nu per frame for every zone, from :func:`zone_axial` and the zone's radial strain."""
+    return {name: secant_modulus(stress, zone_axial(z), z.radial) for name, z in zones.items()}
