@@ -17,6 +17,7 @@ pytestmark = pytest.mark.slow
 
 from pcstrain.analysis.cylinder import secant_modulus, zone_strains
 from pcstrain.analysis.strain import surface_strain
+from pcstrain.analysis.triaxial import zone_axial
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.dic.engine import DICSettings
 from pcstrain.series import PointSeries
@@ -49,6 +50,6 @@ def test_hoop_radial_and_gauge_strain_at_every_level(zones):
 
 def test_nu_at_0_1_percent_and_modulus_at_0_01_percent(zones):
     z = zones["H"]
-    E, nu = secant_modulus(-60_000.0 * np.array(LEVELS), z.axial, z.radial)
+    E, nu = secant_modulus(-60_000.0 * np.array(LEVELS), zone_axial(z), z.radial)
     assert abs(nu[2] - NU) <= 0.04 * NU
     assert abs(E[1] - 60_000.0) <= 0.05 * 60_000.0
