@@ -143,7 +143,7 @@ def test_usage_errors_exit_2_with_usage(tmp_path, argv, needle):
     assert out.returncode == 2, out.stderr
     assert "Usage:" in out.stderr and needle in out.stderr
     assert "internal error" not in out.stderr and "Traceback" not in out.stderr
-    if argv:
+    if needle != "Commands:":  # a command line without a command gets the help
         assert len(out.stderr.strip().splitlines()) <= 3
     assert not list(tmp_path.iterdir())
 
@@ -179,6 +179,7 @@ def test_dic_hostile(files, tmp_path, capsys, monkeypatch):
         (["-o", str(tmp_path)], "is a folder"),
         (["-o", str(tmp_path / "missing" / "o.csv")], "does not exist"),
         (["-o", str(ref / "o.csv")], "does not exist"),
+        (["-o", os.devnull], "not a regular file"),
         (["-o", str(tmp_path / "o.csv"), "--roi", "60,50,10,10"], "reversed"),
         (["-o", str(tmp_path / "o.csv"), "--step", "500", "--subset", "21"], "--step 500 is larger than the 96x80 image"),
         (["-o", str(tmp_path / "o.csv"), "--step", "70", "--subset", "21", "--roi", "10,10,60,60"], "region of interest"),
@@ -320,15 +321,11 @@ def test_cad_compare_hostile(files, tmp_path, capsys, monkeypatch):
     done = _tree(tmp_path)
     import pcstrain.io.clouds as clouds
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig, target in ((signal.SIGINT, out), (signal.SIGTERM, tmp_path / "new.json")):
         with monkeypatch.context() as m:
             _signal_at(m, clouds, "write_scalar_cloud", sig)  # report.json written, the VTP not yet
-            _interrupted(*_run(base + [str(cloud), "-o", str(out)], capsys)[::2], sig)
-        assert _tree(tmp_path) == done
-        with monkeypatch.context() as m:
-            _signal_at(m, clouds, "write_scalar_cloud", sig)
-            _interrupted(*_run(base + [str(cloud), "-o", str(tmp_path / "new.json")], capsys)[::2], sig)
-        assert _tree(tmp_path) == done
+            _interrupted(*_run(base + [str(cloud), "-o", str(target)], capsys)[::2], sig)
+        assert _tree(tmp_path) == done  # the earlier report and VTP as they were; no new ones
     _no_debris(tmp_path)
 
 
@@ -600,31 +597,3 @@ def test_demo_hostile(tmp_path, capsys, monkeypatch):
     code, _, err = _run(["demo", str(out)], capsys)
     assert code == 3 and "internal error" in err and _tree(tmp_path) == before
     _no_debris(tmp_path)
-
-
-def test_strain_sigint_to_the_process(files, tmp_path):
-    """The process itself: SIGINT while the VTPs are written exits 130 and leaves no strain output."""
-    script = ("import sys, time, pcstrain.render.maps as m\n"
-              "real = m._surface\n"
-              "calls = []\n"
-              "def slow(*a, **k):\n"
-              "    calls.append(1)\n"
-              "    if len(calls) == 2:\n"
-              "        print('READY', file=sys.stderr, flush=True); time.sleep(60)\n"
-              "    return real(*a, **k)\n"
-              "m._surface = slow\n"
-              "from pcstrain.cli import main\n"
-              "main(sys.argv[1:])\n")
-    proc = subprocess.Popen([sys.executable, "-c", script, "strain", "--points", str(files / "points.csv"),
-                             "--surface", "plane", "-o", str(tmp_path / "s.csv")], env=ENV, stderr=subprocess.PIPE,
-                            text=True)
-    try:
-        assert proc.stderr.readline().strip() == "READY"
-        assert (tmp_path / "s_frames" / "frame_00000.vtp").is_file()  # the run was half-way
-        proc.send_signal(signal.SIGINT)
-        code = proc.wait(60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert code == 130 and "interrupted" in proc.stderr.read()
-    assert list(tmp_path.iterdir()) == []

@@ -158,6 +158,8 @@ def atomic_path(path: str | os.PathLike, keep: bool = False) -> Iterator[Path]:
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise InputError(f"{folder}: output folder does not exist")
+    if path.exists() and not path.is_file():  # never rename over a folder, a device or a pipe
+        raise InputError(f"{path}: not a regular file, refusing to replace it")
     with _signals_held():  # an interrupt cannot fall between making the temporary file and its cleanup
         try:
             fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".part{path.suffix}", dir=folder)

@@ -72,6 +72,8 @@ def check_outputs(outputs: Mapping[str, PathLike | None], inputs: Mapping[str, P
     for flag, out in every:
         if out.is_dir():
             raise InputError(f"{flag} {out}: is a folder, give a file name")
+        if out.exists() and not out.is_file():
+            raise InputError(f"{flag} {out}: not a regular file (a device or pipe); give a file name")
         real = os.path.realpath(out)
         if real in seen:
             raise InputError(f"{flag} {out}: the command writes this file twice ({seen[real]}); choose another name")
