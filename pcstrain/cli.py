@@ -64,30 +64,73 @@ def _parse_roi(text: Optional[str]) -> Optional[tuple[int, int, int, int]]:
 
 @calibrate_app.command("stereo")
 def calibrate_stereo_cmd(
-    board: str = typer.Option(..., help="chessboard:COLS:ROWS:SQUARE_MM, circles:..., acircles:... or charuco:COLS:ROWS:SQUARE_MM:MARKER_MM[:DICT]"),
+    board: str = typer.Option(..., help="chessboard:COLS:ROWS:SQUARE_MM, circles:..., acircles:..., "
+                                        "charuco:COLS:ROWS:SQUARE_MM:MARKER_MM[:DICT] or markerdots:PITCH_MM:NX:NY"),
     left: str = typer.Option(..., help="glob of the left camera's board images"),
     right: str = typer.Option(..., help="glob of the right camera's board images"),
     output: Path = typer.Option(..., "-o", "--output", help="calibration.json to write"),
     fix_k3: bool = typer.Option(False, help="hold k3 at zero (narrow lenses, few views)"),
+    debug_dir: Optional[Path] = typer.Option(None, help="folder for each view with its detected, labelled targets drawn"),
 ) -> None:
-    """Stereo calibration from board images (Zhang's method); the world frame is the left camera's."""
-    import cv2
+    """Stereo calibration from board images (one bundle adjustment); the world frame is the left camera's."""
+    from pcstrain.io.images import expand_glob
 
-    from pcstrain.camera.boards import calibrate_stereo, parse_board
-    from pcstrain.io.calibration import save_rig
-    from pcstrain.io.images import expand_glob, read_grey_u8
-
-    spec = parse_board(board)
     lf, rf = expand_glob(left, "left images"), expand_glob(right, "right images")
     if len(lf) != len(rf):
         raise InputError(f"{len(lf)} left images ({left}) but {len(rf)} right images ({right})")
-    names = [f.name for f in lf]
-    rig, report = calibrate_stereo(spec, [read_grey_u8(f) for f in lf], [read_grey_u8(f) for f in rf], names,
-                                   flags=cv2.CALIB_FIX_K3 if fix_k3 else 0)
+    rig, report = _calibrate_board_rig(board, {"left": lf, "right": rf}, output, fix_k3, debug_dir)
+    _say(f"{output}: stereo RMS {report.rms_px:.4f} px, {len(report.view_names)} views, baseline {rig.baseline():.3f} mm")
+
+
+@calibrate_app.command("rig")
+def calibrate_rig_cmd(
+    board: str = typer.Option(..., help="board spec, as for calibrate stereo"),
+    image: List[str] = typer.Option(..., help="CAMERA=GLOB, once per camera (the first is the reference); "
+                                              "the k-th image of every camera is one view"),
+    output: Path = typer.Option(..., "-o", "--output", help="calibration.json to write"),
+    fix_k3: bool = typer.Option(False, help="hold k3 at zero (narrow lenses, few views)"),
+    debug_dir: Optional[Path] = typer.Option(None, help="folder for each view with its detected, labelled targets drawn"),
+) -> None:
+    """Calibrate N cameras jointly from board views not every camera sees (one bundle adjustment)."""
+    from pcstrain.io.images import expand_glob
+
+    globs: dict[str, str] = {}
+    for item in image:
+        name, sep, pattern = item.partition("=")
+        if not sep or not name or not pattern:
+            raise InputError(f"--image {item!r}: expected CAMERA=GLOB")
+        if name in globs:
+            raise InputError(f"--image {item!r}: camera {name!r} given twice")
+        globs[name] = pattern
+    if len(globs) < 2:
+        raise InputError("calibrate rig needs at least two cameras (--image CAMERA=GLOB twice or more)")
+    files = {n: expand_glob(g, f"images for camera {n}") for n, g in globs.items()}
+    counts = {n: len(f) for n, f in files.items()}
+    if len(set(counts.values())) != 1:
+        raise InputError("the globs have different image counts (views pair by order): "
+                         + ", ".join(f"{n} {c}" for n, c in counts.items()))
+    rig, report = _calibrate_board_rig(board, files, output, fix_k3, debug_dir)
+    centres = ", ".join(f"{n} ({c.center[0]:.1f}, {c.center[1]:.1f}, {c.center[2]:.1f})" for n, c in rig.cameras.items())
+    _say(f"{output}: {len(rig.cameras)} cameras, RMS {report.rms_px:.4f} px, {len(report.view_names)} views; "
+         f"centres mm {centres}")
+
+
+def _calibrate_board_rig(board: str, files: dict, output: Path, fix_k3: bool, debug_dir: Optional[Path]):
+    """Detect, bundle-adjust and write calibration.json; the per-view lines of the report are printed."""
+    import cv2
+
+    from pcstrain.camera.boards import calibrate_rig, parse_board
+    from pcstrain.io.calibration import save_rig
+    from pcstrain.io.images import read_grey_u8
+
+    spec = parse_board(board)
+    images = {n: [read_grey_u8(f) for f in fs] for n, fs in files.items()}
+    names = {n: [f.name for f in fs] for n, fs in files.items()}
+    rig, report = calibrate_rig(spec, images, names, flags=cv2.CALIB_FIX_K3 if fix_k3 else 0, debug_dir=debug_dir)
     save_rig(rig, output)
     for line in report.lines()[:-1]:
         _say(line)
-    _say(f"{output}: stereo RMS {report.rms_px:.4f} px, {len(report.view_names)} views, baseline {rig.baseline():.3f} mm")
+    return rig, report
 
 
 @calibrate_app.command("sheet")

@@ -1,4 +1,4 @@
-"""Board calibration (Zhang's method through OpenCV): chessboard, circle grids, ChArUco.
+"""Board calibration: chessboard, circle grids, ChArUco and marker-dot plates.
 
 Detection gives, per view, the board's object points and their image points; the
 calibration rejects outlier views by their reprojection error and reports every
@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from pcstrain.camera.corners import corner_sigma, refine_corners
+from pcstrain.camera.markerdots import PlateNotFound, detect_plate
 from pcstrain.camera.model import Camera
 from pcstrain.camera.rig import Rig
 from pcstrain.errors import InputError
@@ -26,7 +27,7 @@ OUTLIER_FACTOR = 3.0
 #: ... and is also above this absolute floor in pixels (tiny errors are never outliers).
 OUTLIER_FLOOR_PX = 0.2
 
-_KINDS = ("chessboard", "circles", "acircles", "charuco")
+_KINDS = ("chessboard", "circles", "acircles", "charuco", "markerdots")
 
 
 @dataclass(frozen=True)
@@ -34,8 +35,9 @@ class BoardSpec:
     """A calibration board.
 
     ``cols`` x ``rows`` are inner corners for a chessboard (OpenCV's pattern size),
-    dots for circle grids, and squares for ChArUco. ``pitch`` is the square size
-    or dot spacing in mm.
+    dots for circle grids, and squares for ChArUco; for a marker-dot plate they are
+    NX and NY, the grid steps from the origin marker to the +x and +y markers (the
+    plate's extent is not needed). ``pitch`` is the square size or dot spacing in mm.
     """
 
     kind: str
@@ -49,7 +51,8 @@ class BoardSpec:
     def __post_init__(self) -> None:
         if self.kind not in _KINDS:
             raise InputError(f"board kind {self.kind!r} is not one of {', '.join(_KINDS)}")
-        if self.cols < 2 or self.rows < 2 or not self.pitch > 0:
+        least = 1 if self.kind == "markerdots" else 2
+        if self.cols < least or self.rows < least or not self.pitch > 0:
             raise InputError(f"board {self.kind}:{self.cols}:{self.rows}:{self.pitch}: need cols, rows >= 2 and pitch > 0")
         if self.kind == "charuco" and not 0 < self.marker < self.pitch:
             raise InputError(f"charuco board: marker size {self.marker} must be between 0 and the square size {self.pitch}")
@@ -66,9 +69,20 @@ class BoardSpec:
 
 def parse_board(text: str) -> BoardSpec:
     """Parse ``chessboard:COLS:ROWS:SQUARE_MM``, ``circles:COLS:ROWS:PITCH_MM``,
-    ``acircles:COLS:ROWS:PITCH_MM`` or ``charuco:COLS:ROWS:SQUARE_MM:MARKER_MM[:DICT]``."""
+    ``acircles:COLS:ROWS:PITCH_MM``, ``charuco:COLS:ROWS:SQUARE_MM:MARKER_MM[:DICT]``
+    or ``markerdots:PITCH_MM:NX:NY[:DOT_MM]``."""
     parts = text.split(":")
     kind = parts[0].lower()
+    if kind == "markerdots":
+        try:
+            if len(parts) not in (4, 5):
+                raise ValueError
+            pitch, nx, ny = float(parts[1]), int(parts[2]), int(parts[3])
+            dot = float(parts[4]) if len(parts) > 4 else 0.0
+        except ValueError:
+            raise InputError(f"board {text!r}: expected markerdots:PITCH_MM:NX:NY[:DOT_MM] "
+                             "(NX, NY whole grid steps)") from None
+        return BoardSpec(kind, nx, ny, pitch, dot_diameter=dot)
     want = 5 if kind == "charuco" else 4
     if kind not in _KINDS or len(parts) < want or len(parts) > want + 1:
         raise InputError(f"board {text!r}: expected chessboard|circles|acircles:COLS:ROWS:PITCH_MM "
@@ -86,8 +100,29 @@ def parse_board(text: str) -> BoardSpec:
     return BoardSpec(kind, cols, rows, pitch, dot_diameter=dot)
 
 
+#: Marker-dot ids encode grid steps (i, j) from the origin marker as (i + _ID_HALF) * 2 * _ID_HALF + j + _ID_HALF.
+_ID_HALF = 1 << 10
+
+
+def grid_ids(ij: np.ndarray) -> np.ndarray:
+    """Target ids of marker-dot grid labels (N, 2) (steps from the origin marker)."""
+    ij = np.asarray(ij, np.int64).reshape(-1, 2)
+    return (ij[:, 0] + _ID_HALF) * (2 * _ID_HALF) + ij[:, 1] + _ID_HALF
+
+
+def target_points(spec: BoardSpec, ids: np.ndarray) -> np.ndarray:
+    """Board coordinates (N, 3) in mm of detected target ids."""
+    ids = np.asarray(ids, np.int64)
+    if spec.kind == "markerdots":
+        i, j = ids // (2 * _ID_HALF) - _ID_HALF, ids % (2 * _ID_HALF) - _ID_HALF
+        return np.column_stack([i * spec.pitch, j * spec.pitch, np.zeros(len(ids))]).astype(float)
+    return object_points(spec)[ids]
+
+
 def object_points(spec: BoardSpec) -> np.ndarray:
     """Board targets (N, 3) in mm, in the order the detector reports them."""
+    if spec.kind == "markerdots":
+        raise ValueError("a marker-dot plate has no fixed target list; use target_points(spec, ids)")
     if spec.kind == "charuco":
         return np.asarray(spec.charuco_board().getChessboardCorners(), float).reshape(-1, 3)
     j, i = np.mgrid[0:spec.rows, 0:spec.cols]
@@ -100,15 +135,41 @@ def object_points(spec: BoardSpec) -> np.ndarray:
 
 @dataclass
 class Detection:
-    """Targets found in one image: their indices into :func:`object_points` and pixels."""
+    """Targets found in one image: their ids (see :func:`target_points`), pixels, and for
+    marker-dot plates each dot's ink area in px (for the perspective bias of its centre)."""
 
     ids: np.ndarray
     image_points: np.ndarray
+    areas: np.ndarray | None = None
+
+
+class BoardNotFound(Exception):
+    """No board in an image; the message says what was expected and what was found."""
 
 
 def detect(spec: BoardSpec, image: np.ndarray) -> Detection | None:
     """Find the board in an 8-bit grey image; ``None`` when it is not found."""
+    try:
+        return find_board(spec, image)
+    except BoardNotFound:
+        return None
+
+
+def find_board(spec: BoardSpec, image: np.ndarray) -> Detection:
+    """Find the board in an 8-bit grey image.
+
+    Raises
+    ------
+    BoardNotFound
+        Saying what was expected and what was found (corners, dots, markers).
+    """
     n_all = spec.cols * spec.rows
+    if spec.kind == "markerdots":
+        try:
+            plate = detect_plate(image, spec.cols, spec.rows)
+        except PlateNotFound as exc:
+            raise BoardNotFound(f"expected a marker-dot plate (3 hollow markers and dots), {exc}") from None
+        return Detection(grid_ids(plate.ij), plate.centres, plate.areas)
     if spec.kind == "chessboard":
         flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE
         ok, corners = cv2.findChessboardCornersSB(image, (spec.cols, spec.rows), flags=flags)
@@ -116,7 +177,7 @@ def detect(spec: BoardSpec, image: np.ndarray) -> Detection | None:
             classic = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
             ok, corners = cv2.findChessboardCorners(image, (spec.cols, spec.rows), flags=classic)
         if not ok:
-            return None
+            raise BoardNotFound(f"expected {spec.cols}x{spec.rows} inner corners, found no complete grid of them")
         pts = np.asarray(corners, float).reshape(-1, 2)
         pts = refine_corners(image, pts, corner_sigma(pts, spec.cols, spec.rows))
         return Detection(np.arange(n_all), _orient_chessboard(image, pts, spec.cols, spec.rows))
@@ -128,17 +189,38 @@ def detect(spec: BoardSpec, image: np.ndarray) -> Detection | None:
         detector = cv2.SimpleBlobDetector_create(params)
         ok, centres = cv2.findCirclesGrid(image, (spec.cols, spec.rows), flags=flag, blobDetector=detector)
         if not ok:
-            return None
+            raise BoardNotFound(f"expected {spec.cols}x{spec.rows} dots in a grid, found {len(detector.detect(image))} "
+                                "dots but not that grid")
         return Detection(np.arange(n_all), np.asarray(centres, float).reshape(-1, 2))
     board = spec.charuco_board()
     corners, ids, marker_corners, _ = cv2.aruco.CharucoDetector(board).detectBoard(image)
     if ids is None or len(ids) < 6:
-        return None
+        raise BoardNotFound(f"expected ChArUco corners (at least 6 of {(spec.cols - 1) * (spec.rows - 1)}), found "
+                            f"{0 if ids is None else len(ids)} from {len(marker_corners or ())} markers")
     pts = np.asarray(corners, float).reshape(-1, 2)
     # Square size in pixels from the detected markers' sides sets the blur scale.
     side = np.median([np.linalg.norm(np.diff(np.asarray(m).reshape(-1, 2), axis=0), axis=1).mean() for m in marker_corners])
     sigma = float(np.clip(0.12 * side * spec.pitch / spec.marker, 1.0, 3.0))
     return Detection(np.asarray(ids, int).ravel(), refine_corners(image, pts, sigma))
+
+
+def symmetric_labellings(spec: BoardSpec) -> list[np.ndarray]:
+    """Id permutations under which a detector may label a symmetric board (identity first).
+
+    A symmetric circle grid and an even-sized chessboard map onto themselves under
+    a half turn (a square one under quarter turns too), so a detection's order may
+    be any of these; the rig calibration picks, per view and camera, the one that
+    agrees with the other cameras.
+    """
+    if spec.kind not in ("circles", "chessboard") or (spec.kind == "chessboard" and (spec.cols + spec.rows) % 2):
+        return []
+    n = spec.cols * spec.rows
+    out = [np.arange(n), np.arange(n)[::-1].copy()]
+    if spec.cols == spec.rows:
+        j, i = np.divmod(np.arange(n), spec.cols)
+        quarter = (spec.cols - 1 - i) * spec.cols + j
+        out += [quarter, quarter[::-1].copy()]
+    return out
 
 
 def _square_level(image: np.ndarray, grid: np.ndarray, corner: tuple[int, int], inward: tuple[int, int]) -> float:
@@ -204,15 +286,27 @@ def _view_rms(obj, img, rvec, tvec, K, dist) -> float:
     return float(np.sqrt(np.mean(np.sum((proj - img) ** 2, axis=1))))
 
 
-def _detect_all(spec: BoardSpec, images: list[np.ndarray], names: list[str]) -> tuple[list, list[str]]:
-    dets, skipped = [], []
+def _detect_all(spec: BoardSpec, images: list[np.ndarray], names: list[str]) -> tuple[list, dict[str, str]]:
+    """Detections (None where not found) and, for each image without a board, why."""
+    dets, missing = [], {}
     for img, name in zip(images, names):
-        d = detect(spec, img)
-        if d is None:
-            log.warning("%s: board not found, view skipped", name)
-            skipped.append(name)
-        dets.append(d)
-    return dets, skipped
+        try:
+            dets.append(find_board(spec, img))
+        except BoardNotFound as exc:
+            dets.append(None)
+            missing[name] = str(exc)
+    return dets, missing
+
+
+def _report_missing(missing: dict[str, str], total: int, usable: int, what: str) -> None:
+    """Warn about views without a board, or refuse in one summary when too few views are left."""
+    if usable < MIN_VIEWS:
+        first = next(iter(missing.items()), None)
+        why = f"; e.g. {first[0]}: {first[1]}" if first else ""
+        raise InputError(f"{what}: only {usable} of {total} views usable, need at least {MIN_VIEWS} "
+                         f"(board not found in {len(missing)}{why})")
+    for name, why in missing.items():
+        log.warning("%s: board not found (%s), view skipped", name, why)
 
 
 def _image_size(images: list[np.ndarray], names: list[str]) -> tuple[int, int]:
@@ -232,13 +326,14 @@ def calibrate_camera(spec: BoardSpec, images: list[np.ndarray], names: list[str]
     """
     names = names or [f"view {i}" for i in range(len(images))]
     size = _image_size(images, names)
-    dets, skipped = _detect_all(spec, images, names)
-    obj_all = object_points(spec)
+    dets, missing = _detect_all(spec, images, names)
     keep = [i for i, d in enumerate(dets) if d is not None]
+    _report_missing(missing, len(images), len(keep), "calibration")
+    skipped = list(missing)
     rejected: list[str] = []
     while True:
         _need_views(len(keep), "calibration")
-        obj = [obj_all[dets[i].ids].astype(np.float32) for i in keep]
+        obj = [target_points(spec, dets[i].ids).astype(np.float32) for i in keep]
         img = [dets[i].image_points.astype(np.float32) for i in keep]
         rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, size, None, None, flags=flags)
         errs = np.array([_view_rms(o, p, r, t, K, dist) for o, p, r, t in zip(obj, img, rvecs, tvecs)])
@@ -254,54 +349,277 @@ def calibrate_camera(spec: BoardSpec, images: list[np.ndarray], names: list[str]
 
 
 def calibrate_stereo(spec: BoardSpec, left: list[np.ndarray], right: list[np.ndarray],
-                     names: list[str] | None = None, flags: int = 0) -> tuple[Rig, CalibrationReport]:
-    """Calibrate a stereo pair; the world frame is the left camera's.
+                     names: list[str] | None = None, flags: int = 0, right_names: list[str] | None = None,
+                     debug_dir=None) -> tuple[Rig, CalibrationReport]:
+    """Calibrate a stereo pair (the two-camera case of :func:`calibrate_rig`); the world frame is the left camera's.
 
-    Each camera is calibrated alone first, then all parameters are refined together
-    by ``stereoCalibrate`` on the views where both cameras see the same targets.
+    ``names`` name the views (and the left images), ``right_names`` the right images.
     """
     if len(left) != len(right):
         raise InputError(f"stereo calibration: {len(left)} left images but {len(right)} right images")
     names = names or [f"pair {i}" for i in range(len(left))]
-    size_l = _image_size(left, [f"{n} (left)" for n in names])
-    size_r = _image_size(right, [f"{n} (right)" for n in names])
-    dl, skl = _detect_all(spec, left, [f"{n} (left)" for n in names])
-    dr, skr = _detect_all(spec, right, [f"{n} (right)" for n in names])
-    skipped = skl + skr
-    obj_all = object_points(spec)
-    pairs = []
-    for i, (a, b) in enumerate(zip(dl, dr)):
-        if a is None or b is None:
-            continue
-        common, ia, ib = np.intersect1d(a.ids, b.ids, return_indices=True)
-        if len(common) >= 6:
-            pairs.append((i, obj_all[common].astype(np.float32), a.image_points[ia].astype(np.float32),
-                          b.image_points[ib].astype(np.float32)))
+    right_names = right_names or [f"{n} (right)" for n in names]
+    left_names = names if right_names != [f"{n} (right)" for n in names] else [f"{n} (left)" for n in names]
+    return calibrate_rig(spec, {"left": left, "right": right}, {"left": left_names, "right": right_names},
+                         flags=flags, view_names=names, debug_dir=debug_dir)
+
+
+def calibrate_rig(spec: BoardSpec, images: dict[str, list[np.ndarray]], files: dict[str, list[str]] | None = None,
+                  flags: int = 0, view_names: list[str] | None = None, debug_dir=None) -> tuple[Rig, CalibrationReport]:
+    """Calibrate any number of cameras jointly from board views (one bundle adjustment).
+
+    Parameters
+    ----------
+    spec : BoardSpec
+        The board.
+    images : dict
+        Camera name -> its 8-bit grey images, one per view (the same count for every
+        camera; view k of every camera was taken at the same moment). The first camera
+        is the reference: the world frame is its frame.
+    files : dict, optional
+        Camera name -> the name of each image (used in messages).
+    flags : int
+        OpenCV calibration flags; ``cv2.CALIB_FIX_K3`` holds k3 at zero.
+    view_names : list of str, optional
+        A name per view (default: the reference camera's file names).
+    debug_dir : path, optional
+        Folder to write each image with its detected, labelled targets drawn.
+
+    Returns
+    -------
+    Rig, CalibrationReport
+        ``rig.extra`` holds ``views_used`` and ``sigma`` (standard deviations in each camera's keys).
+
+    Raises
+    ------
+    InputError
+        Too few usable views for a camera, a camera sharing no view with the others, image sizes that differ.
+    """
+    from pcstrain.camera.bundle import Observations, adjust, parameter_sigma
+
+    cams = list(images)
+    n_views = {len(v) for v in images.values()}
+    if len(n_views) != 1:
+        raise InputError("rig calibration: the cameras have different numbers of images: "
+                         + ", ".join(f"{c} {len(images[c])}" for c in cams))
+    nv = n_views.pop()
+    files = files or {c: [f"{c} view {k}" for k in range(nv)] for c in cams}
+    view_names = view_names or list(files[cams[0]])
+    sizes = {c: _image_size(images[c], files[c]) for c in cams}
+    dets, skipped = {}, []
+    for c in cams:
+        dets[c], missing = _detect_all(spec, images[c], files[c])
+        _report_missing(missing, nv, sum(d is not None for d in dets[c]), f"camera {c}")
+        skipped += list(missing)
+    if debug_dir is not None:
+        _draw_detections(spec, images, files, dets, debug_dir)
+    fix_k3 = bool(flags & cv2.CALIB_FIX_K3)
+    init = {c: _calibrate_alone(spec, dets[c], sizes[c], flags, c) for c in cams}
+    alternatives = symmetric_labellings(spec)
+    if len(alternatives) > 1:
+        _resolve_symmetry(spec, cams, dets, init, alternatives)
+    rel = _relative_poses(cams, init)
+    view_poses = {}
+    for v in range(nv):
+        seen = [c for c in cams if v in init[c][2]]
+        if seen:
+            R_cv, t_cv = init[seen[0]][2][v]
+            R_c, t_c = rel[seen[0]]
+            view_poses[v] = (R_c.T @ R_cv, R_c.T @ (t_cv - t_c))
+    start = [Camera(K=init[c][0], dist=init[c][1], R=rel[c][0], t=rel[c][1], image_size=sizes[c]) for c in cams]
+    use = {(c, v) for c in cams for v in range(nv) if dets[c][v] is not None and v in view_poses}
     rejected: list[str] = []
-    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
-    while True:
-        _need_views(len(pairs), "stereo calibration")
-        obj = [p[1] for p in pairs]
-        il = [p[2] for p in pairs]
-        ir = [p[3] for p in pairs]
-        _, K1, d1, _, _ = cv2.calibrateCamera(obj, il, size_l, None, None, flags=flags)
-        _, K2, d2, _, _ = cv2.calibrateCamera(obj, ir, size_r, None, None, flags=flags)
-        out = cv2.stereoCalibrateExtended(
-            obj, il, ir, K1, d1, K2, d2, size_l, None, None,
-            flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS, criteria=criteria)
-        rms, K1, d1, K2, d2, R, T = out[:7]
-        per_view = np.asarray(out[-1], float).reshape(len(pairs), -1)
-        errs = np.sqrt(np.mean(per_view ** 2, axis=1))
-        bad = _outliers(errs)
-        if not bad.any():
+    bias = {}
+    diameter = spec.dot_diameter if spec.kind == "markerdots" and spec.dot_diameter > 0 else None
+    for rounds in range(10):
+        keys = sorted(use, key=lambda k: (cams.index(k[0]), k[1]))
+        obs = Observations(np.concatenate([np.full(len(dets[c][v].ids), cams.index(c)) for c, v in keys]),
+                           np.concatenate([np.full(len(dets[c][v].ids), v) for c, v in keys]),
+                           np.concatenate([target_points(spec, dets[c][v].ids) for c, v in keys]),
+                           np.concatenate([dets[c][v].image_points - bias.get((c, v), 0.0) for c, v in keys]))
+        sol = adjust(obs, start, {v: view_poses[v] for v in sorted({k[1] for k in use})},
+                     fix=("k3",) if fix_k3 else ())
+        per = {k: sol.rms((obs.camera == cams.index(k[0])) & (obs.view == k[1])) for k in keys}
+        errs = np.array(list(per.values()))
+        bad = [k for k, b in zip(per, _outliers(errs)) if b]
+        start, view_poses = sol.cameras, dict(sol.view_poses)
+        if bad:
+            names = [files[c][v] for c, v in bad]
+            log.warning("outlier views rejected: %s", ", ".join(names))
+            rejected += names
+            use -= set(bad)
+            for c in cams:
+                if sum(1 for k in use if k[0] == c) < MIN_VIEWS:
+                    raise InputError(f"camera {c}: only {sum(1 for k in use if k[0] == c)} views left after "
+                                     f"rejecting outliers, need at least {MIN_VIEWS}")
+            continue
+        if spec.kind != "markerdots" or rounds >= 2:
             break
-        dropped = [names[p[0]] for p, b in zip(pairs, bad) if b]
-        log.warning("outlier views rejected: %s", ", ".join(dropped))
-        rejected += dropped
-        pairs = [p for p, b in zip(pairs, bad) if not b]
-    cams = {
-        "left": Camera(K=K1, dist=np.ravel(d1)[:5], image_size=size_l),
-        "right": Camera(K=K2, dist=np.ravel(d2)[:5], R=R, t=np.ravel(T), image_size=size_r),
-    }
-    report = CalibrationReport(float(rms), [names[p[0]] for p in pairs], errs.tolist(), skipped, rejected)
-    return Rig(cameras=cams, rms_px=float(rms)), report
+        # Dot centres are the centroids of the projected discs, not the projected centres: remove
+        # that bias with the current solution (twice: it barely moves the solution).
+        if diameter is None:
+            diameter = _dot_diameter(spec, sol, dets, keys, cams)
+        bias = _dot_bias(spec, sol, dets, keys, cams, diameter)
+    used_views = sorted({v for _, v in use})
+    sigma = parameter_sigma(sol)
+    rig = Rig(cameras=dict(zip(cams, sol.cameras)), rms_px=sol.rms())
+    rig.extra["views_used"] = [view_names[v] for v in used_views]
+    rig.extra["sigma"] = dict(zip(cams, sigma))
+    view_rms = [sol.rms(np.isin(obs.view, [v])) for v in used_views]
+    report = CalibrationReport(sol.rms(), [view_names[v] for v in used_views], view_rms, skipped, rejected)
+    return rig, report
+
+
+def _calibrate_alone(spec: BoardSpec, dets: list, size: tuple[int, int], flags: int, name: str):
+    """One camera's intrinsics and its board pose in each view it sees (the bundle's start)."""
+    keep = [v for v, d in enumerate(dets) if d is not None]
+    obj = [target_points(spec, dets[v].ids).astype(np.float32) for v in keep]
+    img = [dets[v].image_points.astype(np.float32) for v in keep]
+    try:
+        _, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, size, None, None, flags=flags)
+    except cv2.error as exc:
+        raise InputError(f"camera {name}: calibration failed ({exc.err})") from None
+    poses = {v: (cv2.Rodrigues(r)[0], np.ravel(t)) for v, r, t in zip(keep, rvecs, tvecs)}
+    return K, np.ravel(dist)[:5], poses
+
+
+def _compose_rel(Ra, ta, Rb, tb):
+    """Pose of camera b relative to camera a from both cameras' poses of one board."""
+    R = Rb @ Ra.T
+    return R, tb - R @ ta
+
+
+def _rotation_angle(Ra, Rb) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1))))
+
+
+def _consensus(cands: list[tuple[np.ndarray, np.ndarray]]) -> int:
+    """Index of the candidate relative pose that most others agree with (2 degrees, 5 % of the baseline)."""
+    best, best_n = 0, -1
+    for i, (Ri, ti) in enumerate(cands):
+        n = sum(_rotation_angle(Ri, Rj) < 2 and np.linalg.norm(ti - tj) < 0.05 * max(np.linalg.norm(ti), 1e-9)
+                for Rj, tj in cands)
+        if n > best_n:
+            best, best_n = i, n
+    return best
+
+
+def _resolve_symmetry(spec, cams, dets, init, alternatives) -> None:
+    """Relabel each camera's symmetric-board detections to agree with the view's first camera.
+
+    A half-turned labelling in one camera gives a relative camera pose that differs
+    from view to view, so the labelling whose relative pose agrees with the other
+    views' is the right one.
+    """
+    for c in cams[1:]:
+        for a in cams[:cams.index(c)]:
+            shared = [v for v in init[c][2] if v in init[a][2]
+                      and all(v not in init[b][2] for b in cams[:cams.index(a)])]
+            if not shared:
+                continue
+            K, dist, _ = init[c]
+            options = {}
+            for v in shared:
+                d = dets[c][v]
+                options[v] = []
+                for perm in alternatives:
+                    ok, r, t = cv2.solvePnP(target_points(spec, perm[d.ids]), d.image_points, K, dist)
+                    Rcv = cv2.Rodrigues(r)[0]
+                    options[v].append((perm, Rcv, np.ravel(t), _compose_rel(*init[a][2][v], Rcv, np.ravel(t))))
+            cands = [o[3] for v in shared for o in options[v]]
+            Rref, tref = cands[_consensus(cands)]
+            for v in shared:
+                costs = [_rotation_angle(o[3][0], Rref) + np.linalg.norm(o[3][1] - tref) / max(np.linalg.norm(tref), 1e-9)
+                         * 57.3 for o in options[v]]
+                perm, Rcv, tcv, _ = options[v][int(np.argmin(costs))]
+                if perm is not alternatives[0]:
+                    log.info("camera %s, view %d: symmetric board relabelled to agree with camera %s", c, v, a)
+                    dets[c][v] = Detection(perm[dets[c][v].ids], dets[c][v].image_points, dets[c][v].areas)
+                init[c][2][v] = (Rcv, tcv)
+
+
+def _relative_poses(cams, init) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Every camera's pose relative to the first, chained through the views cameras share."""
+    from scipy.spatial.transform import Rotation
+
+    rel = {cams[0]: (np.eye(3), np.zeros(3))}
+    while len(rel) < len(cams):
+        best = None
+        for a in rel:
+            for b in cams:
+                if b in rel:
+                    continue
+                shared = [v for v in init[b][2] if v in init[a][2]]
+                if shared and (best is None or len(shared) > len(best[2])):
+                    best = (a, b, shared)
+        if best is None:
+            lost = [c for c in cams if c not in rel]
+            raise InputError(f"camera {lost[0]} sees the board in no view that an already placed camera sees; "
+                             "add views that both see")
+        a, b, shared = best
+        cands = [_compose_rel(*init[a][2][v], *init[b][2][v]) for v in shared]
+        k = _consensus(cands)
+        agree = [cand for cand in cands if _rotation_angle(cand[0], cands[k][0]) < 2]
+        R_ab = Rotation.from_matrix(np.array([cand[0] for cand in agree])).mean().as_matrix()
+        t_ab = np.median(np.array([cand[1] for cand in agree]), axis=0)
+        Ra, ta = rel[a]
+        rel[b] = (R_ab @ Ra, R_ab @ ta + t_ab)
+    return rel
+
+
+def _board_camera(sol, ci: int, v: int) -> Camera:
+    """Camera ``ci`` of a solution with view ``v``'s board frame as its world frame."""
+    cam = sol.cameras[ci]
+    Rv, tv = sol.view_poses[v]
+    return Camera(K=cam.K, dist=cam.dist, R=cam.R @ Rv, t=cam.R @ tv + cam.t, image_size=cam.image_size)
+
+
+def _on_board(a, b):
+    return np.column_stack([a, b, np.zeros_like(a)])
+
+
+def _dot_diameter(spec, sol, dets, keys, cams) -> float:
+    """Printed dot diameter (mm) from the dots' ink areas and the local scale of the fitted views."""
+    ratios = []
+    for c, v in keys:
+        d = dets[c][v]
+        cam = _board_camera(sol, cams.index(c), v)
+        X = target_points(spec, d.ids)
+        h = 0.5
+        p0 = cam.project(X)
+        pa = cam.project(X + [h, 0, 0])
+        pb = cam.project(X + [0, h, 0])
+        jac = np.abs((pa[:, 0] - p0[:, 0]) * (pb[:, 1] - p0[:, 1]) - (pa[:, 1] - p0[:, 1]) * (pb[:, 0] - p0[:, 0])) / h ** 2
+        ratios.append(d.areas / (np.pi / 4 * jac))
+    return float(np.sqrt(np.nanmedian(np.concatenate(ratios))))
+
+
+def _dot_bias(spec, sol, dets, keys, cams, diameter: float) -> dict:
+    from pcstrain.camera.sheet import projected_disc_bias
+
+    out = {}
+    for c, v in keys:
+        d = dets[c][v]
+        ab = target_points(spec, d.ids)[:, :2]
+        out[(c, v)] = projected_disc_bias(_board_camera(sol, cams.index(c), v), _on_board, ab,
+                                          np.full(len(ab), diameter))
+    return out
+
+
+def _draw_detections(spec, images, files, dets, folder) -> None:
+    """Each image with its detected targets drawn and labelled (ids, or grid steps for marker dots)."""
+    from pathlib import Path
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    for c, imgs in images.items():
+        for img, name, d in zip(imgs, files[c], dets[c]):
+            out = cv2.cvtColor(np.asarray(img, np.uint8), cv2.COLOR_GRAY2BGR)
+            if d is not None:
+                X = target_points(spec, d.ids)
+                for (x, y), P, k in zip(d.image_points, X, d.ids):
+                    cv2.circle(out, (int(round(x)), int(round(y))), 4, (0, 0, 255), -1)
+                    text = (f"{round(P[0] / spec.pitch)},{round(P[1] / spec.pitch)}" if spec.kind == "markerdots"
+                            else str(int(k)))
+                    cv2.putText(out, text, (int(x) + 5, int(y) - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 160, 0), 1)
+            cv2.imwrite(str(folder / f"{c}_{Path(name).stem}.png"), out)

@@ -202,18 +202,35 @@ def detect_sheet(spec: SheetSpec, image: np.ndarray, name: str = "image") -> She
 
 def projected_dot_bias(camera: Camera, spec: SheetSpec, ab: np.ndarray, diameters: np.ndarray) -> np.ndarray:
     """Image centroid of each projected disc minus the projection of its centre (N, 2), px."""
+    return projected_disc_bias(camera, spec.position, ab, diameters)
+
+
+def projected_disc_bias(camera: Camera, position, ab: np.ndarray, diameters: np.ndarray) -> np.ndarray:
+    """Image centroid of each projected disc minus the projection of its centre (N, 2), px.
+
+    Parameters
+    ----------
+    camera : Camera
+        The camera, with the target surface in its world frame.
+    position : callable
+        ``position(a, b)`` -> world points (N, 3) of surface coordinates in mm.
+    ab : (N, 2) array
+        Disc centres in surface coordinates, mm.
+    diameters : (N,) array
+        Disc diameters, mm.
+    """
     phi = np.linspace(0, 2 * np.pi, _OUTLINE, endpoint=False)
-    r = diameters[:, None] / 2
+    r = np.asarray(diameters, float).reshape(-1, 1) / 2
     a = ab[:, :1] + r * np.cos(phi)
     b = ab[:, 1:] + r * np.sin(phi)
-    outline = camera.project(spec.position(a.ravel(), b.ravel())).reshape(len(ab), _OUTLINE, 2)
+    outline = camera.project(position(a.ravel(), b.ravel())).reshape(len(ab), _OUTLINE, 2)
     x, y = outline[..., 0], outline[..., 1]
     xn, yn = np.roll(x, -1, axis=1), np.roll(y, -1, axis=1)
     cross = x * yn - xn * y
     area = cross.sum(axis=1) / 2
     cx = ((x + xn) * cross).sum(axis=1) / (6 * area)
     cy = ((y + yn) * cross).sum(axis=1) / (6 * area)
-    centre = camera.project(spec.position(ab[:, 0], ab[:, 1]))
+    centre = camera.project(position(ab[:, 0], ab[:, 1]))
     return np.column_stack([cx, cy]) - centre
 
 

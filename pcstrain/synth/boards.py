@@ -6,12 +6,14 @@ target is at the origin, columns run along a, rows along b.
 from __future__ import annotations
 
 import cv2
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
 from pcstrain.camera.boards import BoardSpec, object_points
 from pcstrain.camera.sheet import SheetSpec
-from pcstrain.synth.render import Pattern
+from pcstrain.camera.model import Camera
+from pcstrain.synth.render import Pattern, supersample_offsets
 
 
 def board_pattern(spec: BoardSpec, margin: float | None = None) -> Pattern:
@@ -121,3 +123,105 @@ def look_at_pose(camera_center: np.ndarray, target: np.ndarray, tilt_deg: tuple[
     R = R0 @ Ra @ Rb @ Rc
     t = np.asarray(target, float) - R @ np.array([board_center[0], board_center[1], 0.0])
     return R, t
+
+
+def markerdot_pattern(spec: BoardSpec, extent: tuple[int, int, int, int], dot_mm: float | None = None,
+                      hole_ratio: float = 0.5, white_on_black: bool = False) -> Pattern:
+    """A marker-dot plate: dots at grid steps (i, j) * pitch for ``i0 <= i <= i1``, ``j0 <= j <= j1``.
+
+    The three markers, at (0, 0), (NX, 0) and (0, NY), are rings whose hole is
+    ``hole_ratio`` of the dot diameter. The sheet runs one pitch beyond the outer dots.
+    """
+    r = (dot_mm or spec.dot_diameter or 0.5 * spec.pitch) / 2
+    params = np.array([spec.pitch, r, hole_ratio * r, *extent, spec.cols, spec.rows, float(white_on_black)])
+
+    def pattern(a, b):
+        shape = np.shape(a)
+        out = _markerdot_reflectance(np.ascontiguousarray(a, float).ravel(), np.ascontiguousarray(b, float).ravel(),
+                                     params)
+        return out.reshape(shape)
+    return pattern
+
+
+@numba.njit(parallel=True, cache=True)
+def _markerdot_reflectance(a: np.ndarray, b: np.ndarray, params: np.ndarray) -> np.ndarray:
+    p, r, hole, i0, i1, j0, j1, nx, ny, invert = params
+    out = np.empty(a.size)
+    for k in numba.prange(a.size):
+        x, y = a[k], b[k]
+        if not (x >= (i0 - 1) * p and x <= (i1 + 1) * p and y >= (j0 - 1) * p and y <= (j1 + 1) * p):
+            out[k] = np.nan
+            continue
+        fi, fj = np.round(x / p), np.round(y / p)
+        rr = np.hypot(x - fi * p, y - fj * p)
+        marker = (fj == 0 and (fi == 0 or fi == nx)) or (fi == 0 and fj == ny)
+        dot = i0 <= fi <= i1 and j0 <= fj <= j1 and rr <= r and not (marker and rr < hole)
+        out[k] = (1.0 if dot else 0.0) if invert else (0.0 if dot else 1.0)
+    return out
+
+
+def photograph(image: np.ndarray, rng: np.random.Generator, gradient: float = 0.3, blur: float = 0.8,
+               noise: float = 1.0, jpeg_quality: int | None = 90) -> np.ndarray:
+    """What a camera makes of a rendered image: a linear lighting gradient of +-``gradient`` in a
+    random direction with mild vignetting, Gaussian blur (sigma px), noise (grey levels) and JPEG."""
+    h, w = image.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    xn, yn = (2 * xx - w) / w, (2 * yy - h) / h
+    ang = rng.uniform(0, 2 * np.pi)
+    light = (1 + gradient * (np.cos(ang) * xn + np.sin(ang) * yn) / np.sqrt(2)) * (1 - 0.08 * (xn ** 2 + yn ** 2) / 2)
+    out = np.asarray(image, float) * light
+    if blur > 0:
+        out = cv2.GaussianBlur(out, (0, 0), blur)
+    out = np.clip(np.round(out + rng.normal(0, noise, out.shape)), 0, 255).astype(np.uint8)
+    if jpeg_quality:
+        ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+        out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+    return out
+
+
+def render_plane_views(camera: Camera, poses: list[tuple[np.ndarray, np.ndarray]], pattern: Pattern,
+                       supersample: int = 2, dark: float = 25.0, bright: float = 190.0, background: float = 60.0,
+                       rows_per_chunk: int = 64) -> list[np.ndarray]:
+    """Noise-free float images of a planar board in several world poses (R, t) seen by one camera.
+
+    Exact back-projection and supersampling as :func:`pcstrain.synth.render.render`:
+    each sample's undistorted ray (the costly part, computed once for all poses)
+    meets the board plane where the inverse of the plane's homography maps it.
+    """
+    w, h = camera.image_size
+    ox, oy = supersample_offsets(supersample)
+    inverse = []
+    for R, t in poses:  # board -> camera frame, then the plane's homography [r1 r2 t]
+        Rc, tc = camera.R @ np.asarray(R, float), camera.R @ np.asarray(t, float) + camera.t
+        inverse.append(np.linalg.inv(np.column_stack([Rc[:, 0], Rc[:, 1], tc])))
+    out = [np.empty((h, w)) for _ in poses]
+    for r0 in range(0, h, rows_per_chunk):
+        r1 = min(h, r0 + rows_per_chunk)
+        yy, xx = np.mgrid[r0:r1, 0:w].astype(float)
+        xn = camera.pixels_to_normalized(np.column_stack([(xx[..., None] + ox).ravel(), (yy[..., None] + oy).ravel()]))
+        x, y = xn[:, 0], xn[:, 1]
+        for Hi, img in zip(inverse, out):
+            with np.errstate(invalid="ignore", divide="ignore"):
+                wgt = Hi[2, 0] * x + Hi[2, 1] * y + Hi[2, 2]
+                a = (Hi[0, 0] * x + Hi[0, 1] * y + Hi[0, 2]) / wgt
+                b = (Hi[1, 0] * x + Hi[1, 1] * y + Hi[1, 2]) / wgt
+                # The ray meets the plane in front of the camera where s = 1 / wgt > 0.
+                a[~(wgt > 0)] = np.nan
+                refl = pattern(a, b)
+            hit = np.isfinite(refl)
+            val = np.where(hit, dark + (bright - dark) * np.nan_to_num(refl), background)
+            img[r0:r1] = val.reshape(r1 - r0, w, -1).mean(axis=2)
+    return out
+
+
+def plate_poses(rig_centres: np.ndarray, aim: np.ndarray, n: int, rng: np.random.Generator,
+                tilt: float = 35.0, shift: tuple[float, float, float] = (25.0, 20.0, 40.0)) -> list:
+    """``n`` random plate poses (world R, t) about ``aim``, facing the mean of ``rig_centres``: tilts
+    up to ``tilt`` degrees about both plate axes, any spin, shifts up to ``shift`` mm."""
+    middle = np.mean(np.asarray(rig_centres, float).reshape(-1, 3), axis=0)
+    poses = []
+    for _ in range(n):
+        target = np.asarray(aim, float) + rng.uniform(-1, 1, 3) * np.asarray(shift)
+        poses.append(look_at_pose(middle, target, tuple(rng.uniform(-tilt, tilt, 2)), rng.uniform(-180, 180),
+                                  np.zeros(2)))
+    return poses

@@ -1,0 +1,261 @@
+"""Bundle adjustment of a camera rig from board views: one least-squares problem.
+
+Unknowns: every camera's intrinsics (fx, fy, cx, cy, k1, k2, p1, p2, k3), every
+camera's pose relative to the reference (first) camera, and every board view's pose
+in the reference camera's frame. A view need not be seen by every camera, so rigs
+whose cameras never all see the board at once (front and rear pairs around a cell)
+are solved jointly as long as the views chain them together. The Jacobian is
+sparse (a residual depends on one camera and one view) and computed by grouped
+finite differences; its value at the solution gives each parameter's standard
+deviation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+# Grouped sparse finite differences, as least_squares itself uses them with jac_sparsity.
+from scipy.optimize._numdiff import approx_derivative, group_columns
+from scipy.sparse import coo_matrix
+from scipy.spatial.transform import Rotation
+
+from pcstrain.camera.model import Camera, distort_normalized
+
+#: Intrinsic parameters per camera, in this order.
+INTRINSICS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+_NI = len(INTRINSICS)
+
+
+@dataclass
+class Observations:
+    """Board targets seen by the cameras, one row per target per camera and view.
+
+    ``camera`` and ``view`` are integer indices; ``X`` are board coordinates (mm),
+    ``uv`` the measured pixels.
+    """
+
+    camera: np.ndarray
+    view: np.ndarray
+    X: np.ndarray
+    uv: np.ndarray
+
+    def __post_init__(self) -> None:
+        order = np.argsort(self.camera, kind="stable")
+        self.camera = np.asarray(self.camera, int)[order]
+        self.view = np.asarray(self.view, int)[order]
+        self.X = np.asarray(self.X, float)[order]
+        self.uv = np.asarray(self.uv, float)[order]
+
+    def __len__(self) -> int:
+        return len(self.camera)
+
+
+@dataclass
+class Solution:
+    """A solved rig: cameras (the reference at the identity), view poses, residuals and covariance."""
+
+    cameras: list[Camera]
+    view_poses: dict[int, tuple[np.ndarray, np.ndarray]]
+    residuals: np.ndarray
+    covariance: np.ndarray
+    free: np.ndarray
+    n_cameras: int
+
+    def rms(self, mask: np.ndarray | None = None) -> float:
+        r = self.residuals if mask is None else self.residuals[mask]
+        return float(np.sqrt(np.mean(np.sum(r ** 2, axis=1)))) if len(r) else float("nan")
+
+
+def _pose(rvec: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return Rotation.from_rotvec(rvec).as_matrix(), np.asarray(t, float)
+
+
+class _Problem:
+    def __init__(self, obs: Observations, n_cams: int, views: np.ndarray, free: np.ndarray):
+        self.obs = obs
+        self.n_cams = n_cams
+        self.views = views  # view ids, in parameter order
+        self.view_index = {int(v): k for k, v in enumerate(views)}
+        self.vk = np.array([self.view_index[int(v)] for v in obs.view], int)
+        self.slices = [np.flatnonzero(obs.camera == c) for c in range(n_cams)]
+        self.slices = [slice(s[0], s[-1] + 1) if len(s) else slice(0, 0) for s in self.slices]
+        self.free = free
+        self.n_params = _NI * n_cams + 6 * (n_cams - 1) + 6 * len(views)
+
+    def unpack(self, p: np.ndarray):
+        nc = self.n_cams
+        intr = p[:_NI * nc].reshape(nc, _NI)
+        cam = np.vstack([np.zeros(6), p[_NI * nc:_NI * nc + 6 * (nc - 1)].reshape(nc - 1, 6)])
+        view = p[_NI * nc + 6 * (nc - 1):].reshape(-1, 6)
+        return intr, cam, view
+
+    def project(self, p: np.ndarray) -> np.ndarray:
+        intr, cam, view = self.unpack(p)
+        o = self.obs
+        Rv = Rotation.from_rotvec(view[:, :3]).as_matrix()
+        Xr = np.einsum("pij,pj->pi", Rv[self.vk], o.X) + view[self.vk, 3:]
+        out = np.empty((len(o), 2))
+        for c, sl in enumerate(self.slices):
+            if sl.stop == sl.start:
+                continue
+            Rc = Rotation.from_rotvec(cam[c, :3]).as_matrix()
+            Xc = Xr[sl] @ Rc.T + cam[c, 3:]
+            xd = distort_normalized(Xc[:, :2] / Xc[:, 2:3], intr[c, 4:])
+            out[sl, 0] = intr[c, 0] * xd[:, 0] + intr[c, 2]
+            out[sl, 1] = intr[c, 1] * xd[:, 1] + intr[c, 3]
+        return out
+
+    def sparsity(self) -> coo_matrix:
+        o = self.obs
+        rows, cols = [], []
+        r = np.arange(len(o))
+        nc = self.n_cams
+        for k in range(_NI):
+            rows.append(r)
+            cols.append(o.camera * _NI + k)
+        moving = o.camera > 0
+        for k in range(6):
+            rows.append(r[moving])
+            cols.append(_NI * nc + (o.camera[moving] - 1) * 6 + k)
+            rows.append(r)
+            cols.append(_NI * nc + 6 * (nc - 1) + self.vk * 6 + k)
+        rows = np.concatenate(rows)
+        cols = np.concatenate(cols)
+        rows = np.concatenate([2 * rows, 2 * rows + 1])
+        cols = np.concatenate([cols, cols])
+        return coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(2 * len(o), self.n_params))
+
+
+def adjust(obs: Observations, cameras: list[Camera], view_poses: dict[int, tuple[np.ndarray, np.ndarray]],
+           fix: tuple[str, ...] = ()) -> Solution:
+    """Refine all cameras and view poses together.
+
+    Parameters
+    ----------
+    obs : Observations
+        Every camera's measured targets.
+    cameras : list of Camera
+        Starting values; ``cameras[0]`` is the reference (its R, t are held at the identity),
+        the others' R, t are relative to it.
+    view_poses : dict
+        Starting board-to-reference-camera (R, t) of every view index in ``obs``.
+    fix : tuple of str
+        Intrinsic names (:data:`INTRINSICS`) held at their starting values in every camera.
+
+    Returns
+    -------
+    Solution
+        With the covariance of the free parameters from the Jacobian at the solution.
+    """
+    nc = len(cameras)
+    views = np.array(sorted(view_poses), int)
+    p0 = []
+    for c in cameras:
+        p0.append([c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2], *c.dist[:5]])
+    p0 = [np.ravel(p0)]
+    for c in cameras[1:]:
+        p0.append(np.concatenate([Rotation.from_matrix(c.R).as_rotvec(), c.t]))
+    for v in views:
+        R, t = view_poses[int(v)]
+        p0.append(np.concatenate([Rotation.from_matrix(R).as_rotvec(), t]))
+    p0 = np.concatenate(p0)
+    free = np.ones(len(p0), bool)
+    for name in fix:
+        free[INTRINSICS.index(name):_NI * nc:_NI] = False
+    prob = _Problem(obs, nc, views, free)
+    full = p0.copy()
+
+    def fun(q):
+        full[free] = q
+        return (prob.project(full) - obs.uv).ravel()
+
+    sparsity = prob.sparsity().tocsc()[:, free]
+    groups = group_columns(sparsity)
+
+    def jac(q):
+        # Grouped finite differences: columns that share no residual are perturbed together.
+        return approx_derivative(fun, q, method="2-point", sparsity=(sparsity, groups)).tocsr()
+
+    x, J, cost = _levenberg_marquardt(fun, jac, p0[free])
+    full[free] = x
+    dof = max(2 * len(obs) - int(free.sum()), 1)
+    cov = np.linalg.pinv((J.T @ J).toarray()) * (cost / dof)
+    intr, cam, view = prob.unpack(full)
+    out_cams = []
+    for c in range(nc):
+        fx, fy, cx, cy = intr[c, :4]
+        R, t = _pose(cam[c, :3], cam[c, 3:])
+        out_cams.append(Camera(K=[[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dist=intr[c, 4:], R=R, t=t,
+                               image_size=cameras[c].image_size))
+    poses = {int(v): _pose(view[k, :3], view[k, 3:]) for k, v in enumerate(views)}
+    residuals = prob.project(full) - obs.uv
+    return Solution(out_cams, poses, residuals, cov, free, nc)
+
+
+def _levenberg_marquardt(fun, jac, x: np.ndarray, max_iter: int = 100, tol: float = 1e-12):
+    """Minimise ||fun(x)||^2 by Levenberg-Marquardt on the normal equations (few unknowns, many residuals).
+
+    Returns the solution, the (sparse) Jacobian there and the sum of squared residuals.
+    """
+    r = fun(x)
+    cost = float(r @ r)
+    lam = 1e-4
+    J = jac(x)
+    for _ in range(max_iter):
+        A = (J.T @ J).toarray()
+        g = J.T @ r
+        d = np.diag(A).copy()
+        d[d <= 0] = 1.0
+        while True:
+            step = np.linalg.solve(A + lam * np.diag(d), -g)
+            r_new = fun(x + step)
+            c_new = float(r_new @ r_new)
+            if np.isfinite(c_new) and c_new <= cost:
+                break
+            lam *= 10.0
+            if lam > 1e12:
+                return x, J, cost
+        x, r, gain = x + step, r_new, (cost - c_new) / max(cost, 1e-300)
+        cost = c_new
+        lam = max(lam / 10.0, 1e-12)
+        J = jac(x)
+        if gain < tol:
+            break
+    return x, J, cost
+
+
+def parameter_sigma(sol: Solution) -> list[dict]:
+    """Standard deviations in each camera's own keys (K, dist, R, t) and its centre.
+
+    Rotation sigmas are those of the matrix entries, propagated from the rotation
+    vector's covariance; the reference camera's pose is exact by definition.
+    """
+    nc = sol.n_cameras
+    full_cov = np.zeros((len(sol.free), len(sol.free)))
+    idx = np.flatnonzero(sol.free)
+    full_cov[np.ix_(idx, idx)] = sol.covariance
+    out = []
+    for c, cam in enumerate(sol.cameras):
+        s = np.sqrt(np.clip(np.diag(full_cov)[c * _NI:(c + 1) * _NI], 0, None))
+        entry = {"K": [[s[0], 0.0, s[2]], [0.0, s[1], s[3]], [0.0, 0.0, 0.0]], "dist": s[4:].tolist(),
+                 "R": np.zeros((3, 3)).tolist(), "t": [0.0, 0.0, 0.0], "center": [0.0, 0.0, 0.0]}
+        if c > 0:
+            k = _NI * nc + 6 * (c - 1)
+            C = full_cov[k:k + 6, k:k + 6]
+            rvec = Rotation.from_matrix(cam.R).as_rotvec()
+            # Jacobians of R (9 entries) and of the centre -R^T t with respect to (rvec, t), numerically.
+            h = 1e-7
+            JR = np.zeros((9, 6))
+            Jc = np.zeros((3, 6))
+            for j in range(3):
+                d = np.zeros(3)
+                d[j] = h
+                Rp, Rm = Rotation.from_rotvec(rvec + d).as_matrix(), Rotation.from_rotvec(rvec - d).as_matrix()
+                JR[:, j] = (Rp - Rm).ravel() / (2 * h)
+                Jc[:, j] = (-Rp.T @ cam.t + Rm.T @ cam.t) / (2 * h)
+            Jc[:, 3:] = -cam.R.T
+            entry["R"] = np.sqrt(np.clip(np.diag(JR @ C @ JR.T), 0, None)).reshape(3, 3).tolist()
+            entry["t"] = np.sqrt(np.clip(np.diag(C[3:, 3:]), 0, None)).tolist()
+            entry["center"] = np.sqrt(np.clip(np.diag(Jc @ C @ Jc.T), 0, None)).tolist()
+        out.append(entry)
+    return out

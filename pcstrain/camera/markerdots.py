@@ -1,0 +1,259 @@
+"""Marker-dot plates (the VIC-3D / DICe target): dots, three hollow markers, grid labels.
+
+A view usually shows only part of the plate. Dots are found as blobs of either
+polarity after dividing out the lighting (a heavily smoothed copy of the image),
+so a gradient or vignetting does not move the threshold. Each dot's centre is its
+contrast-weighted centroid over a slightly grown mask (all of the blurred edge
+counts, so blur does not shift it); the perspective bias of a disc's centroid is
+removed later, when the calibration knows the pose. The three markers are the
+blobs with a hole. The lattice is grown outwards from a marker, re-estimating the
+local grid vectors at every dot; the markers then fix the grid steps (i, j) of
+every dot from the origin marker, and a dot whose place disagrees with a local
+homography of its labelled neighbours is dropped as ambiguous.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from pcstrain.imaging.grid import label_grid
+
+#: Blobs smaller than this (px) are noise, not dots.
+MIN_DOT_AREA = 12.0
+#: A blob is a marker when its hole covers at least this fraction of its filled area.
+MIN_HOLE_FRACTION = 0.06
+#: A dot is kept when its filled area is within this factor of the median dot's.
+AREA_TOLERANCE = 3.0
+#: A labelled dot further than this fraction of the local pitch from where its
+#: neighbours' homography puts it is ambiguous and dropped.
+LABEL_TOLERANCE = 0.2
+#: Fewest labelled dots a view must give.
+MIN_DOTS = 12
+
+
+@dataclass
+class DotBlobs:
+    """Dots found in one image: centres (N, 2) px, ink areas (N,) px, and which are markers."""
+
+    centres: np.ndarray
+    areas: np.ndarray
+    is_marker: np.ndarray
+
+
+@dataclass
+class PlateDetection:
+    """Labelled dots of one view: grid steps (N, 2) from the origin marker, centres (N, 2), ink areas (N,)."""
+
+    ij: np.ndarray
+    centres: np.ndarray
+    areas: np.ndarray
+    n_blobs: int
+
+
+class PlateNotFound(Exception):
+    """The plate could not be labelled in a view; the message says what was found."""
+
+
+def _lighting(image: np.ndarray) -> np.ndarray:
+    """A smooth estimate of the local mean grey level (many dot pitches wide)."""
+    h, w = image.shape
+    scale = max(1, int(round(max(h, w) / 256)))
+    small = cv2.resize(image, (max(1, w // scale), max(1, h // scale)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), max(small.shape) / 24)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def _blobs_of(img: np.ndarray, sign: float, binary: np.ndarray) -> DotBlobs:
+    """Dot-like blobs of one polarity (``sign`` 1: dark dots, -1: bright dots) with mask ``binary``."""
+    h, w = binary.shape
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    if n <= 1:
+        return DotBlobs(np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool))
+    # Holes: contours inside a blob (two-level hierarchy), attributed to the blob they lie in.
+    contours, hier = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    hole_area = np.zeros(n)
+    if hier is not None:
+        for c, hinfo in zip(contours, hier[0]):
+            if hinfo[3] >= 0:  # a hole; its contour pixels belong to the enclosing blob
+                x, y = c[0, 0]
+                hole_area[labels[y, x]] += cv2.contourArea(c)
+    x, y, bw, bh, area = stats[1:].T
+    filled = area + hole_area[1:]
+    pad = 3
+    ok = ((area >= MIN_DOT_AREA) & (np.maximum(bw, bh) <= 6 * np.minimum(bw, bh))
+          & (filled >= 0.35 * bw * bh) & (x >= pad + 2) & (y >= pad + 2)
+          & (x + bw <= w - pad - 2) & (y + bh <= h - pad - 2) & (filled < binary.size / 50))
+    if ok.sum() == 0:
+        return DotBlobs(np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool))
+    med = np.median(filled[ok])
+    ok &= (filled > med / AREA_TOLERANCE) & (filled < med * AREA_TOLERANCE)
+    keep = np.flatnonzero(ok) + 1
+    lut = np.zeros(n, np.int32)
+    lut[keep] = np.arange(1, len(keep) + 1)
+    lab = lut[labels]
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * pad + 1, 2 * pad + 1))
+    # Labels fit float32 exactly (< 2^24); dilation of a label image grows each dot's mask.
+    grown = cv2.dilate(lab.astype(np.float32), kernel)
+    ring = cv2.dilate(grown, np.ones((5, 5), np.uint8))
+    ring[grown > 0] = 0
+    m = len(keep) + 1
+    # Per-dot sums over their own pixels only (bincount: the image is large, the dots few).
+    pg = np.flatnonzero(grown)
+    gl = grown.ravel()[pg].astype(np.int64)
+    pr = np.flatnonzero(ring)
+    rl = ring.ravel()[pr].astype(np.int64)
+    # The paper around each dot as a plane in x, y (lighting gradients, vignetting), about the
+    # dot's box centre; the contrast is then relative to it, so the lighting does not weight it.
+    x0 = np.zeros(m)
+    y0 = np.zeros(m)
+    x0[1:] = x[keep - 1] + bw[keep - 1] / 2
+    y0[1:] = y[keep - 1] + bh[keep - 1] / 2
+    rx, ry, rv = pr % w - x0[rl], pr // w - y0[rl], img.ravel()[pr].astype(float)
+    A = np.stack([np.bincount(rl, f, m) for f in (np.ones_like(rx), rx, ry, rx * rx, rx * ry, ry * ry)], axis=1)
+    M = A[:, [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(m, 3, 3) + 1e-9 * np.eye(3)
+    rhs = np.stack([np.bincount(rl, f, m) for f in (rv, rv * rx, rv * ry)], axis=1)
+    M[0] = np.eye(3)
+    plane = np.linalg.solve(M, rhs[..., None])[..., 0]
+    fit = plane[rl, 0] + plane[rl, 1] * rx + plane[rl, 2] * ry
+    cnt = np.maximum(A[:, 0], 1)
+    spread = np.sqrt(np.bincount(rl, ((rv - fit) / np.maximum(np.abs(fit), 1e-9)) ** 2, m) / cnt)
+    gx, gy = pg % w - x0[gl], pg // w - y0[gl]
+    paper = plane[gl, 0] + plane[gl, 1] * gx + plane[gl, 2] * gy
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rel = sign * (1.0 - img.ravel()[pg] / paper)
+    xx, yy = (pg % w).astype(float), (pg // w).astype(float)
+    mass = np.bincount(gl, rel, m)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cx = np.bincount(gl, rel * xx, m) / mass
+        cy = np.bincount(gl, rel * yy, m) / mass
+    core = np.zeros(m)
+    np.maximum.at(core, gl, rel)
+    # Ink area: the contrast mass over the full contrast (independent of blur and threshold).
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ink_area = mass / core
+    is_marker = np.zeros(m, bool)
+    is_marker[1:] = hole_area[keep] >= MIN_HOLE_FRACTION * filled[keep - 1]
+    # A dot whose surroundings are not uniform paper (the plate's edge, a neighbour, glare) is off.
+    good = np.isfinite(cx) & np.isfinite(cy) & (mass > 0) & (spread < 0.1 * core)
+    good[0] = False
+    return DotBlobs(np.column_stack([cx, cy])[good], ink_area[good], is_marker[good])
+
+
+def find_dots(image: np.ndarray) -> DotBlobs:
+    """Dots of a marker-dot plate in a grey image, black on white or white on black.
+
+    The polarity is the one whose blobs are more numerous (the paper of the other
+    polarity is one connected region, never a dot).
+    """
+    img = np.asarray(image, np.float32)
+    light = np.maximum(_lighting(img), 1e-3)
+    flat = img / light
+    best = DotBlobs(np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool))
+    for sign in (1.0, -1.0):
+        binary = (sign * (1.0 - flat) > 0.15).astype(np.uint8)  # the dots of this polarity
+        blobs = _blobs_of(img, sign, binary)
+        if len(blobs.areas) > len(best.areas):
+            best = blobs
+    return best
+
+
+_SYMMETRIES = [np.array(m) for m in (((1, 0), (0, 1)), ((-1, 0), (0, -1)), ((0, -1), (1, 0)), ((0, 1), (-1, 0)),
+                                     ((1, 0), (0, -1)), ((-1, 0), (0, 1)), ((0, 1), (1, 0)), ((0, -1), (-1, 0)))]
+
+
+def _orient(rel_markers: np.ndarray, nx: int, ny: int) -> tuple[int, np.ndarray] | None:
+    """Which marker is the origin and the lattice map S with S (rel - rel_origin) = (i, j).
+
+    Candidates put one marker (nx, 0) and another (0, ny) from the origin. Seen
+    from the front (board z away from the camera) S is a rotation; a mirror S is a
+    view of the back of a double-sided plate, allowed only when it is not a
+    second answer (nx == ny).
+    """
+    found = []
+    for o in range(3):
+        others = [k for k in range(3) if k != o]
+        for S in _SYMMETRIES:
+            d = (rel_markers[others] - rel_markers[o]) @ S.T
+            if {tuple(d[0]), tuple(d[1])} == {(nx, 0), (0, ny)}:
+                found.append((o, S))
+    if not found:
+        return None
+    proper = [f for f in found if np.linalg.det(f[1]) > 0]
+    if len(found) == 1:
+        return found[0]
+    return proper[0] if len(proper) == 1 else None
+
+
+def _consistent(ij: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Dots whose place agrees with their labelled neighbours along both grid axes.
+
+    Along a grid line the dots are locally evenly spaced (perspective and lens
+    distortion change the spacing slowly), so a dot is checked against the midpoint
+    of its two neighbours, or where its two nearer neighbours on one side put it.
+    A dot with no such pair along either axis cannot be checked and is dropped.
+    """
+    lo = ij.min(axis=0) - 2
+    shape = tuple(ij.max(axis=0) - lo + 3)
+    grid = np.full(shape + (2,), np.nan)
+    gi, gj = (ij - lo).T
+    grid[gi, gj] = uv
+    ok = np.ones(len(ij), bool)
+    checked = np.zeros(len(ij), bool)
+    for di, dj in ((1, 0), (0, 1)):
+        def at(k):
+            return grid[gi + k * di, gj + k * dj]
+        with warnings.catch_warnings():  # a dot with neither neighbour has no pitch: it stays unchecked
+            warnings.simplefilter("ignore", RuntimeWarning)
+            pitch = np.nanmedian(np.linalg.norm(np.stack([at(1) - uv, uv - at(-1)]), axis=2), axis=0)
+        guesses = ((at(1) + at(-1)) / 2, 2 * at(1) - at(2), 2 * at(-1) - at(-2))
+        for g in guesses:
+            err = np.linalg.norm(g - uv, axis=1)
+            have = np.isfinite(err)
+            ok[have] &= err[have] <= LABEL_TOLERANCE * pitch[have]
+            checked |= have
+    return ok & checked
+
+
+def detect_plate(image: np.ndarray, nx: int, ny: int) -> PlateDetection:
+    """Find and label a marker-dot plate's dots in one grey image.
+
+    Parameters
+    ----------
+    image : (H, W) array
+        Grey image, any numeric type.
+    nx, ny : int
+        Grid steps from the origin marker to the +x and the +y marker.
+
+    Returns
+    -------
+    PlateDetection
+        The labelled dots (markers excluded: a ring's centroid is not its dot's).
+
+    Raises
+    ------
+    PlateNotFound
+        With what was found, e.g. "62 dots, 2 of 3 markers".
+    """
+    blobs = find_dots(image)
+    n, m = len(blobs.areas), int(blobs.is_marker.sum())
+    found = f"found {n} dots, " + (f"{m} of 3 markers" if m <= 3 else f"{m} hollow dots where 3 markers belong")
+    if n < MIN_DOTS or m != 3:
+        raise PlateNotFound(found)
+    markers = np.flatnonzero(blobs.is_marker)
+    rel, reached = label_grid(blobs.centres, int(markers[0]))
+    if not reached[markers].all():
+        raise PlateNotFound(f"{found}, but the markers are not on one grid")
+    orient = _orient(rel[markers], nx, ny)
+    if orient is None:
+        raise PlateNotFound(f"{found}, but they are not {nx} and {ny} grid steps from a common origin")
+    o, S = orient
+    ij = (rel - rel[markers[o]]) @ S.T
+    use = reached & ~blobs.is_marker
+    ij, uv, areas = ij[use], blobs.centres[use], blobs.areas[use]
+    ok = _consistent(ij, uv)
+    if ok.sum() < MIN_DOTS:
+        raise PlateNotFound(f"{found}, only {int(ok.sum())} dots labelled consistently")
+    return PlateDetection(ij[ok], uv[ok], areas[ok], n)
