@@ -6,6 +6,13 @@ reliability-guided propagation: the unsolved neighbours of solved points are sol
 in waves, each taking as its starting guess the shape function of its
 best-correlated solved neighbour. Points whose correlation or convergence fails are
 invalid and seed nothing.
+
+Only the part of each image the subsets need is converted, filtered and prefiltered:
+the reference around the grid, the current image around where the subsets are found
+(grown when they move further), each with an apron wide enough that the recursive
+B-spline prefilter gives the same coefficients as on the whole image. Thresholds on
+intensities are fractions of the reference's own grey-level range, so 8-bit, 16-bit,
+float and colour images of one scene give the same result.
 """
 from __future__ import annotations
 
@@ -15,7 +22,8 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
-from pcstrain.dic.icgn import NOT_REACHED, OK, STATUS_TEXT, icgn, n_params, quadratic_projector, subset_hessians
+from pcstrain.dic.icgn import (MIN_TEXTURE, NOT_REACHED, OK, OUT_OF_IMAGE, STATUS_TEXT, basis, icgn, n_params, propagate,
+                               quadratic_projector, subset_hessians, subset_std)
 from pcstrain.dic.interpolation import MARGIN, BSplineImage
 from pcstrain.dic.preprocess import local_contrast, prefilter
 from pcstrain.dic.roi import Grid, roi_mask, subset_grid
@@ -34,7 +42,10 @@ class DICSettings:
 
     ``zncc_min``: a point with lower ZNCC is invalid and does not propagate.
     ``tolerance``: convergence when the warp's update moves the subset by less than
-    this (px, at its edge). ``search``: seed search radius in px (None: whole image).
+    this (px, at its edge). IC-GN converges linearly at about 1 % per iteration, so the
+    default leaves a subset within ~1e-4 px of full convergence (measured on speckle
+    under shift, 8 % stretch and 2 deg rotation: RMS 1e-5 px, at most 6e-5 px for
+    first order, 1.5e-4 px for second), in about one iteration from a neighbour's warp. ``search``: seed search radius in px (None: whole image).
     ``seeds``: how many candidate seeds to try per connected region before giving up.
     """
 
@@ -43,7 +54,7 @@ class DICSettings:
     order: int = 1
     interpolation: int = 5
     max_iterations: int = 40
-    tolerance: float = 1e-4
+    tolerance: float = 0.01
     zncc_min: float = 0.9
     prefilter_sigma: float = 0.0
     contrast_window: int | None = None
@@ -106,18 +117,81 @@ class DICResult:
         return f"{int(self.valid.sum())}/{len(self.valid)} points valid ({', '.join(f'{k}: {v}' for k, v in counts.items())})"
 
 
-def _prepare_image(image: np.ndarray, settings: DICSettings) -> np.ndarray:
-    img = np.asarray(image, np.float64)
-    if img.ndim != 2:
-        raise InputError(f"expected a grey image, got an array of shape {img.shape}")
+#: Pixels a cut edge of a crop is kept from the samples: the quintic prefilter's slower pole
+#: (0.43) decays below 1e-13 over this distance, so coefficients there equal the whole image's.
+APRON = 36
+#: Pixels the current image's crop extends beyond where the subsets are expected.
+ALLOWANCE = 32
+#: Taps of each interpolation order before (and, plus one, after) a sample's pixel.
+_TAP = {3: 1, 5: 2}
+
+
+def _grey(image: np.ndarray) -> np.ndarray:
+    """The image as given (any dtype, not copied), checked to be grey or colour (H, W, 3|4)."""
+    a = np.asarray(image)
+    if not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] in (3, 4))):
+        raise InputError(f"expected a grey or colour image, got an array of shape {a.shape}")
+    if a.ndim == 2 and not (np.issubdtype(a.dtype, np.number) or a.dtype == bool):
+        raise InputError(f"expected a numeric image, got dtype {a.dtype}")
+    return a
+
+
+def _filter_reach(settings: "DICSettings") -> int:
+    """Pixels beyond a region that its preprocessing filters read."""
+    reach = 2 * settings.contrast_window if settings.contrast_window else 0
+    return reach + (int(np.ceil(4 * settings.prefilter_sigma)) + 1 if settings.prefilter_sigma > 0 else 0)
+
+
+def _region(raw: np.ndarray, box: tuple[int, int, int, int], settings: "DICSettings") -> np.ndarray:
+    """Grey float64 of ``raw[y0:y1, x0:x1]`` preprocessed as ``settings`` ask; the filters read
+    around the box as they would on the whole image."""
+    x0, y0, x1, y1 = box
+    r = _filter_reach(settings)
+    H, W = raw.shape[:2]
+    X0, Y0, X1, Y1 = max(x0 - r, 0), max(y0 - r, 0), min(x1 + r, W), min(y1 + r, H)
+    sub = raw[Y0:Y1, X0:X1]
+    if sub.ndim == 3:  # OpenCV's luminance weights, channels in OpenCV's BGR order
+        img = sub[..., 0] * 0.114 + sub[..., 1] * 0.587 + sub[..., 2] * 0.299
+    else:
+        img = sub.astype(np.float64)
     if settings.contrast_window:
         img = local_contrast(img, settings.contrast_window) * 255.0
-    return prefilter(img, settings.prefilter_sigma)
+    img = prefilter(img, settings.prefilter_sigma)
+    return np.ascontiguousarray(img[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0], dtype=np.float64)
+
+
+def _clip_box(box, shape) -> tuple[int, int, int, int]:
+    H, W = shape
+    x0, y0, x1, y1 = box
+    return max(int(x0), 0), max(int(y0), 0), min(int(x1), W), min(int(y1), H)
+
+
+def _window(box, shape, interp: int) -> np.ndarray:
+    """Sample pixels (crop coordinates, inclusive) whose taps all hold the whole image's coefficients."""
+    H, W = shape
+    x0, y0, x1, y1 = box
+    t = _TAP[interp]
+    lo_x = t if x0 == 0 else APRON
+    lo_y = t if y0 == 0 else APRON
+    hi_x = (x1 - x0 - 2 - t) if x1 == W else (x1 - x0 - 1 - APRON)
+    hi_y = (y1 - y0 - 2 - t) if y1 == H else (y1 - y0 - 1 - APRON)
+    return np.array([lo_x, lo_y, hi_x, hi_y], np.int64)
+
+
+def _intensity_scale(img: np.ndarray) -> float:
+    """The grey-level range of an image (robust to a few hot or dead pixels)."""
+    step = max(1, int(np.sqrt(img.size / 250_000)))
+    lo, hi = np.percentile(img[::step, ::step], [0.1, 99.9])
+    return float(hi - lo) if hi > lo else float(np.ptp(img))
 
 
 @dataclass
 class Reference:
-    """A reference image prepared for matching: intensities, gradients, grid of subsets."""
+    """A reference image prepared for matching: intensities, gradients, grid of subsets.
+
+    ``image``, ``gx``, ``gy`` cover the part of the image the subsets need, its pixel
+    [0, 0] at image position ``origin`` (x, y); ``shape`` is the whole image's.
+    """
 
     image: np.ndarray
     gx: np.ndarray
@@ -125,6 +199,10 @@ class Reference:
     grid: Grid
     settings: DICSettings
     texture: np.ndarray = field(repr=False)
+    origin: tuple[int, int] = (0, 0)
+    shape: tuple[int, int] = (0, 0)
+    #: Grey-level range of the reference: every intensity threshold is a fraction of it.
+    scale: float = 255.0
     #: Hessian factors per shape-function order, computed on first use and kept for every match.
     _factors: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -132,18 +210,26 @@ class Reference:
     def prepare(cls, image: np.ndarray, settings: DICSettings = DICSettings(), roi: np.ndarray | None = None,
                 grid: Grid | None = None) -> "Reference":
         """``roi``: boolean mask for a new grid; ``grid``: explicit subset centres with their
-        grid topology (e.g. material points carried over from an earlier reference)."""
-        img = _prepare_image(image, settings)
-        gx, gy = BSplineImage.from_image(img, settings.interpolation).gradients_at_pixels()
+        grid topology (e.g. material points carried over from an earlier reference).
+
+        ``image``: grey (H, W) or colour (H, W, 3|4) in any numeric type and range.
+        """
+        raw = _grey(image)
+        shape = raw.shape[:2]
         if grid is None:
-            mask = np.ones(img.shape, bool) if roi is None else roi
+            mask = np.ones(shape, bool) if roi is None else roi
             grid = subset_grid(mask, settings.subset, settings.step, MARGIN[settings.interpolation] + 1)
+        c = grid.centres
+        # Gradients at the subsets' pixels need coefficients 2 px further, clean of the cut's apron.
+        reach = settings.half + 2 + APRON
+        box = _clip_box((c[:, 0].min() - reach, c[:, 1].min() - reach, c[:, 0].max() + reach + 1,
+                         c[:, 1].max() + reach + 1), shape)
+        img = _region(raw, box, settings)
+        gx, gy = BSplineImage.from_image(img, settings.interpolation).gradients_at_pixels()
         # Subset standard deviation: the texture that seeds are chosen by.
-        mean = cv2.boxFilter(img, -1, (settings.subset, settings.subset), normalize=True)
-        sq = cv2.boxFilter(img * img, -1, (settings.subset, settings.subset), normalize=True)
-        std = np.sqrt(np.clip(sq - mean * mean, 0, None))
-        texture = std[grid.centres[:, 1], grid.centres[:, 0]]
-        return cls(img, gx, gy, grid, settings, texture)
+        texture = np.empty(len(c))
+        subset_std(img, np.array(box[:2], np.int64), np.ascontiguousarray(c), settings.half, texture)
+        return cls(img, gx, gy, grid, settings, texture, (box[0], box[1]), shape, _intensity_scale(img))
 
     def hessian_factors(self) -> tuple[np.ndarray, np.ndarray]:
         """Cholesky factors (n, p, p) of the subsets' Gauss-Newton Hessians and their ok flags."""
@@ -152,7 +238,8 @@ class Reference:
             n, npar = len(self.grid.centres), n_params(order)
             L = np.empty((n, npar, npar))
             ok = np.empty(n, np.bool_)
-            subset_hessians(self.gx, self.gy, np.ascontiguousarray(self.grid.centres), self.settings.half, order, L, ok)
+            subset_hessians(self.gx, self.gy, np.array(self.origin, np.int64), np.ascontiguousarray(self.grid.centres),
+                            self.settings.half, basis(order), L, ok)
             self._factors[order] = (L, ok)
         return self._factors[order]
 
@@ -173,15 +260,14 @@ class Reference:
         every point is returned invalid (a frame of a series that lost the pattern).
         """
         s = self.settings
-        cur = _prepare_image(current, s)
-        if cur.shape != self.image.shape:
-            raise InputError(f"current image is {cur.shape[1]}x{cur.shape[0]}, the reference is "
-                             f"{self.image.shape[1]}x{self.image.shape[0]}")
-        coef = BSplineImage.from_image(cur, s.interpolation).coef
+        raw = _grey(current)
+        if raw.shape[:2] != self.shape:
+            raise InputError(f"current image is {raw.shape[1]}x{raw.shape[0]}, the reference is "
+                             f"{self.shape[1]}x{self.shape[0]}")
         n = len(self.grid.centres)
         npar = n_params(s.order)
         state = _State(n, npar)
-        solver = _Solver(self, coef)
+        solver = _Solver(self, _Current(raw, s, self.shape))
         if guess is not None:
             guess = np.asarray(guess, float)
             if guess.shape != (n, npar):
@@ -189,12 +275,12 @@ class Reference:
             solver.solve(np.arange(n), guess, state)
             # Points the guess did not bring home get another try from solved neighbours.
             state.tried &= state.good(s.zncc_min)
-            self._propagate(solver, state)
+            solver.propagate(state)
         if initial is not None:
             idx, params = initial
             if len(idx):
                 solver.solve(np.asarray(idx, np.int64), np.asarray(params, float), state)
-                self._propagate(solver, state)
+                solver.propagate(state)
         # Every connected part of the grid that nothing has reached gets its own seed.
         labels = self._components()
         regions = np.unique(labels)
@@ -205,26 +291,24 @@ class Reference:
             if seeds is not None:
                 members = np.intersect1d(np.asarray(seeds, int), members) if np.isin(seeds, members).any() else members
             try:
-                self._seed(cur, solver, state, members)
+                self._seed(solver, state, members)
             except NoSeedError:
                 if len(regions) == 1 and guess is None and initial is None and not lost_ok:
                     raise
                 log.warning("a region of %d points found no seed; its points are invalid", len(members))
                 continue
-            self._propagate(solver, state)
+            solver.propagate(state)
         valid = state.tried & (state.status == OK) & (state.zncc >= s.zncc_min)
         return DICResult(self.grid.centres.copy(), state.params, state.zncc, valid, state.status, state.iters, s.order,
                          self.grid)
 
     def _components(self) -> np.ndarray:
-        from scipy.ndimage import label
-
-        imap = self.grid.index_map()
-        lab, _ = label(imap >= 0)
+        """Connected part (4-neighbours) of the grid each point belongs to."""
+        _, lab = cv2.connectedComponents((self.grid.index_map() >= 0).astype(np.uint8), connectivity=4)
         return lab[self.grid.rows, self.grid.cols]
 
-    def _seed(self, cur: np.ndarray, solver: "_Solver", state: "_State", members: np.ndarray) -> None:
-        """Search the best-textured points of ``members`` in ``cur`` until one correlates."""
+    def _seed(self, solver: "_Solver", state: "_State", members: np.ndarray) -> None:
+        """Search the best-textured points of ``members`` in the current image until one correlates."""
         s = self.settings
         candidates = members[np.argsort(-self.texture[members])]
         tried = []
@@ -232,7 +316,7 @@ class Reference:
             if self.texture[k] <= 0:
                 break
             cx, cy = self.grid.centres[k]
-            dx, dy, best = self._search(cur, int(cx), int(cy))
+            dx, dy, best = self._search(solver.current, int(cx), int(cy))
             p0 = np.zeros((1, n_params(s.order)))
             p0[0, 0] = dx
             p0[0, 3 if s.order == 1 else 6] = dy
@@ -244,7 +328,7 @@ class Reference:
         where = "; ".join(f"({x},{y}) ZNCC {z:.2f}" for x, y, z in tried[:3]) or "no textured subset"
         raise NoSeedError(f"no seed found: tried {len(tried)} subsets ({where}); need ZNCC >= {s.zncc_min}")
 
-    def _search(self, cur: np.ndarray, cx: int, cy: int) -> tuple[float, float, float]:
+    def _search(self, cur: "_Current", cx: int, cy: int) -> tuple[float, float, float]:
         """Integer displacement of the subset at (cx, cy) by normalised cross-correlation.
 
         Nearby first (most motions are small); if nothing there correlates, over the
@@ -252,14 +336,15 @@ class Reference:
         """
         s = self.settings
         h = s.half
-        H, W = cur.shape
-        tpl = self.image[cy - h:cy + h + 1, cx - h:cx + h + 1].astype(np.float32)
+        H, W = self.shape
+        ox, oy = self.origin
+        tpl = self.image[cy - h - oy:cy + h + 1 - oy, cx - h - ox:cx + h + 1 - ox].astype(np.float32)
 
         def match(x0, y0, x1, y1, level=1):
-            x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
+            x0, y0, x1, y1 = _clip_box((x0, y0, x1, y1), (H, W))
             if x1 - x0 < s.subset or y1 - y0 < s.subset:
                 return 0, 0, -1.0
-            win = cur[y0:y1, x0:x1].astype(np.float32)
+            win = cur.region((x0, y0, x1, y1)).astype(np.float32)
             t = tpl
             if level > 1:
                 win = cv2.resize(win, None, fx=1 / level, fy=1 / level, interpolation=cv2.INTER_AREA)
@@ -277,55 +362,6 @@ class Reference:
             x, y, best = match(x - 3, y - 3, x + s.subset + 3, y + s.subset + 3)
         return float(x + h - cx), float(y + h - cy), best
 
-    def _propagate(self, solver: "_Solver", state: "_State") -> None:
-        s = self.settings
-        imap = self.grid.index_map()
-        rows, cols = self.grid.rows, self.grid.cols
-        R, C = imap.shape
-        good = state.good(s.zncc_min)
-        front = np.flatnonzero(good)
-        npar = state.params.shape[1]
-        while len(front):
-            cand, src = [], []
-            for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-                r, c = rows[front] + dr, cols[front] + dc
-                ok = (r >= 0) & (r < R) & (c >= 0) & (c < C)
-                nb = np.full(len(front), -1)
-                nb[ok] = imap[r[ok], c[ok]]
-                sel = nb >= 0
-                sel[sel] = ~state.tried[nb[sel]]
-                cand.append(nb[sel])
-                src.append(front[sel])
-            cand = np.concatenate(cand)
-            src = np.concatenate(src)
-            if len(cand) == 0:
-                break
-            # Each candidate starts from its best-correlated solved neighbour.
-            order = np.lexsort((-state.zncc[src], cand))
-            cand, src = cand[order], src[order]
-            first = np.concatenate([[True], cand[1:] != cand[:-1]])
-            cand, src = cand[first], src[first]
-            d = (self.grid.centres[cand] - self.grid.centres[src]).astype(float)
-            guess = _shift_guess(state.params[src], d, s.order, npar)
-            solver.solve(cand, guess, state)
-            front = cand[state.good(s.zncc_min)[cand]]
-
-
-def _shift_guess(p: np.ndarray, d: np.ndarray, order: int, npar: int) -> np.ndarray:
-    """A neighbour's shape function re-expressed at an offset d = (dx, dy) from its centre."""
-    g = p.copy()
-    dx, dy = d[:, 0], d[:, 1]
-    if order == 1:
-        g[:, 0] += p[:, 1] * dx + p[:, 2] * dy
-        g[:, 3] += p[:, 4] * dx + p[:, 5] * dy
-    else:
-        for o in (0, 6):
-            g[:, o] += p[:, o + 1] * dx + p[:, o + 2] * dy + 0.5 * p[:, o + 3] * dx ** 2 + p[:, o + 4] * dx * dy \
-                + 0.5 * p[:, o + 5] * dy ** 2
-            g[:, o + 1] += p[:, o + 3] * dx + p[:, o + 4] * dy
-            g[:, o + 2] += p[:, o + 4] * dx + p[:, o + 5] * dy
-    return g
-
 
 class _State:
     def __init__(self, n: int, npar: int) -> None:
@@ -340,38 +376,152 @@ class _State:
         return self.tried & (self.status == OK) & (self.zncc >= zmin)
 
 
+class _Current:
+    """The current image's B-spline coefficients over the part the subsets reach, grown on demand."""
+
+    def __init__(self, raw: np.ndarray, settings: DICSettings, shape: tuple[int, int]) -> None:
+        self.raw = raw
+        self.settings = settings
+        self.shape = shape
+        self.box: tuple[int, int, int, int] | None = None
+        self.coef = np.zeros((0, 0))
+        self.window = np.zeros(4, np.int64)
+
+    @property
+    def origin(self) -> np.ndarray:
+        return np.array(self.box[:2], np.int64)
+
+    @property
+    def whole(self) -> bool:
+        return self.box == (0, 0, self.shape[1], self.shape[0])
+
+    def region(self, box: tuple[int, int, int, int]) -> np.ndarray:
+        """Preprocessed grey levels of a box (for the seed search)."""
+        return _region(self.raw, box, self.settings)
+
+    def cover(self, x0: float, y0: float, x1: float, y1: float) -> None:
+        """Make the coefficients hold every sample position in [x0, x1] x [y0, y1] (image px)."""
+        pad = ALLOWANCE + APRON + _TAP[self.settings.interpolation] + 1
+        want = _clip_box((np.floor(x0) - pad, np.floor(y0) - pad, np.ceil(x1) + pad + 1, np.ceil(y1) + pad + 1),
+                         self.shape)
+        if self.box is not None:
+            b = self.box
+            inner = (b[0] + (APRON if b[0] else 0), b[1] + (APRON if b[1] else 0),
+                     b[2] - (APRON if b[2] < self.shape[1] else 0), b[3] - (APRON if b[3] < self.shape[0] else 0))
+            need = (x0 - 3, y0 - 3, x1 + 4, y1 + 4)
+            if inner[0] <= need[0] and inner[1] <= need[1] and inner[2] >= need[2] and inner[3] >= need[3]:
+                return
+            want = (min(want[0], b[0]), min(want[1], b[1]), max(want[2], b[2]), max(want[3], b[3]))
+        self.box = want
+        interp = self.settings.interpolation
+        self.coef = BSplineImage.from_image(_region(self.raw, want, self.settings), interp).coef
+        self.window = _window(want, self.shape, interp)
+
+    def cover_whole(self) -> None:
+        self.cover(0, 0, self.shape[1] - 1, self.shape[0] - 1)
+
+
 class _Solver:
-    def __init__(self, ref: Reference, coef: np.ndarray) -> None:
+    def __init__(self, ref: Reference, current: _Current) -> None:
         self.ref = ref
-        self.coef = coef
+        self.current = current
         self.projector = quadratic_projector(ref.settings.half)
         self.chol, self.chol_ok = ref.hessian_factors()
+        self.imap = ref.grid.index_map()
+        self.centres = np.ascontiguousarray(ref.grid.centres)
+        self.min_std = MIN_TEXTURE * ref.scale
+
+    def _extent(self, idx: np.ndarray, params: np.ndarray) -> np.ndarray:
+        """(k, 4) x0, y0, x1, y1 (image px) of the warped subsets of points ``idx``; NaN where unknown."""
+        s = self.ref.settings
+        h = s.half
+        t = np.arange(-h, h + 1, dtype=float)
+        e = np.full_like(t, float(h))
+        # The warped subset's outline: the extremes of an affine or quadratic warp on a square lie there.
+        dx = np.concatenate([t, t, -e, e])
+        dy = np.concatenate([-e, e, t, t])
+        if s.order == 1:
+            B = np.stack([np.ones_like(dx), dx, dy])
+        else:
+            B = np.stack([np.ones_like(dx), dx, dy, 0.5 * dx * dx, dx * dy, 0.5 * dy * dy])
+        nb = B.shape[0]
+        x = self.centres[idx, :1] + dx + params[:, :nb] @ B
+        y = self.centres[idx, 1:] + dy + params[:, nb:] @ B
+        return np.column_stack([x.min(axis=1), y.min(axis=1), x.max(axis=1), y.max(axis=1)])
+
+    def _cover(self, extent: np.ndarray) -> None:
+        ok = np.all(np.isfinite(extent), axis=1)
+        if ok.any():
+            e = extent[ok]
+            self.current.cover(e[:, 0].min(), e[:, 1].min(), e[:, 2].max(), e[:, 3].max())
+
+    def _beyond_crop(self, state: _State, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Points of ``idx`` that left the current crop but not the image, and their extents."""
+        out = idx[state.status[idx] == OUT_OF_IMAGE]
+        if len(out) == 0 or self.current.whole:
+            return out[:0], np.zeros((0, 4))
+        e = self._extent(out, state.params[out])
+        H, W = self.ref.shape
+        t = _TAP[self.ref.settings.interpolation]
+        inside = np.all(np.isfinite(e), axis=1) & (e[:, 0] >= t) & (e[:, 1] >= t) & (e[:, 2] < W - 2 - t) \
+            & (e[:, 3] < H - 2 - t)
+        return out[inside], e[inside]
+
+    def _args(self):
+        r, c, s = self.ref, self.current, self.ref.settings
+        return (r.image, r.gx, r.gy, np.array(r.origin, np.int64), c.coef, c.origin, c.window, s.interpolation,
+                self.centres)
+
+    def _tail(self):
+        s = self.ref.settings
+        return (s.half, s.order, s.max_iterations, s.tolerance, self.projector, s.zncc_min - 0.5, self.min_std)
 
     def solve(self, idx: np.ndarray, guess: np.ndarray, state: _State) -> None:
+        idx = np.asarray(idx, np.int64)
+        guess = np.asarray(guess, float)
+        self._cover(self._extent(idx, guess))
+        todo, start = idx, guess
+        while len(todo):
+            state.params[todo] = start
+            icgn(*self._args(), todo, self.chol, self.chol_ok, state.params, *self._tail(), state.zncc, state.iters,
+                 state.status)
+            state.tried[todo] = True
+            # Subsets that went beyond the crop (not the image): grow it and start them again.
+            again, extent = self._beyond_crop(state, todo)
+            self._cover(extent)
+            order = np.argsort(idx, kind="stable")
+            start = guess[order[np.searchsorted(idx[order], again)]]
+            todo = again
+
+    def propagate(self, state: _State) -> None:
         s = self.ref.settings
-        n = len(idx)
-        npar = n_params(s.order)
-        p = np.empty((n, npar))
-        z = np.empty(n)
-        it = np.empty(n, np.int64)
-        st = np.empty(n, np.int64)
-        icgn(self.ref.image, self.ref.gx, self.ref.gy, self.coef, s.interpolation,
-             np.ascontiguousarray(self.ref.grid.centres[idx]), self.chol[idx], self.chol_ok[idx],
-             np.ascontiguousarray(guess, float), s.half, s.order,
-             s.max_iterations, s.tolerance, self.projector, s.zncc_min - 0.5, p, z, it, st)
-        state.params[idx] = p
-        state.zncc[idx] = z
-        state.iters[idx] = it
-        state.status[idx] = st
-        state.tried[idx] = True
+        good = np.flatnonzero(state.good(s.zncc_min))
+        if len(good) == 0:
+            return
+        # The whole grid at the solved points' displacements: where the field will most likely go.
+        e = self._extent(good, state.params[good])
+        lo, hi = self.centres.min(axis=0) - self.centres[good].min(axis=0), \
+            self.centres.max(axis=0) - self.centres[good].max(axis=0)
+        self.current.cover(e[:, 0].min() + lo[0], e[:, 1].min() + lo[1], e[:, 2].max() + hi[0], e[:, 3].max() + hi[1])
+        g = self.ref.grid
+        while True:
+            before = state.tried.copy()
+            propagate(self.imap, g.rows, g.cols, s.zncc_min, *self._args(), self.chol, self.chol_ok, state.params,
+                      *self._tail(), state.zncc, state.iters, state.status, state.tried)
+            again, extent = self._beyond_crop(state, np.flatnonzero(state.tried & ~before))
+            if len(again) == 0:
+                return
+            # Subsets went beyond the crop (not the image): grow it and propagate into them again.
+            self._cover(extent)
+            state.tried[again] = False
+            state.status[again] = NOT_REACHED
 
 
 def correlate(reference: np.ndarray, current: np.ndarray, settings: DICSettings = DICSettings(),
               roi: np.ndarray | None = None) -> DICResult:
     """2-D DIC between two grey images on a grid of subsets (see :class:`DICSettings`)."""
-    ref = np.asarray(reference, float)
-    cur = np.asarray(current, float)
-    if ref.shape != cur.shape:
+    ref, cur = _grey(reference), _grey(current)
+    if ref.shape[:2] != cur.shape[:2]:
         raise InputError(f"reference is {ref.shape[1]}x{ref.shape[0]} but current is {cur.shape[1]}x{cur.shape[0]}")
     return Reference.prepare(ref, settings, roi).match(cur)
 

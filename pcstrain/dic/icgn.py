@@ -1,16 +1,23 @@
 """Inverse-compositional Gauss-Newton (IC-GN) subset matching with the ZNSSD criterion.
 
 For each subset the reference intensities, gradients and the Gauss-Newton Hessian
-are computed once; every iteration then only samples the current image (B-spline)
-at the warped subset and solves a 6x6 (first order) or 12x12 (second order) system.
-The first-order warp is updated by exact inverse composition of affine maps. The
-second-order warp is updated by composing with the first-order inverse of the
-increment and re-projecting the result onto the quadratic basis over the subset,
-which converges to the same solution (the increment vanishes there).
+are computed once; every iteration then makes one pass over the warped subset,
+sampling the current image (B-spline) and accumulating the few sums the ZNSSD
+gradient needs (the reference side of it is precomputed), and solves a 6x6 (first
+order) or 12x12 (second order) system. The first-order warp is updated by exact
+inverse composition of affine maps. The second-order warp is updated by composing
+with the first-order inverse of the increment and re-projecting the result onto the
+quadratic basis over the subset, which converges to the same solution (the
+increment vanishes there).
 
 Parameter order: first order (u, ux, uy, v, vx, vy); second order
 (u, ux, uy, uxx, uxy, uyy, v, vx, vy, vxx, vxy, vyy), with
 u(dx, dy) = u + ux dx + uy dy + uxx dx^2 / 2 + uxy dx dy + uyy dy^2 / 2.
+
+Images are passed as crops: ``origin`` (x0, y0) is the image position of a crop's
+pixel [0, 0], so subset centres and warps stay in whole-image pixels. Samples of the
+current image are taken only inside ``window`` (x0, y0, x1, y1), the part of its crop
+whose coefficients are the whole image's; a subset warped beyond it has left the image.
 """
 from __future__ import annotations
 
@@ -18,7 +25,7 @@ import numba
 import numpy as np
 
 from pcstrain.dic.interpolation import FAST as _FAST
-from pcstrain.dic.interpolation import sample as _sample
+from pcstrain.dic.interpolation import cubic_weights, quintic_weights
 
 
 #: Status codes per point.
@@ -26,12 +33,22 @@ OK, NOT_CONVERGED, OUT_OF_IMAGE, NO_TEXTURE, SINGULAR, NOT_REACHED = 0, 1, 2, 3,
 STATUS_TEXT = {OK: "ok", NOT_CONVERGED: "did not converge", OUT_OF_IMAGE: "left the image",
                NO_TEXTURE: "no texture", SINGULAR: "singular system", NOT_REACHED: "not reached"}
 
-#: Subsets whose intensity spread is below this (grey levels RMS) have no usable texture.
-MIN_TEXTURE = 0.5
+#: Subsets whose intensity spread (RMS) is below this fraction of the image's grey-level
+#: range have no usable texture (half a grey level of an 8-bit image).
+MIN_TEXTURE = 0.5 / 255.0
+
+#: Shape-function basis per order: (weight, power of dx, power of dy) of each term.
+_BASIS = {1: np.array([[1.0, 0, 0], [1.0, 1, 0], [1.0, 0, 1]]),
+          2: np.array([[1.0, 0, 0], [1.0, 1, 0], [1.0, 0, 1], [0.5, 2, 0], [1.0, 1, 1], [0.5, 0, 2]])}
 
 
 def n_params(order: int) -> int:
     return 6 if order == 1 else 12
+
+
+def basis(order: int) -> np.ndarray:
+    """(terms, 3) weight and powers of dx, dy of the shape-function basis."""
+    return _BASIS[order]
 
 
 def quadratic_projector(half: int) -> np.ndarray:
@@ -109,43 +126,76 @@ def _compose_quadratic(p, dp, moments, X, Y, XX, XY, YY, V):
             p[o + a] = acc
 
 
-@numba.njit(cache=True, inline="always")
-def _basis(x, y, shape_order, out):
-    """Shape-function basis at offset (x, y): (1, x, y) or (1, x, y, x^2/2, xy, y^2/2)."""
-    out[0] = 1.0
-    out[1] = x
-    out[2] = y
-    if shape_order == 2:
-        out[3] = 0.5 * x * x
-        out[4] = x * y
-        out[5] = 0.5 * y * y
+@numba.njit(cache=True, fastmath=_FAST)
+def _hessian(gx, gy, x, y, half, terms, H):
+    """Gauss-Newton Hessian of the subset centred at crop pixel (x, y): sums of fx^2, fx fy and
+    fy^2 times the monomials dx^a dy^b (a + b <= twice the order), assembled per basis pair."""
+    deg = 2 * int(terms[-1, 1] + terms[-1, 2])  # highest power in the products of two terms
+    M = np.zeros((3, deg + 1, deg + 1))
+    R = np.empty((3, deg + 1))
+    for j in range(-half, half + 1):
+        R[:] = 0.0
+        rx = gx[y + j]
+        ry = gy[y + j]
+        for i in range(-half, half + 1):
+            fx = rx[x + i]
+            fy = ry[x + i]
+            a = fx * fx
+            b = fx * fy
+            c = fy * fy
+            t = 1.0
+            for k in range(deg + 1):
+                R[0, k] += a * t
+                R[1, k] += b * t
+                R[2, k] += c * t
+                t *= i
+        t = 1.0
+        for e in range(deg + 1):
+            for k in range(deg + 1 - e):
+                for q in range(3):
+                    M[q, k, e] += R[q, k] * t
+            t *= j
+    nb = terms.shape[0]
+    for a in range(nb):
+        for b in range(nb):
+            w = terms[a, 0] * terms[b, 0]
+            pi = int(terms[a, 1] + terms[b, 1])
+            pj = int(terms[a, 2] + terms[b, 2])
+            H[a, b] = w * M[0, pi, pj]
+            H[a, nb + b] = w * M[1, pi, pj]
+            H[nb + a, b] = w * M[1, pi, pj]
+            H[nb + a, nb + b] = w * M[2, pi, pj]
 
 
-@numba.njit(parallel=True, cache=True, fastmath=_FAST)
-def subset_hessians(gx, gy, centres, half, shape_order, L_out, ok_out):
+@numba.njit(parallel=True, cache=True)
+def subset_hessians(gx, gy, origin, centres, half, terms, L_out, ok_out):
     """Cholesky factor of every subset's Gauss-Newton Hessian; it depends on the reference alone,
     so a reference prepared once serves every current image."""
-    n = centres.shape[0]
-    nb = 3 if shape_order == 1 else 6
-    npar = 2 * nb
-    for k in numba.prange(n):
-        cx = centres[k, 0]
-        cy = centres[k, 1]
-        H = np.zeros((npar, npar))
-        phi = np.empty(nb)
-        jq = np.empty(npar)
+    npar = 2 * terms.shape[0]
+    for k in numba.prange(centres.shape[0]):
+        H = np.empty((npar, npar))
+        _hessian(gx, gy, centres[k, 0] - origin[0], centres[k, 1] - origin[1], half, terms, H)
+        ok_out[k] = _cholesky(H, L_out[k])
+
+
+@numba.njit(parallel=True, cache=True)
+def subset_std(img, origin, centres, half, out):
+    """Intensity standard deviation of every subset (its texture)."""
+    m = (2 * half + 1) ** 2
+    for k in numba.prange(centres.shape[0]):
+        x = centres[k, 0] - origin[0]
+        y = centres[k, 1] - origin[1]
+        s = 0.0
         for j in range(-half, half + 1):
             for i in range(-half, half + 1):
-                fx = gx[cy + j, cx + i]
-                fy = gy[cy + j, cx + i]
-                _basis(float(i), float(j), shape_order, phi)
-                for a in range(nb):
-                    jq[a] = fx * phi[a]
-                    jq[nb + a] = fy * phi[a]
-                for a in range(npar):
-                    for b in range(a + 1):
-                        H[a, b] += jq[a] * jq[b]
-        ok_out[k] = _cholesky(H, L_out[k])
+                s += img[y + j, x + i]
+        mean = s / m
+        ss = 0.0
+        for j in range(-half, half + 1):
+            for i in range(-half, half + 1):
+                d = img[y + j, x + i] - mean
+                ss += d * d
+        out[k] = np.sqrt(ss / m)
 
 
 @numba.njit(cache=True)
@@ -184,174 +234,371 @@ def _cho_solve(L, b, z, out):
         out[i] = s / L[i, i]
 
 
-@numba.njit(parallel=True, cache=True, fastmath=_FAST)
-def icgn(ref, gx, gy, coef, interp_order, centres, chol, chol_ok, p0, half, shape_order, max_iter, tol, projector,
-         zncc_floor, p_out, zncc_out, iter_out, status_out):
-    """Solve every subset in ``centres`` (n, 2) integer (x, y), starting from ``p0``.
+@numba.njit(cache=True, inline="always")
+def _add_row(out, c, j, order, r0, r1, r2):
+    """Add one subset row's sums r_k = sum_i v i^k (v a gradient times a weight) to the J_a sums."""
+    out[c] += r0
+    out[c + 1] += r1
+    out[c + 2] += j * r0
+    if order == 2:
+        out[c + 3] += 0.5 * r2
+        out[c + 4] += j * r1
+        out[c + 5] += 0.5 * j * j * r0
 
-    ``chol``, ``chol_ok``: the subsets' Hessian factors from :func:`subset_hessians`.
-    A subset still correlating below ``zncc_floor`` after a few iterations is given up.
-    """
-    n = centres.shape[0]
+
+@numba.njit(cache=True, inline="always", fastmath=_FAST)
+def _row5(c, o, a0, a1, a2, a3, a4, a5):
+    return a0 * c[o] + a1 * c[o + 1] + a2 * c[o + 2] + a3 * c[o + 3] + a4 * c[o + 4] + a5 * c[o + 5]
+
+
+@numba.njit(cache=True, inline="always", fastmath=_FAST)
+def _row3(c, o, a0, a1, a2, a3):
+    return a0 * c[o] + a1 * c[o + 1] + a2 * c[o + 2] + a3 * c[o + 3]
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _pass(coef, w, interp, window, half, order, p, cx, cy, f, fx, fy, offset, acc):
+    """One pass over the warped subset: samples g of the current image and the sums
+    acc = (sum g, sum g^2, sum f g, sum fx g phi_a ..., sum fy g phi_a ...) with g less ``offset``
+    (the reference subset's mean, which keeps the sums well conditioned; f is zero-mean).
+    (cx, cy): subset centre in the crop's pixels. Returns False if a sample falls outside ``window``."""
+    side = 2 * half + 1
+    nb = 3 if order == 1 else 6
+    for a in range(acc.size):
+        acc[a] = 0.0
+    lo_x = window[0]
+    lo_y = window[1]
+    hi_x = window[2]
+    hi_y = window[3]
+    tap = 2 if interp == 5 else 1
+    for jj in range(side):
+        j = float(jj - half)
+        # Warped position of the row's pixel i: x = x0 + i (x1 + i x2), y likewise (crop coordinates).
+        if order == 1:
+            x0 = cx + p[0] + p[2] * j
+            x1 = 1.0 + p[1]
+            x2 = 0.0
+            y0 = cy + j + p[3] + p[5] * j
+            y1 = p[4]
+            y2 = 0.0
+        else:
+            x0 = cx + p[0] + p[2] * j + 0.5 * p[5] * j * j
+            x1 = 1.0 + p[1] + p[4] * j
+            x2 = 0.5 * p[3]
+            y0 = cy + j + p[6] + p[8] * j + 0.5 * p[11] * j * j
+            y1 = p[7] + p[10] * j
+            y2 = 0.5 * p[9]
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        b0 = 0.0
+        b1 = 0.0
+        b2 = 0.0
+        q0 = jj * side
+        for ii in range(side):
+            i = float(ii - half)
+            x = x0 + i * (x1 + i * x2)
+            y = y0 + i * (y1 + i * y2)
+            fxf = np.floor(x)
+            fyf = np.floor(y)
+            ix = int(fxf)
+            iy = int(fyf)
+            if ix < lo_x or iy < lo_y or ix > hi_x or iy > hi_y:
+                return False
+            o = (iy - tap) * w + ix - tap
+            if interp == 5:
+                u0, u1, u2, u3, u4, u5 = quintic_weights(x - fxf)
+                v0, v1, v2, v3, v4, v5 = quintic_weights(y - fyf)
+                g = v0 * _row5(coef, o, u0, u1, u2, u3, u4, u5)
+                g += v1 * _row5(coef, o + w, u0, u1, u2, u3, u4, u5)
+                g += v2 * _row5(coef, o + 2 * w, u0, u1, u2, u3, u4, u5)
+                g += v3 * _row5(coef, o + 3 * w, u0, u1, u2, u3, u4, u5)
+                g += v4 * _row5(coef, o + 4 * w, u0, u1, u2, u3, u4, u5)
+                g += v5 * _row5(coef, o + 5 * w, u0, u1, u2, u3, u4, u5)
+            else:
+                u0, u1, u2, u3 = cubic_weights(x - fxf)
+                v0, v1, v2, v3 = cubic_weights(y - fyf)
+                g = v0 * _row3(coef, o, u0, u1, u2, u3)
+                g += v1 * _row3(coef, o + w, u0, u1, u2, u3)
+                g += v2 * _row3(coef, o + 2 * w, u0, u1, u2, u3)
+                g += v3 * _row3(coef, o + 3 * w, u0, u1, u2, u3)
+            q = q0 + ii
+            g -= offset
+            s0 += g
+            s1 += g * g
+            s2 += f[q] * g
+            gx_ = fx[q] * g
+            gy_ = fy[q] * g
+            a0 += gx_
+            a1 += gx_ * i
+            b0 += gy_
+            b1 += gy_ * i
+            if order == 2:
+                a2 += gx_ * i * i
+                b2 += gy_ * i * i
+        acc[0] += s0
+        acc[1] += s1
+        acc[2] += s2
+        _add_row(acc, 3, j, order, a0, a1, a2)
+        _add_row(acc, 3 + nb, j, order, b0, b1, b2)
+    return True
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _reference_subset(ref, gx, gy, rx, ry, half, order, f, fx, fy, Jf, J1):
+    """Copy the subset at crop pixel (rx, ry) into f (made zero-mean), fx, fy; Jf = sum J_a f and
+    J1 = sum J_a, the reference halves of the ZNSSD gradient. Returns f's mean and norm."""
+    side = 2 * half + 1
+    nb = 3 if order == 1 else 6
+    Jf[:] = 0.0
+    J1[:] = 0.0
+    fsum = 0.0
+    for jj in range(side):
+        j = float(jj - half)
+        rr = ref[ry - half + jj]
+        rgx = gx[ry - half + jj]
+        rgy = gy[ry - half + jj]
+        a0 = a1 = a2 = b0 = b1 = b2 = 0.0
+        c0 = c1 = c2 = d0 = d1 = d2 = 0.0
+        for ii in range(side):
+            i = float(ii - half)
+            q = jj * side + ii
+            v = rr[rx - half + ii]
+            ex = rgx[rx - half + ii]
+            ey = rgy[rx - half + ii]
+            f[q] = v
+            fx[q] = ex
+            fy[q] = ey
+            fsum += v
+            a0 += ex
+            a1 += ex * i
+            a2 += ex * i * i
+            b0 += ey
+            b1 += ey * i
+            b2 += ey * i * i
+            c0 += ex * v
+            c1 += ex * v * i
+            c2 += ex * v * i * i
+            d0 += ey * v
+            d1 += ey * v * i
+            d2 += ey * v * i * i
+        _add_row(J1, 0, j, order, a0, a1, a2)
+        _add_row(J1, nb, j, order, b0, b1, b2)
+        _add_row(Jf, 0, j, order, c0, c1, c2)
+        _add_row(Jf, nb, j, order, d0, d1, d2)
+    m = side * side
+    fm = fsum / m
+    ss = 0.0
+    for q in range(m):
+        f[q] -= fm
+        ss += f[q] * f[q]
+    for a in range(Jf.size):
+        Jf[a] -= fm * J1[a]  # sum J_a (f - fm)
+    return fm, np.sqrt(ss)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _update(p, dp, order, half, projector, X, Y, XX, XY, YY, V):
+    """Warp p <- p composed with the inverse of the increment dp; returns the increment's size
+    (px at the subset's edge), or -1 where the increment is singular."""
+    if order == 1:
+        # Affine: W(p) <- W(p) o W(dp)^-1, both as 3x3 matrices.
+        a11 = 1.0 + dp[1]
+        a12 = dp[2]
+        a13 = dp[0]
+        a21 = dp[4]
+        a22 = 1.0 + dp[5]
+        a23 = dp[3]
+        det = a11 * a22 - a12 * a21
+        if abs(det) < 1e-12:
+            return -1.0
+        i11 = a22 / det
+        i12 = -a12 / det
+        i21 = -a21 / det
+        i22 = a11 / det
+        i13 = -(i11 * a13 + i12 * a23)
+        i23 = -(i21 * a13 + i22 * a23)
+        b11 = 1.0 + p[1]
+        b12 = p[2]
+        b13 = p[0]
+        b21 = p[4]
+        b22 = 1.0 + p[5]
+        b23 = p[3]
+        p[1] = b11 * i11 + b12 * i21 - 1.0
+        p[2] = b11 * i12 + b12 * i22
+        p[0] = b11 * i13 + b12 * i23 + b13
+        p[4] = b21 * i11 + b22 * i21
+        p[5] = b21 * i12 + b22 * i22 - 1.0
+        p[3] = b21 * i13 + b22 * i23 + b23
+        step = (dp[0] * dp[0] + dp[3] * dp[3]
+                + half * half * (dp[1] * dp[1] + dp[2] * dp[2] + dp[4] * dp[4] + dp[5] * dp[5]))
+    else:
+        # W_new(x) = W(p)(x - d(x)), d the increment's displacement: a quartic in
+        # (x, y), refitted onto the quadratic basis through the subset's moments.
+        _compose_quadratic(p, dp, projector, X, Y, XX, XY, YY, V)
+        step = dp[0] * dp[0] + dp[6] * dp[6]
+        for a in (1, 2, 7, 8):
+            step += half * half * dp[a] * dp[a]
+        for a in (3, 4, 5, 9, 10, 11):
+            step += 0.25 * half ** 4 * dp[a] * dp[a]
+    return np.sqrt(step)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _solve(ref, gx, gy, rx, ry, coef, window, interp, cx, cy, L, p, half, order, max_iter, tol, projector,
+           zfloor, min_std):
+    """IC-GN for one subset: reference crop pixel (rx, ry), current crop position (cx, cy) of its
+    centre, warp ``p`` updated in place. Returns (zncc, iterations, status)."""
     side = 2 * half + 1
     m = side * side
-    nb = 3 if shape_order == 1 else 6
-    npar = 2 * nb
-    dxs = np.empty(m)
-    dys = np.empty(m)
-    idx = 0
-    for j in range(-half, half + 1):
-        for i in range(-half, half + 1):
-            dxs[idx] = i
-            dys[idx] = j
-            idx += 1
-    for k in numba.prange(n):
-        cx = centres[k, 0]
-        cy = centres[k, 1]
-        f = np.empty(m)
-        g = np.empty(m)
-        wx = np.empty(6)
-        wy = np.empty(6)
-        phi = np.empty(nb)
-        # Reference subset and its zero-mean form.
-        fsum = 0.0
-        for q in range(m):
-            f[q] = ref[cy + int(dys[q]), cx + int(dxs[q])]
-            fsum += f[q]
-        fm = fsum / m
-        ss = 0.0
-        for q in range(m):
-            f[q] -= fm
-            ss += f[q] * f[q]
-        df = np.sqrt(ss)
-        p = p0[k].copy()
-        if df < MIN_TEXTURE * np.sqrt(m):
-            p_out[k] = p
-            zncc_out[k] = np.nan
-            iter_out[k] = 0
-            status_out[k] = NO_TEXTURE
-            continue
+    npar = L.shape[0]
+    f = np.empty(m)
+    fx = np.empty(m)
+    fy = np.empty(m)
+    Jf = np.empty(npar)
+    J1 = np.empty(npar)
+    fm, df = _reference_subset(ref, gx, gy, rx, ry, half, order, f, fx, fy, Jf, J1)
+    if df <= min_std * np.sqrt(m):
+        return np.nan, 0, NO_TEXTURE
+    f0sum = 0.0
+    for q in range(m):
+        f0sum += f[q]
+    acc = np.empty(3 + npar)
+    bvec = np.empty(npar)
+    zbuf = np.empty(npar)
+    dp = np.empty(npar)
+    X = np.empty((3, 3))
+    Y = np.empty((3, 3))
+    XX = np.empty((5, 5))
+    XY = np.empty((5, 5))
+    YY = np.empty((5, 5))
+    V = np.empty((5, 5))
+    w = coef.shape[1]
+    flat = coef.ravel()
+    zn = np.nan
+    for it in range(1, max_iter + 1):
+        if not _pass(flat, w, interp, window, half, order, p, cx, cy, f, fx, fy, fm, acc):
+            return zn, it, OUT_OF_IMAGE
+        gm = acc[0] / m
+        dg2 = acc[1] - acc[0] * gm
+        if dg2 <= (1e-9 * df) ** 2:
+            return zn, it, NO_TEXTURE
+        dg = np.sqrt(dg2)
+        cross = acc[2] - gm * f0sum
+        zn = cross / (df * dg)
+        if it > 10 and zn < zfloor:
+            return zn, it, NOT_CONVERGED  # hopeless: not converging towards a match
+        ratio = df / dg
+        for a in range(npar):
+            bvec[a] = Jf[a] - ratio * (acc[3 + a] - gm * J1[a])
+        # dp = -H^-1 J^T (f - ratio g) minimises ||f(W(dp)) - ratio g||; the warp
+        # then moves by the inverse of that increment.
+        _cho_solve(L, bvec, zbuf, dp)
+        for a in range(npar):
+            dp[a] = -dp[a]
+        step = _update(p, dp, order, half, projector, X, Y, XX, XY, YY, V)
+        if step < 0:
+            return zn, it, SINGULAR
+        if step < tol:
+            return zn, it, OK
+    return zn, max_iter, NOT_CONVERGED
+
+
+@numba.njit(parallel=True, cache=True)
+def icgn(ref, gx, gy, ref_origin, coef, cur_origin, window, interp, centres, idx, chol, chol_ok, params, half, order,
+         max_iter, tol, projector, zfloor, min_std, zncc_out, iter_out, status_out):
+    """Solve the subsets ``idx`` of ``centres`` (n, 2) integer image (x, y), each starting from and
+    writing back its row of ``params``; per point results go to the ``*_out`` arrays (length n).
+
+    ``chol``, ``chol_ok``: the subsets' Hessian factors from :func:`subset_hessians`.
+    A subset still correlating below ``zfloor`` after ten iterations is given up;
+    one with an intensity spread below ``min_std`` has no texture.
+    """
+    for t in numba.prange(idx.size):
+        k = idx[t]
         if not chol_ok[k]:
-            p_out[k] = p
             zncc_out[k] = np.nan
             iter_out[k] = 0
             status_out[k] = SINGULAR
             continue
-        L = chol[k]
-        # Steepest-descent images: gradient times basis, per pixel of the subset.
-        J = np.empty((m, npar))
-        for q in range(m):
-            fx = gx[cy + int(dys[q]), cx + int(dxs[q])]
-            fy = gy[cy + int(dys[q]), cx + int(dxs[q])]
-            _basis(dxs[q], dys[q], shape_order, phi)
-            for a in range(nb):
-                J[q, a] = fx * phi[a]
-                J[q, nb + a] = fy * phi[a]
-        bvec = np.empty(npar)
-        zbuf = np.empty(npar)
-        X = np.empty((3, 3))
-        Y = np.empty((3, 3))
-        XX = np.empty((5, 5))
-        XY = np.empty((5, 5))
-        YY = np.empty((5, 5))
-        V = np.empty((5, 5))
-        dp = np.zeros(npar)
-        status = NOT_CONVERGED
-        it = 0
-        zn = np.nan
-        for it in range(1, max_iter + 1):
-            # Sample the current image on the warped subset.
-            gs = 0.0
-            bad = False
-            for q in range(m):
-                x = dxs[q]
-                y = dys[q]
-                if shape_order == 1:
-                    wxp = cx + x + p[0] + p[1] * x + p[2] * y
-                    wyp = cy + y + p[3] + p[4] * x + p[5] * y
-                else:
-                    wxp = cx + x + p[0] + p[1] * x + p[2] * y + 0.5 * p[3] * x * x + p[4] * x * y + 0.5 * p[5] * y * y
-                    wyp = cy + y + p[6] + p[7] * x + p[8] * y + 0.5 * p[9] * x * x + p[10] * x * y + 0.5 * p[11] * y * y
-                v = _sample(coef, interp_order, wxp, wyp, wx, wy)
-                if np.isnan(v):
-                    bad = True
-                    break
-                g[q] = v
-                gs += v
-            if bad:
-                status = OUT_OF_IMAGE
-                break
-            gm = gs / m
-            ss = 0.0
-            for q in range(m):
-                g[q] -= gm
-                ss += g[q] * g[q]
-            dg = np.sqrt(ss)
-            if dg < 1e-12:
-                status = NO_TEXTURE
-                break
-            ratio = df / dg
-            for a in range(npar):
-                bvec[a] = 0.0
-            znssd = 0.0
-            for q in range(m):
-                r = f[q] - ratio * g[q]
-                znssd += (r / df) * (r / df)
-                for a in range(npar):
-                    bvec[a] += J[q, a] * r
-            zn = 1.0 - 0.5 * znssd
-            if it > 10 and zn < zncc_floor:
-                break  # hopeless: not converging towards a match, stop spending iterations
-            _cho_solve(L, bvec, zbuf, dp)
-            # dp = -H^-1 J^T (f - ratio g) minimises ||f(W(dp)) - ratio g||; the warp
-            # then moves by the inverse of that increment.
-            for a in range(npar):
-                dp[a] = -dp[a]
-            if shape_order == 1:
-                # Affine: W(p) <- W(p) o W(dp)^-1, both as 3x3 matrices.
-                a11 = 1.0 + dp[1]
-                a12 = dp[2]
-                a13 = dp[0]
-                a21 = dp[4]
-                a22 = 1.0 + dp[5]
-                a23 = dp[3]
-                det = a11 * a22 - a12 * a21
-                if abs(det) < 1e-12:
-                    status = SINGULAR
-                    break
-                i11 = a22 / det
-                i12 = -a12 / det
-                i21 = -a21 / det
-                i22 = a11 / det
-                i13 = -(i11 * a13 + i12 * a23)
-                i23 = -(i21 * a13 + i22 * a23)
-                b11 = 1.0 + p[1]
-                b12 = p[2]
-                b13 = p[0]
-                b21 = p[4]
-                b22 = 1.0 + p[5]
-                b23 = p[3]
-                p[1] = b11 * i11 + b12 * i21 - 1.0
-                p[2] = b11 * i12 + b12 * i22
-                p[0] = b11 * i13 + b12 * i23 + b13
-                p[4] = b21 * i11 + b22 * i21
-                p[5] = b21 * i12 + b22 * i22 - 1.0
-                p[3] = b21 * i13 + b22 * i23 + b23
-                step = (dp[0] * dp[0] + dp[3] * dp[3]
-                        + half * half * (dp[1] * dp[1] + dp[2] * dp[2] + dp[4] * dp[4] + dp[5] * dp[5]))
-            else:
-                # W_new(x) = W(p)(x - d(x)), d the increment's displacement: a quartic in
-                # (x, y), refitted onto the quadratic basis through the subset's moments.
-                _compose_quadratic(p, dp, projector, X, Y, XX, XY, YY, V)
-                step = dp[0] * dp[0] + dp[6] * dp[6]
-                for a in (1, 2, 7, 8):
-                    step += half * half * dp[a] * dp[a]
-                for a in (3, 4, 5, 9, 10, 11):
-                    step += 0.25 * half ** 4 * dp[a] * dp[a]
-            if np.sqrt(step) < tol:
-                status = OK
-                break
-        p_out[k] = p
-        zncc_out[k] = zn
+        z, it, st = _solve(ref, gx, gy, centres[k, 0] - ref_origin[0], centres[k, 1] - ref_origin[1], coef, window,
+                           interp, float(centres[k, 0] - cur_origin[0]), float(centres[k, 1] - cur_origin[1]),
+                           chol[k], params[k], half, order, max_iter, tol, projector, zfloor, min_std)
+        zncc_out[k] = z
         iter_out[k] = it
-        status_out[k] = status
+        status_out[k] = st
+
+
+@numba.njit(cache=True)
+def shift_guess(p, dx, dy, order, out):
+    """A neighbour's shape function ``p`` re-expressed at an offset (dx, dy) from its centre."""
+    out[:] = p
+    if order == 1:
+        out[0] += p[1] * dx + p[2] * dy
+        out[3] += p[4] * dx + p[5] * dy
+    else:
+        for o in (0, 6):
+            out[o] += p[o + 1] * dx + p[o + 2] * dy + 0.5 * p[o + 3] * dx * dx + p[o + 4] * dx * dy \
+                + 0.5 * p[o + 5] * dy * dy
+            out[o + 1] += p[o + 3] * dx + p[o + 4] * dy
+            out[o + 2] += p[o + 4] * dx + p[o + 5] * dy
+
+
+@numba.njit(cache=True)
+def propagate(imap, rows, cols, zncc_min, ref, gx, gy, ref_origin, coef, cur_origin, window, interp, centres, chol,
+              chol_ok, params, half, order, max_iter, tol, projector, zfloor, min_std, zncc, iters, status, tried):
+    """Reliability-guided propagation in waves: the untried grid neighbours of the points solved
+    well in the last wave are solved next (in parallel), each starting from the shape function of
+    its best-correlated well-solved neighbour. The order is fixed by the grid, so results do
+    not depend on the number of threads."""
+    n = centres.shape[0]
+    R, C = imap.shape
+    good = tried & (status == OK) & (zncc >= zncc_min)
+    front = np.flatnonzero(good)
+    queued = np.zeros(n, np.bool_)
+    cand = np.empty(n, np.int64)
+    dr = (1, -1, 0, 0)
+    dc = (0, 0, 1, -1)
+    while front.size:
+        nc = 0
+        for k in front:
+            for d in range(4):
+                r = rows[k] + dr[d]
+                c = cols[k] + dc[d]
+                if r < 0 or r >= R or c < 0 or c >= C:
+                    continue
+                nb = imap[r, c]
+                if nb >= 0 and not tried[nb] and not queued[nb]:
+                    queued[nb] = True
+                    cand[nc] = nb
+                    nc += 1
+        if nc == 0:
+            break
+        wave = cand[:nc].copy()
+        for k in wave:
+            best = -1
+            bz = -np.inf
+            for d in range(4):
+                r = rows[k] + dr[d]
+                c = cols[k] + dc[d]
+                if r < 0 or r >= R or c < 0 or c >= C:
+                    continue
+                s = imap[r, c]
+                if s >= 0 and good[s] and zncc[s] > bz:
+                    best = s
+                    bz = zncc[s]
+            shift_guess(params[best], float(centres[k, 0] - centres[best, 0]), float(centres[k, 1] - centres[best, 1]),
+                        order, params[k])
+            tried[k] = True
+        icgn(ref, gx, gy, ref_origin, coef, cur_origin, window, interp, centres, wave, chol, chol_ok, params, half,
+             order, max_iter, tol, projector, zfloor, min_std, zncc, iters, status)
+        nf = 0
+        for k in wave:
+            good[k] = (status[k] == OK) and (zncc[k] >= zncc_min)
+            if good[k]:
+                cand[nf] = k
+                nf += 1
+        front = cand[:nf].copy()

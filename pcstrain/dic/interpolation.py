@@ -30,12 +30,11 @@ class BSplineImage:
     def from_image(cls, image: np.ndarray, order: int = 3) -> "BSplineImage":
         if order not in MARGIN:
             raise InputError(f"interpolation order {order}: choose 3 (cubic) or 5 (quintic)")
-        img = np.array(image, dtype=np.float64, order="C")
+        coef = np.array(image, dtype=np.float64, order="C")
         poles = _POLES[order]
-        _prefilter_rows(img, poles)
-        cols = np.ascontiguousarray(img.T)
-        _prefilter_rows(cols, poles)
-        return cls(np.ascontiguousarray(cols.T), order)
+        _prefilter_rows(coef, poles)
+        _prefilter_cols(coef, poles)
+        return cls(coef, order)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -69,23 +68,33 @@ _POLES = {3: np.array([np.sqrt(3.0) - 2.0]),
                        np.sqrt(135.0 / 2.0 + np.sqrt(17745.0 / 4.0)) - np.sqrt(105.0 / 4.0) - 6.5])}
 
 
+@numba.njit(cache=True)
+def _gain(poles):
+    gain = 1.0
+    for z in poles:
+        gain *= (1.0 - z) * (1.0 - 1.0 / z)
+    return gain
+
+
+@numba.njit(cache=True)
+def _horizon(z, n):
+    """Terms of the causal initial sum until z^k is negligible (mirrored signal's sum, truncated)."""
+    return min(n, int(np.ceil(np.log(1e-16) / np.log(abs(z)))) + 1)
+
+
 @numba.njit(parallel=True, cache=True)
 def _prefilter_rows(a: np.ndarray, poles: np.ndarray) -> None:
     """In-place recursive B-spline prefilter along each row, mirror boundaries."""
     rows, n = a.shape
-    gain = 1.0
-    for z in poles:
-        gain *= (1.0 - z) * (1.0 - 1.0 / z)
+    gain = _gain(poles)
     for r in numba.prange(rows):
         c = a[r]
         for k in range(n):
             c[k] *= gain
         for z in poles:
-            # Causal initial value: the mirrored signal's sum, truncated where z^k is negligible.
-            horizon = min(n, int(np.ceil(np.log(1e-16) / np.log(abs(z)))) + 1)
             zk = z
             s0 = c[0]
-            for k in range(1, horizon):
+            for k in range(1, _horizon(z, n)):
                 s0 += zk * c[k]
                 zk *= z
             c[0] = s0
@@ -96,13 +105,42 @@ def _prefilter_rows(a: np.ndarray, poles: np.ndarray) -> None:
                 c[k] = z * (c[k + 1] - c[k])
 
 
+@numba.njit(parallel=True, cache=True)
+def _prefilter_cols(a: np.ndarray, poles: np.ndarray) -> None:
+    """The same along each column, a whole row of columns per step (contiguous, no transpose)."""
+    n, cols = a.shape
+    gain = _gain(poles)
+    block = 256
+    for b in numba.prange((cols + block - 1) // block):
+        lo = b * block
+        hi = min(cols, lo + block)
+        for k in range(n):
+            for j in range(lo, hi):
+                a[k, j] *= gain
+        for z in poles:
+            zk = z
+            for k in range(1, _horizon(z, n)):
+                for j in range(lo, hi):
+                    a[0, j] += zk * a[k, j]
+                zk *= z
+            for k in range(1, n):
+                for j in range(lo, hi):
+                    a[k, j] += z * a[k - 1, j]
+            f = z / (z * z - 1.0)
+            for j in range(lo, hi):
+                a[n - 1, j] = f * (a[n - 1, j] + z * a[n - 2, j])
+            for k in range(n - 2, -1, -1):
+                for j in range(lo, hi):
+                    a[k, j] = z * (a[k + 1, j] - a[k, j])
+
+
 # Fast-math without the no-NaN assumption: NaN marks samples outside the image.
 FAST = {"contract", "arcp", "reassoc", "afn"}
 
 
 @numba.njit(cache=True, inline="always", fastmath=FAST)
 def cubic_weights(t):
-    # Cubic B-spline weights for taps i-1 .. i+2 at fraction t.
+    """Cubic B-spline weights for taps i-1 .. i+2 at fraction t."""
     s = 1.0 - t
     t2 = t * t
     return (s * s * s / 6.0, (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0, (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0,
@@ -110,69 +148,48 @@ def cubic_weights(t):
 
 
 @numba.njit(cache=True, inline="always", fastmath=FAST)
-def sample3(coef, x, y):
-    h, w = coef.shape
-    ix = int(np.floor(x))
-    iy = int(np.floor(y))
-    if ix < 1 or iy < 1 or ix + 2 >= w or iy + 2 >= h:
-        return np.nan
-    a0, a1, a2, a3 = cubic_weights(x - ix)
-    b0, b1, b2, b3 = cubic_weights(y - iy)
-    acc = 0.0
-    r = coef[iy - 1]
-    acc += b0 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
-    r = coef[iy]
-    acc += b1 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
-    r = coef[iy + 1]
-    acc += b2 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
-    r = coef[iy + 2]
-    acc += b3 * (a0 * r[ix - 1] + a1 * r[ix] + a2 * r[ix + 1] + a3 * r[ix + 2])
-    return acc
-
-
-@numba.njit(cache=True, inline="always", fastmath=FAST)
-def quintic_weights(t, w):
-    # Quintic B-spline weights for taps i-2 .. i+3 at fraction t (closed form).
+def quintic_weights(t):
+    """Quintic B-spline weights for taps i-2 .. i+3 at fraction t (closed form, Horner)."""
     s = 1.0 - t
     t2 = t * t
-    t3 = t2 * t
-    t4 = t3 * t
-    t5 = t4 * t
-    w[0] = s ** 5 / 120.0
-    w[1] = (26.0 - 50.0 * t + 20.0 * t2 + 20.0 * t3 - 20.0 * t4 + 5.0 * t5) / 120.0
-    w[2] = (66.0 - 60.0 * t2 + 30.0 * t4 - 10.0 * t5) / 120.0
-    w[3] = (26.0 + 50.0 * t + 20.0 * t2 - 20.0 * t3 - 20.0 * t4 + 10.0 * t5) / 120.0
-    w[4] = (1.0 + 5.0 * t + 10.0 * t2 + 10.0 * t3 + 5.0 * t4 - 5.0 * t5) / 120.0
-    w[5] = t5 / 120.0
+    s2 = s * s
+    return (s2 * s2 * s / 120.0,
+            (26.0 + t * (-50.0 + t * (20.0 + t * (20.0 + t * (-20.0 + 5.0 * t))))) / 120.0,
+            (66.0 + t2 * (-60.0 + t2 * (30.0 - 10.0 * t))) / 120.0,
+            (26.0 + t * (50.0 + t * (20.0 + t * (-20.0 + t * (-20.0 + 10.0 * t))))) / 120.0,
+            (1.0 + t * (5.0 + t * (10.0 + t * (10.0 + t * (5.0 - 5.0 * t))))) / 120.0,
+            t2 * t2 * t / 120.0)
 
 
-@numba.njit(cache=True, inline="always", fastmath=FAST)
-def sample5(coef, x, y, wx, wy):
+@numba.njit(cache=True, fastmath=FAST)
+def sample_at(coef, order, x, y):
+    """The interpolant at (x, y), NaN where a tap would fall outside the coefficients."""
     h, w = coef.shape
-    ix = int(np.floor(x))
-    iy = int(np.floor(y))
-    if ix < 2 or iy < 2 or ix + 3 >= w or iy + 3 >= h:
+    fx = np.floor(x)
+    fy = np.floor(y)
+    ix = int(fx)
+    iy = int(fy)
+    t = 1 if order == 3 else 2  # taps reach t before and t + 1 after the sample's pixel
+    if x != x or y != y or not (t <= ix < w - t - 1 and t <= iy < h - t - 1):
         return np.nan
-    quintic_weights(x - ix, wx)
-    quintic_weights(y - iy, wy)
     acc = 0.0
-    for j in range(6):
-        r = coef[iy - 2 + j]
-        acc += wy[j] * (wx[0] * r[ix - 2] + wx[1] * r[ix - 1] + wx[2] * r[ix] + wx[3] * r[ix + 1]
-                        + wx[4] * r[ix + 2] + wx[5] * r[ix + 3])
-    return acc
-
-
-@numba.njit(cache=True, inline="always")
-def sample(coef, order, x, y, wx, wy):
     if order == 3:
-        return sample3(coef, x, y)
-    return sample5(coef, x, y, wx, wy)
+        a = cubic_weights(x - fx)
+        b = cubic_weights(y - fy)
+        for j in range(4):
+            r = coef[iy - 1 + j]
+            acc += b[j] * (a[0] * r[ix - 1] + a[1] * r[ix] + a[2] * r[ix + 1] + a[3] * r[ix + 2])
+    else:
+        a = quintic_weights(x - fx)
+        b = quintic_weights(y - fy)
+        for j in range(6):
+            r = coef[iy - 2 + j]
+            acc += b[j] * (a[0] * r[ix - 2] + a[1] * r[ix - 1] + a[2] * r[ix] + a[3] * r[ix + 1]
+                           + a[4] * r[ix + 2] + a[5] * r[ix + 3])
+    return acc
 
 
 @numba.njit(parallel=True, cache=True)
 def _sample_many(coef, order, x, y, out):
     for k in numba.prange(x.size):
-        wx = np.empty(6)
-        wy = np.empty(6)
-        out[k] = sample(coef, order, x[k], y[k], wx, wy)
+        out[k] = sample_at(coef, order, x[k], y[k])

@@ -39,7 +39,7 @@ def feature_seeds(reference: Reference, other: np.ndarray, n_seeds: int = 12, ra
     good = [m for m, n2 in (p for p in pairs if len(p) == 2) if m.distance < ratio * n2.distance]
     if len(good) < 8:
         return np.zeros(0, np.int64), np.zeros((0, n_params(reference.settings.order)))
-    pa = np.array([ka[m.queryIdx].pt for m in good])
+    pa = np.array([ka[m.queryIdx].pt for m in good]) + reference.origin  # the reference image is a crop
     pb = np.array([kb[m.trainIdx].pt for m in good])
     if accept is not None:
         keep = accept(pa, pb)
