@@ -166,3 +166,62 @@ def test_dic_challenge_sample_14():
         avg = np.array([np.nanmean(res.u[res.centres[:, 0] == x]) for x in xs])
         report[level] = float(np.linalg.norm(avg - command[xs, col]))
     assert all(v <= 0.06 for v in report.values()), report
+
+
+@pytest.fixture(scope="module")
+def small_pair():
+    n = 200
+    sp = Speckle.random(n, n, radius=1.5, density=0.5, seed=5)
+    ref = render_speckle(sp, n, n, noise=NOISE, rng=np.random.default_rng(0))
+    cur = render_speckle(sp, n, n, lambda x, y: (x - 0.63, y + 0.28), noise=NOISE, rng=np.random.default_rng(1))
+    return ref, cur  # uint8
+
+
+def test_any_intensity_scale_gives_the_same_field(small_pair):
+    """8-bit, 16-bit, float in [0, 1] or [0, 1000] and colour: the same displacements and valid points."""
+    ref, cur = small_pair
+    forms = {"uint8": lambda a: a, "uint16": lambda a: a.astype(np.uint16) * 257,
+             "float [0,1]": lambda a: a / 255.0, "float [0,1000]": lambda a: a * (1000 / 255.0),
+             "colour": lambda a: np.repeat(a[:, :, None], 3, axis=2)}
+    settings = DICSettings(step=12)
+    base = correlate(ref, cur, settings)
+    assert base.valid.mean() > 0.95
+    for name, form in forms.items():
+        res = correlate(form(ref), form(cur), settings)
+        assert np.array_equal(res.valid, base.valid), name
+        assert np.nanmax(np.abs(res.u - base.u)) < 1e-6 and np.nanmax(np.abs(res.v - base.v)) < 1e-6, name
+    # Identical float images in [0, 1] correlate perfectly (an absolute texture threshold refused them).
+    same = correlate(ref / 255.0, ref / 255.0, settings)
+    assert same.valid.all() and np.nanmax(np.abs(same.u)) < 1e-6
+
+
+def test_roi_is_all_that_is_prefiltered(small_pair, monkeypatch):
+    """A small ROI in a large image: only the ROI and the margin its subsets need are prefiltered,
+    and the field is the one the whole image gives."""
+    from pcstrain.dic.engine import ALLOWANCE, APRON
+    from pcstrain.dic.interpolation import BSplineImage as B
+
+    ref, cur = small_pair
+    big_ref = np.zeros((1200, 1400), np.uint8)
+    big_cur = np.zeros_like(big_ref)
+    big_ref[500:700, 600:800] = ref
+    big_cur[500:700, 600:800] = cur
+    rect = (640, 540, 760, 660)  # x0, y0, x1, y1: 121 x 121 px inside the speckle
+    areas = []
+    original = B.from_image.__func__
+
+    def recording(cls, image, order=3):
+        areas.append(np.shape(image))
+        return original(cls, image, order)
+
+    monkeypatch.setattr(B, "from_image", classmethod(recording))
+    settings = DICSettings(step=10)
+    res = correlate(big_ref, big_cur, settings, roi=roi_mask(big_ref.shape, rect=rect))
+    monkeypatch.undo()
+    side = 121 + 2 * (APRON + ALLOWANCE + settings.half + 8)
+    assert len(areas) == 2 and all(h <= side and w <= side for h, w in areas), areas
+    assert res.valid.all()
+    # The same ROI of the speckle alone (its crops now cut by the image's edges instead).
+    alone = correlate(ref, cur, settings, roi=roi_mask(ref.shape, rect=(40, 40, 160, 160)))
+    assert np.array_equal(alone.centres + [600, 500], res.centres)
+    assert np.max(np.abs(alone.u - res.u)) < 1e-9 and np.max(np.abs(alone.v - res.v)) < 1e-9

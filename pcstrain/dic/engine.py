@@ -455,6 +455,17 @@ class _Solver:
             e = extent[ok]
             self.current.cover(e[:, 0].min(), e[:, 1].min(), e[:, 2].max(), e[:, 3].max())
 
+    def _cover_grid(self, idx: np.ndarray, params: np.ndarray) -> None:
+        """Cover the whole grid moved as these points moved: where the field will most likely go."""
+        e = self._extent(idx, params)
+        ok = np.all(np.isfinite(e), axis=1)
+        if not ok.any():
+            return
+        e, c = e[ok], self.centres[idx[ok]]
+        lo = self.centres.min(axis=0) - c.min(axis=0)
+        hi = self.centres.max(axis=0) - c.max(axis=0)
+        self.current.cover(e[:, 0].min() + lo[0], e[:, 1].min() + lo[1], e[:, 2].max() + hi[0], e[:, 3].max() + hi[1])
+
     def _beyond_crop(self, state: _State, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Points of ``idx`` that left the current crop but not the image, and their extents."""
         out = idx[state.status[idx] == OUT_OF_IMAGE]
@@ -479,7 +490,7 @@ class _Solver:
     def solve(self, idx: np.ndarray, guess: np.ndarray, state: _State) -> None:
         idx = np.asarray(idx, np.int64)
         guess = np.asarray(guess, float)
-        self._cover(self._extent(idx, guess))
+        self._cover_grid(idx, guess)
         todo, start = idx, guess
         while len(todo):
             state.params[todo] = start
@@ -498,11 +509,7 @@ class _Solver:
         good = np.flatnonzero(state.good(s.zncc_min))
         if len(good) == 0:
             return
-        # The whole grid at the solved points' displacements: where the field will most likely go.
-        e = self._extent(good, state.params[good])
-        lo, hi = self.centres.min(axis=0) - self.centres[good].min(axis=0), \
-            self.centres.max(axis=0) - self.centres[good].max(axis=0)
-        self.current.cover(e[:, 0].min() + lo[0], e[:, 1].min() + lo[1], e[:, 2].max() + hi[0], e[:, 3].max() + hi[1])
+        self._cover_grid(good, state.params[good])
         g = self.ref.grid
         while True:
             before = state.tried.copy()
