@@ -4,7 +4,10 @@ pyramidal Lucas-Kanade (translation-only windows, the way py3dic uses it).
     python benchmarks/bench_dic.py [--size 2048] [--step 10] [--subset 31]
 
 Prints points per second (and per core) for first- and second-order IC-GN, with the
-bias and scatter of the recovered shift (0.37, -0.21) px and of a 1 % stretch.
+bias and scatter of the recovered shift (0.37, -0.21) px and of a 1 % stretch, and
+the targets as ratios against OpenCV LK timed in the same run (first order >= 30,000
+points/s and second order >= 15,000 on a quiet 2-core machine where LK gives ~90,000:
+ratios >= 0.33 and >= 0.17).
 ``--peers`` also installs other Python DIC packages into benchmarks/.peers and runs
 them on a 1024 x 1024 pair with the same subset and step, side by side (minutes).
 """
@@ -21,6 +24,11 @@ import numpy as np
 
 from pcstrain.dic.engine import DICSettings, correlate
 from pcstrain.synth.speckle import Speckle, render_speckle
+
+
+#: Targets (points/s, 2048x2048, 2 cores) and LK's own figure on a quiet machine of that kind.
+TARGET = {1: 30_000, 2: 15_000}
+LK_QUIET = 90_600
 
 
 def _best_of(fn, repeat: int = 3):
@@ -47,10 +55,12 @@ def main() -> None:
     u0, v0 = 0.37, -0.21
     cur = render_speckle(sp, n, n, lambda x, y: (x - u0, y - v0), noise=1.0, rng=np.random.default_rng(1)).astype(float)
     print(f"{n}x{n} speckle, subset {args.subset}, step {args.step}, {cores} threads (machine has {os.cpu_count()} cores)")
+    rates = {}
     for order in (1, 2):
         settings = DICSettings(subset=args.subset, step=args.step, order=order)
         dt, res = _best_of(lambda: correlate(ref, cur, settings))
         npts = len(res.u)
+        rates[order] = npts / dt
         print(f"pcstrain IC-GN order {order}: {npts} points in {dt:.2f} s = {npts / dt:8.0f} points/s "
               f"({npts / dt / cores:7.0f} per core); bias ({np.nanmean(res.u) - u0:+.4f}, {np.nanmean(res.v) - v0:+.4f}) px, "
               f"std ({np.nanstd(res.u):.4f}, {np.nanstd(res.v):.4f}) px")
@@ -66,8 +76,12 @@ def main() -> None:
 
     dt, (nxt, st, _) = _best_of(lk)
     d = (nxt - pts).reshape(-1, 2)[st.ravel() == 1]
-    print(f"OpenCV pyramidal LK    : {len(pts)} points in {dt:.2f} s = {len(pts) / dt:8.0f} points/s; "
+    lk_rate = len(pts) / dt
+    print(f"OpenCV pyramidal LK    : {len(pts)} points in {dt:.2f} s = {lk_rate:8.0f} points/s; "
           f"bias ({d[:, 0].mean() - u0:+.4f}, {d[:, 1].mean() - v0:+.4f}) px, std ({d[:, 0].std():.4f}, {d[:, 1].std():.4f}) px, no strain")
+    for order, target in ((1, TARGET[1]), (2, TARGET[2])):
+        print(f"order {order} / LK: {rates[order] / lk_rate:.3f} (target {target / LK_QUIET:.3f}: {target} points/s "
+              f"against LK's ~{LK_QUIET} on a quiet 2-core machine)")
     c = n / 2
     cur1 = render_speckle(sp, n, n, lambda x, y: ((x - c) / 1.01 + c, y), noise=1.0, rng=np.random.default_rng(2)).astype(float)
     res = correlate(ref, cur1, settings)

@@ -158,18 +158,23 @@ def dic_cmd(
     """2-D subset DIC between two greyscale images."""
     import numpy as np
 
-    from pcstrain.dic.engine import DICSettings, correlate
+    from pcstrain.dic.engine import DICSettings, Reference
     from pcstrain.dic.roi import roi_mask
     from pcstrain.io.dic_table import write_dic_csv
     from pcstrain.io.images import read_grey
 
-    a, b = read_grey(ref), read_grey(cur)
-    if a.shape != b.shape:
-        raise InputError(f"{cur}: image is {b.shape[1]}x{b.shape[0]}, the reference {ref} is {a.shape[1]}x{a.shape[0]}")
+    # One full image in memory at a time, in its own type: the engine keeps only what the ROI needs.
+    a = read_grey(ref, native=True)
     rect = _parse_roi(roi)
     m = read_grey(mask) if mask is not None else None
     region = roi_mask(a.shape, rect=rect, mask=m)
-    result = correlate(a, b, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min), roi=region)
+    reference = Reference.prepare(a, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min), roi=region)
+    shape = a.shape
+    del a, region, m
+    b = read_grey(cur, native=True)
+    if b.shape != shape:
+        raise InputError(f"{cur}: image is {b.shape[1]}x{b.shape[0]}, the reference {ref} is {shape[1]}x{shape[0]}")
+    result = reference.match(b)
     write_dic_csv(result, output)
     _say(f"{output}: {result.summary()}; median ZNCC {np.nanmedian(result.zncc[result.valid]) if result.valid.any() else float('nan'):.4f}")
 

@@ -13,14 +13,14 @@ def roi_mask(shape: tuple[int, int], rect: tuple[int, int, int, int] | None = No
              polygon: np.ndarray | None = None, mask: np.ndarray | None = None) -> np.ndarray:
     """Boolean mask (H, W) from a rectangle x0,y0,x1,y1 (inclusive), a polygon (K, 2) or a mask image."""
     h, w = shape
-    out = np.ones((h, w), bool)
     if rect is not None:
         x0, y0, x1, y1 = (int(v) for v in rect)
         if not (0 <= x0 < x1 < w and 0 <= y0 < y1 < h):
             raise InputError(f"--roi {x0},{y0},{x1},{y1} is not inside the {w}x{h} image")
-        r = np.zeros((h, w), bool)
-        r[y0:y1 + 1, x0:x1 + 1] = True
-        out &= r
+        out = np.zeros((h, w), bool)
+        out[y0:y1 + 1, x0:x1 + 1] = True
+    else:
+        out = np.ones((h, w), bool)
     if polygon is not None:
         poly = np.asarray(polygon, float).reshape(-1, 2)
         if len(poly) < 3:
@@ -65,10 +65,18 @@ def subset_grid(mask: np.ndarray, subset: int, step: int, margin: int = 3) -> Gr
         raise InputError(f"--subset {subset} does not fit in the {w}x{h} image")
     xs = np.arange(lo, w - lo, step)
     ys = np.arange(lo, h - lo, step)
-    # A subset is usable when no pixel of it is outside the mask: erode the mask by the subset.
-    inside = cv2.erode(mask.astype(np.uint8), np.ones((subset, subset), np.uint8), borderValue=0).astype(bool)
+    # A subset is usable when no pixel of it is outside the mask: erode the mask by the subset,
+    # within the mask's bounding box only (a small ROI in a big image stays small).
+    cols, rows = np.flatnonzero(mask.any(axis=0)), np.flatnonzero(mask.any(axis=1))
+    if len(cols) == 0:
+        raise InputError(f"--subset {subset} is larger than the region of interest: no subset fits inside it")
+    x0, x1, y0, y1 = cols[0], cols[-1] + 1, rows[0], rows[-1] + 1
+    inside = cv2.erode(mask[y0:y1, x0:x1].astype(np.uint8), np.ones((subset, subset), np.uint8),
+                       borderValue=0).astype(bool)
     gy, gx = np.meshgrid(np.arange(len(ys)), np.arange(len(xs)), indexing="ij")
-    ok = inside[ys[gy], xs[gx]]
+    px, py = xs[gx], ys[gy]
+    ok = (px >= x0) & (px < x1) & (py >= y0) & (py < y1)
+    ok[ok] = inside[py[ok] - y0, px[ok] - x0]
     if not ok.any():
         raise InputError(f"--subset {subset} is larger than the region of interest: no subset fits inside it")
     rows, cols = gy[ok], gx[ok]

@@ -11,11 +11,13 @@ import numpy as np
 from pcstrain.errors import InputError
 
 
-def read_grey(path: str | os.PathLike) -> np.ndarray:
+def read_grey(path: str | os.PathLike, native: bool = False) -> np.ndarray:
     """Read an image as float64 grey levels in the file's own scale (8- or 16-bit).
 
-    Colour is converted with OpenCV's luminance weights. Raises :class:`InputError`
-    naming the file when it is missing, empty or does not decode.
+    Colour is converted with OpenCV's luminance weights. ``native``: keep the file's
+    own type (uint8, uint16, float32) instead of float64, an eighth of the memory for
+    8-bit images. Raises :class:`InputError` naming the file when it is missing, empty
+    or does not decode.
     """
     path = Path(path)
     if not path.is_file():
@@ -29,7 +31,7 @@ def read_grey(path: str | os.PathLike) -> np.ndarray:
     if img.ndim == 3:
         code = cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
         img = cv2.cvtColor(img, code)
-    return img.astype(np.float64)
+    return img if native else img.astype(np.float64)
 
 
 def read_grey_u8(path: str | os.PathLike) -> np.ndarray:

@@ -1,0 +1,129 @@
+"""Whole-process 2-D DIC: `pcstrain dic` against an OpenCV LK script, each started as a process.
+
+    python benchmarks/bench_dic_process.py [--size 1024] [--step 4] [--runs 5]
+    python benchmarks/bench_dic_process.py --memory [--big 10240] [--roi 300]
+
+Default: a speckle pair (shift 0.37, -0.21 px) written as PNG, then `pcstrain dic`
+(subset 31 at the given step) and a script reading the same files and running
+OpenCV's pyramidal LK on the same grid, run in turn; prints the median wall time,
+points/s of each, their ratio (target >= 0.33), and the fixed per-image cost: a run
+on a one-subset ROI less the start-up of `python -c "import pcstrain.cli"` (target
+<= 0.4 s at 1024x1024). Run it twice: the first run may compile numba's cache.
+
+``--memory``: a big x big image with a roi x roi ROI; prints the peak RSS and time
+of `pcstrain dic` (target <= 300 MB at 10240 / 300).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from pcstrain.synth.speckle import Speckle, render_speckle
+
+LK_SCRIPT = """
+import sys, cv2, numpy as np
+a = cv2.imread(sys.argv[1], cv2.IMREAD_GRAYSCALE); b = cv2.imread(sys.argv[2], cv2.IMREAD_GRAYSCALE)
+subset, step = int(sys.argv[3]), int(sys.argv[4]); lo = subset // 2 + 4
+ys, xs = np.mgrid[lo:a.shape[0] - lo:step, lo:a.shape[1] - lo:step]
+pts = np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float32).reshape(-1, 1, 2)
+crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-4)
+nxt, st, _ = cv2.calcOpticalFlowPyrLK(a, b, pts, None, winSize=(subset, subset), maxLevel=2, criteria=crit)
+d = (nxt - pts).reshape(-1, 2)
+np.savetxt(sys.argv[5], np.column_stack([pts.reshape(-1, 2), d, st.ravel()]), delimiter=",", fmt="%.6g",
+           header="x,y,u,v,valid", comments="")
+"""
+
+
+def _run(cmd: list[str]) -> tuple[float, float, int]:
+    """Wall seconds, CPU seconds (user + system) and peak RSS (MB) of one process."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    err = proc.stderr.read().decode()
+    proc.stderr.close()
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"{' '.join(cmd[:4])} ... failed: {err.strip()}")
+    return wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss // 1024
+
+
+def _pcstrain(*args: str) -> list[str]:
+    return [sys.executable, "-m", "pcstrain", "--quiet", "dic", *args]
+
+
+def speed(size: int, step: int, subset: int, runs: int) -> None:
+    sp = Speckle.random(size, size, radius=1.5, density=0.5, seed=1)
+    with tempfile.TemporaryDirectory() as tmp:
+        ref, cur = f"{tmp}/ref.png", f"{tmp}/cur.png"
+        cv2.imwrite(ref, render_speckle(sp, size, size, noise=1.0, rng=np.random.default_rng(0)))
+        cv2.imwrite(cur, render_speckle(sp, size, size, lambda x, y: (x - 0.37, y + 0.21), noise=1.0,
+                                        rng=np.random.default_rng(1)))
+        lk = [sys.executable, "-c", LK_SCRIPT, ref, cur, str(subset), str(step), f"{tmp}/lk.csv"]
+        dic = _pcstrain(ref, cur, "-o", f"{tmp}/dic.csv", "--subset", str(subset), "--step", str(step))
+        c = size // 2
+        one = _pcstrain(ref, cur, "-o", f"{tmp}/one.csv", "--subset", str(subset),
+                        "--roi", f"{c - subset // 2},{c - subset // 2},{c + subset // 2},{c + subset // 2}")
+        start = [sys.executable, "-c", "import pcstrain.cli"]
+        _run(dic)  # numba's cache, the OS's file cache
+        times: dict[str, list[float]] = {"dic": [], "lk": [], "one": [], "start": []}
+        for _ in range(runs):  # in turn, so drifts in the machine's load hit both alike
+            for name, cmd in (("dic", dic), ("lk", lk), ("one", one), ("start", start)):
+                times[name].append(_run(cmd)[0])
+        n_dic = sum(1 for _ in open(f"{tmp}/dic.csv")) - 1
+        n_lk = sum(1 for _ in open(f"{tmp}/lk.csv")) - 1
+    med = {k: statistics.median(v) for k, v in times.items()}
+    print(f"{size}x{size} PNG pair, subset {subset}, step {step}; median of {runs} runs each, whole processes")
+    print(f"pcstrain dic : {n_dic} points in {med['dic']:.2f} s = {n_dic / med['dic']:8.0f} points/s")
+    print(f"OpenCV LK    : {n_lk} points in {med['lk']:.2f} s = {n_lk / med['lk']:8.0f} points/s")
+    print(f"ratio pcstrain / LK points/s: {(n_dic / med['dic']) / (n_lk / med['lk']):.3f} (target >= 0.33)")
+    print(f"fixed per-image cost: {med['one'] - med['start']:.2f} s (one-subset run {med['one']:.2f} s less "
+          f"start-up {med['start']:.2f} s; target <= 0.4 s)")
+
+
+def memory(big: int, roi: int) -> None:
+    tile = render_speckle(Speckle.random(1024, 1024, radius=1.5, density=0.5, seed=1), 1024, 1024,
+                          rng=np.random.default_rng(0))
+    reps = -(-big // 1024)
+    ref = np.tile(tile, (reps, reps))[:big, :big]
+    cur = np.roll(ref, (1, 2), axis=(0, 1))
+    with tempfile.TemporaryDirectory() as tmp:
+        cv2.imwrite(f"{tmp}/ref.png", ref)
+        cv2.imwrite(f"{tmp}/cur.png", cur)
+        del ref, cur
+        c = big // 2
+        cmd = _pcstrain(f"{tmp}/ref.png", f"{tmp}/cur.png", "-o", f"{tmp}/o.csv",
+                        "--roi", f"{c - roi // 2},{c - roi // 2},{c + roi // 2 - 1},{c + roi // 2 - 1}")
+        _run(cmd)
+        wall, cpu, peak = _run(cmd)
+        n = sum(1 for _ in open(f"{tmp}/o.csv")) - 1
+    print(f"{big}x{big} PNG pair, {roi}x{roi} ROI: {n} points in {wall:.1f} s (CPU {cpu:.1f} s), "
+          f"peak RSS {peak} MB (target <= 300 MB)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--size", type=int, default=1024)
+    ap.add_argument("--step", type=int, default=4)
+    ap.add_argument("--subset", type=int, default=31)
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--memory", action="store_true", help="peak memory of a small ROI in a big image")
+    ap.add_argument("--big", type=int, default=10240)
+    ap.add_argument("--roi", type=int, default=300)
+    args = ap.parse_args()
+    if args.memory:
+        memory(args.big, args.roi)
+    else:
+        speed(args.size, args.step, args.subset, args.runs)
+
+
+if __name__ == "__main__":
+    main()
