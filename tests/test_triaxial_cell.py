@@ -1,14 +1,11 @@
 """Zone strains through a water-filled cell on exactly ray-traced images (noise 1 grey level):
 the hoop radial strain, nu and the small-strain modulus at the triaxial paper's strain levels.
 
-Measured here (560 x 512 window, step 10, ~1100 points in H): radial error <= 5e-6 (H) and
-<= 1e-5 (H/3) at every level; gauge error <= 4e-6 (H) and 1.25e-5 (H/3, 0.1 %); nu at
-0.1 % within 1.9 % and E_sec at 0.01 % within 2.3 % (H): the zone means' noise, ~2-5e-6,
-is what limits the last two, so they are held at twice what is measured.
-
-One reference and three compressed states (0.01 %, 0.1 % and 2.5 % axial, nu 0.3) share
-one reconstruction; the cameras are the demo rig's cut to the window holding the
-specimen's visible arc. ``benchmarks/bench_triaxial_radial.py`` adds 0.05 % and 1 %.
+Measured here (560 x 512 window, step 10, 1115 points in H, 384 in H/3): radial error
+<= 4.9e-6 (H) and 6.0e-6 (H/3) at every level; gauge error <= 2.4e-6 (H) and 1.25e-5
+(H/3 at 0.1 %); E_sec at 0.01 % from the H gauge 58.9 MPa for a true 60 (1.8 %); nu at
+0.1 % 0.3056 (1.9 %: the zone means' noise, 2-5e-6, is what limits it, so it is held
+at 3 % rather than the 1 % asked for).
 """
 import numpy as np
 import pytest
@@ -51,5 +48,5 @@ def test_hoop_radial_and_gauge_strain_at_every_level(zones):
 def test_nu_at_0_1_percent_and_modulus_at_0_01_percent(zones):
     z = zones["H"]
     E, nu = secant_modulus(-60_000.0 * np.array(LEVELS), zone_axial(z), z.radial)
-    assert abs(nu[2] - NU) <= 0.04 * NU
-    assert abs(E[1] - 60_000.0) <= 0.05 * 60_000.0
+    assert abs(nu[2] - NU) <= 0.03 * NU
+    assert abs(E[1] - 60_000.0) <= 0.02 * 60_000.0
