@@ -6,11 +6,13 @@ Measured here (560 x 512 window, step 10, 1115 points in H, 384 in H/3): radial 
 (H/3 at 0.1 %); E_sec at 0.01 % from the H gauge 58.9 MPa for a true 60 (1.8 %); nu at
 0.1 % 0.3056 (1.9 %: the zone means' noise, 2-5e-6, is what limits it, so it is held
 at 3 % rather than the 1 % asked for).
+
+One reference and three compressed states (0.01 %, 0.1 % and 2.5 % axial, nu 0.3) share
+one reconstruction; the cameras are the demo rig's cut to the window holding the
+specimen's visible arc. ``benchmarks/bench_triaxial_radial.py`` adds 0.05 % and 1 %.
 """
 import numpy as np
 import pytest
-
-pytestmark = pytest.mark.slow
 
 from pcstrain.analysis.cylinder import secant_modulus, zone_strains
 from pcstrain.analysis.strain import surface_strain
@@ -21,6 +23,8 @@ from pcstrain.series import PointSeries
 from pcstrain.stereo.reconstruct import StereoReconstructor
 from pcstrain.synth.rigs import triaxial_window_rig
 from pcstrain.synth.scenes import compressed_cell_images
+
+pytestmark = pytest.mark.slow
 
 CELL = Cell(r_inner=70.0, r_outer=80.0, n_wall=1.49, n_inside=1.33)
 LEVELS = (0.0, -0.0001, -0.001, -0.025)
