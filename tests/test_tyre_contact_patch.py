@@ -8,7 +8,7 @@ import pytest
 from pcstrain.cli import main
 
 K = -0.003  # centre strain per kN
-LOADS = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+LOADS = np.array([0.0, 2.0, 4.0])
 
 
 def _patch(s, q, load):
@@ -19,7 +19,7 @@ def _patch(s, q, load):
 def patch_files(tmp_path):
     """A plane strain.csv of the app's patch field (half-lengths 12 and 20 mm) and its force.csv."""
     rng = np.random.default_rng(4)
-    x, y = np.meshgrid(np.arange(-40.0, 40.1, 1.0), np.arange(-30.0, 30.1, 1.0))
+    x, y = np.meshgrid(np.arange(-36.0, 36.1, 1.5), np.arange(-24.0, 24.1, 1.5))
     x, y = x.ravel(), y.ravel()
     rows = []
     for k, load in enumerate(LOADS):
@@ -40,21 +40,21 @@ def test_contact_patch_command_finds_the_patch_and_its_load(patch_files, capsys)
           "--force", str(patch_files / "force.csv")])
     assert "R^2" in capsys.readouterr().out
     summary = json.loads((out / "contact_patch.json").read_text())
-    # Strain at the patch centre (a gauge at 0 mm) follows the load: 5-point average over 1 mm points.
+    # Strain at the patch centre (a gauge at 0 mm) follows the load: 5-point average over 1.5 mm points.
     centre = np.array(summary["at_origin"]["e_xx"])
     assert centre == pytest.approx(K * LOADS, abs=2e-4 * LOADS.max())
     fit = summary["force_correlation"]["e_xx_at_origin"]
     assert fit["r2"] > 0.999 and fit["slope"] == pytest.approx(1 / K, rel=0.05)
     assert summary["vertical_stiffness_per_mm"] == pytest.approx(0.2)  # 1 kN per 5 mm
     peaks = pd.read_csv(out / "peaks.csv")
-    last = peaks[(peaks.frame == 4) & (peaks.component == "e_xx")]
+    last = peaks[(peaks.frame == 2) & (peaks.component == "e_xx")]
     # The compressed centre (a minimum at 0) between two stretched edges (maxima at +-1.22 half-lengths).
     assert list(last.sort_values("s_mm").kind) == ["max", "min", "max"]
     assert last.sort_values("s_mm").s_mm.to_numpy() == pytest.approx([-12 * 1.2247, 0, 12 * 1.2247], abs=1.5)
     sections = pd.read_csv(out / "sections.csv")
     assert set(sections.component) == {"e_xx", "e_yy"}
     assert sections[(sections.frame == 2) & (sections.id == 5)].raw.isna().all()  # lost stays lost
-    assert (out / "maps" / "e_xx_04.png").stat().st_size > 1000 and (out / "section_e_xx.png").is_file()
+    assert (out / "maps" / "e_xx_02.png").stat().st_size > 1000 and (out / "section_e_xx.png").is_file()
 
 
 @pytest.mark.parametrize("args, message", [

@@ -228,10 +228,18 @@ def _calibrate_mono(obj: list, img: list, size: tuple[int, int], lens: str, flag
     return rms, K, np.ravel(dist)[:LENS_MODELS[lens]], rvecs, tvecs
 
 
-def _calibrate_pair(obj: list, il: list, ir: list, size_l, size_r, lens: str, flags: int):
-    """(rms, K1, d1, K2, d2, R, T, per-view RMS) of a stereo pair: each camera alone, then refined together."""
-    _, K1, d1, _, _ = _calibrate_mono(obj, il, size_l, lens, flags)
-    _, K2, d2, _, _ = _calibrate_mono(obj, ir, size_r, lens, flags)
+def _calibrate_pair(obj: list, il: list, ir: list, size_l, size_r, lens: str, flags: int,
+                    singles: tuple[tuple[list, list], tuple[list, list]] = (([], []), ([], []))):
+    """(rms, K1, d1, K2, d2, R, T, per-view RMS) of a stereo pair: each camera alone, then refined together.
+
+    ``singles`` holds, per camera, (object points, image points) of views only that camera
+    saw: they enter its intrinsics (a wide lens's corners are often seen by one camera
+    only), which the joint fit then holds fixed.
+    """
+    _, K1, d1, _, _ = _calibrate_mono(obj + singles[0][0], il + singles[0][1], size_l, lens, flags)
+    _, K2, d2, _, _ = _calibrate_mono(obj + singles[1][0], ir + singles[1][1], size_r, lens, flags)
+    if singles[0][0] or singles[1][0]:
+        flags |= cv2.fisheye.CALIB_FIX_INTRINSIC if lens == "fisheye" else cv2.CALIB_FIX_INTRINSIC
     if lens == "fisheye":
         o64 = [o.reshape(-1, 1, 3).astype(np.float64) for o in obj]
         out = cv2.fisheye.stereoCalibrate(
@@ -312,7 +320,9 @@ def calibrate_stereo(spec: BoardSpec, left: list[np.ndarray], right: list[np.nda
 
     Each camera is calibrated alone first, then all parameters are refined together
     by ``stereoCalibrate`` on the views where both cameras see the same targets.
-    ``lens`` is the lens model fitted to both cameras (standard, rational or fisheye).
+    Views where only one camera found the board enter that camera's intrinsics, which
+    are then held fixed. ``lens`` is the lens model fitted to both cameras (standard,
+    rational or fisheye).
     """
     _check_lens(lens)
     if len(left) != len(right):
@@ -332,13 +342,17 @@ def calibrate_stereo(spec: BoardSpec, left: list[np.ndarray], right: list[np.nda
         if len(common) >= 6:
             pairs.append((i, obj_all[common].astype(np.float32), a.image_points[ia].astype(np.float32),
                           b.image_points[ib].astype(np.float32)))
+    paired = {p[0] for p in pairs}
+    singles = tuple(([obj_all[d.ids].astype(np.float32) for i, d in enumerate(ds) if d is not None and i not in paired],
+                     [d.image_points.astype(np.float32) for i, d in enumerate(ds) if d is not None and i not in paired])
+                    for ds in (dl, dr))
     rejected: list[str] = []
     while True:
         _need_views(len(pairs), "stereo calibration")
         obj = [p[1] for p in pairs]
         il = [p[2] for p in pairs]
         ir = [p[3] for p in pairs]
-        rms, K1, d1, K2, d2, R, T, errs = _calibrate_pair(obj, il, ir, size_l, size_r, lens, flags)
+        rms, K1, d1, K2, d2, R, T, errs = _calibrate_pair(obj, il, ir, size_l, size_r, lens, flags, singles)
         bad = _outliers(errs)
         if not bad.any():
             break
