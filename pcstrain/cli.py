@@ -62,6 +62,12 @@ def _parse_roi(text: Optional[str]) -> Optional[tuple[int, int, int, int]]:
     return rect
 
 
+def _contrast_window(n: Optional[int]) -> Optional[int]:
+    if n is not None and n < 3:
+        raise InputError(f"--contrast-window {n}: must be at least 3 px")
+    return n
+
+
 @calibrate_app.command("stereo")
 def calibrate_stereo_cmd(
     board: str = typer.Option(..., help="chessboard:COLS:ROWS:SQUARE_MM, circles:..., acircles:... or charuco:COLS:ROWS:SQUARE_MM:MARKER_MM[:DICT]"),
@@ -159,6 +165,8 @@ def dic_cmd(
     order: int = typer.Option(1, help="shape function order: 1 or 2"),
     mask: Optional[Path] = typer.Option(None, help="mask image: non-zero pixels are in the region of interest"),
     zncc_min: float = typer.Option(0.9, help="points correlating worse are invalid"),
+    contrast_window: Optional[int] = typer.Option(None, help="local contrast rescaling: min/max over windows of N px "
+                                                  "stretched to full range (uneven lighting, tyre paper Fig. 36)"),
 ) -> None:
     """2-D subset DIC between two greyscale images."""
     import numpy as np
@@ -174,7 +182,8 @@ def dic_cmd(
     rect = _parse_roi(roi)
     m = read_grey(mask) if mask is not None else None
     region = roi_mask(a.shape, rect=rect, mask=m)
-    result = correlate(a, b, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min), roi=region)
+    result = correlate(a, b, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min,
+                                         contrast_window=_contrast_window(contrast_window)), roi=region)
     write_dic_csv(result, output)
     _say(f"{output}: {result.summary()}; median ZNCC {np.nanmedian(result.zncc[result.valid]) if result.valid.any() else float('nan'):.4f}")
 
@@ -197,6 +206,8 @@ def reconstruct_cmd(
                                       "into the other cameras are always 2nd order)"),
     workers: int = typer.Option(1, help="parallel frames (dask processes)"),
     scheduler: Optional[str] = typer.Option(None, help="address of a dask distributed scheduler"),
+    zncc_min: float = typer.Option(0.9, help="points correlating worse are invalid"),
+    contrast_window: Optional[int] = typer.Option(None, help="local contrast rescaling over windows of N px"),
 ) -> None:
     """Calibrated images to a time series of 3-D points (points.csv, series.h5, VTP/PVD, PLY)."""
     from pcstrain.dic.engine import DICSettings
@@ -230,7 +241,9 @@ def reconstruct_cmd(
     w, h = rig.reference.image_size
     region = roi_mask((h, w), rect=rect)
     with _progress(len(frames) - 1, "frames") as bar:
-        series = reconstruct_series(rig, frames, output, DICSettings(subset=subset, step=step, order=order), region,
+        settings = DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min,
+                               contrast_window=_contrast_window(contrast_window))
+        series = reconstruct_series(rig, frames, output, settings, region,
                                     workers, scheduler, progress=lambda k, n: bar.update(1), mode=mode,
                                     reference=reference)
     valid = series.valid.sum(axis=1)

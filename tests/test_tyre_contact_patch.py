@@ -70,3 +70,31 @@ def test_contact_patch_bad_input_is_one_line(patch_files, capsys, args, message)
     assert exc.value.code != 0
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) <= 3
+
+
+def test_dic_contrast_window_and_zncc_min_are_options(tmp_path):
+    """The paper's local contrast rescaling as a `dic` option: one half of the pair lit at a
+    fifth of the other's contrast (ZNCC is blind to that), shifted 0.4 px; both options reach
+    the engine and the shift is found either way."""
+    import cv2
+
+    from pcstrain.synth.speckle import Speckle, render_speckle
+
+    sp = Speckle.random(160, 160, radius=2.0, seed=1)
+    rng = np.random.default_rng(0)
+    ref = render_speckle(sp, 160, 160, rng=rng).astype(float)
+    cur = render_speckle(sp, 160, 160, lambda x, y: (x - 0.4, y), rng=rng).astype(float)
+    cur[:, 80:] = 100 + (cur[:, 80:] - 100) * 0.2
+    cv2.imwrite(str(tmp_path / "a.png"), ref.astype(np.uint8))
+    cv2.imwrite(str(tmp_path / "b.png"), np.clip(cur, 0, 255).astype(np.uint8))
+    for extra in ([], ["--contrast-window", "21", "--zncc-min", "0.8"]):
+        out = tmp_path / f"f{len(extra)}.csv"
+        main(["dic", str(tmp_path / "a.png"), str(tmp_path / "b.png"), "-o", str(out), "--subset", "21", "--step", "20"]
+             + extra)
+        df = pd.read_csv(out)
+        assert df.valid.mean() > 0.9
+        assert np.median(df.u[df.valid == 1]) == pytest.approx(0.4, abs=0.02)
+    with pytest.raises(SystemExit) as exc:
+        main(["dic", str(tmp_path / "a.png"), str(tmp_path / "b.png"), "-o", str(tmp_path / "x.csv"),
+              "--contrast-window", "1"])
+    assert exc.value.code != 0 and not (tmp_path / "x.csv").exists()
