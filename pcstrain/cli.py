@@ -297,6 +297,8 @@ def contact_patch_cmd(
     band: str = typer.Option("-2:2", help="Y0:Y1 lateral band of the sections, mm from the patch centroid"),
     force: Optional[Path] = typer.Option(None, help="CSV frame,force[,deflection_mm]: force correlation and stiffness"),
     smooth: int = typer.Option(5, help="moving-average window along the sections (points)"),
+    centre: Optional[str] = typer.Option(None, help="X,Y,Z: the patch centre in the calibration's frame "
+                                                    "(default: the reference points' centroid)"),
 ) -> None:
     """Tyre contact patch: sections along the rolling direction, peaks, maps per load, force correlation."""
     import json
@@ -322,7 +324,14 @@ def contact_patch_cmd(
     comps = [c for c in ("e_xx", "e_yy") if c in strains]
     if not comps:
         raise InputError(f"{strain}: no e_xx or e_yy column (contact-patch needs a plane strain.csv)")
-    coords = patch_coordinates(positions[0])
+    c0 = None
+    if centre is not None:
+        try:
+            c0 = np.array([float(v) for v in centre.split(",")])
+            assert c0.shape == (3,) and np.all(np.isfinite(c0))
+        except (ValueError, AssertionError):
+            raise InputError(f"--centre {centre!r}: expected three numbers X,Y,Z") from None
+    coords = patch_coordinates(positions[0], c0)
     results = {c: analyse_sections(coords, strains[c], (y0, y1), c, smooth) for c in comps}
     F = positions.shape[0]
     frames = np.arange(F)

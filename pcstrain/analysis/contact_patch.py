@@ -94,20 +94,23 @@ def vertical_stiffness(load: np.ndarray, deflection: np.ndarray, d1: float, d2: 
     return float((np.interp(d2, d, F) - np.interp(d1, d, F)) / (d2 - d1))
 
 
-def patch_coordinates(reference: np.ndarray) -> np.ndarray:
+def patch_coordinates(reference: np.ndarray, centre: np.ndarray | None = None) -> np.ndarray:
     """In-surface coordinates (N, 2) of reference points: longitudinal and lateral, mm.
 
     The axes are the plane convention of the strain fields (x: world X projected on
     the best-fit plane of the points, y = n x x), so sections and strains agree; the
-    origin is the points' centroid. Lost points (NaN) stay NaN.
+    origin is ``centre`` (a world point, projected on the plane) or else the points'
+    centroid. Lost points (NaN) stay NaN.
     """
     from pcstrain.mesh.surfaces import fit_plane, plane_coords
 
     finite = np.all(np.isfinite(reference), axis=1)
     if finite.sum() < 3:
         raise InputError(f"contact patch: {int(finite.sum())} reference points with positions, need at least 3")
-    xy = plane_coords(reference, fit_plane(reference[finite]))
-    return xy - np.nanmean(xy[finite], axis=0)
+    plane = fit_plane(reference[finite])
+    xy = plane_coords(reference, plane)
+    origin = np.nanmean(xy[finite], axis=0) if centre is None else plane_coords(np.reshape(centre, (1, 3)), plane)[0]
+    return xy - origin
 
 
 @dataclass

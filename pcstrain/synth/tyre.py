@@ -14,6 +14,7 @@ direction and zero across it, whatever the deflection.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -59,6 +60,9 @@ class DeflectedLiner:
         Width (mm of height) of the smooth blend between the flat and the circle.
     reach : float
         The profile is tabulated for |X| <= reach, mm.
+    displacement : callable, optional
+        ``u(A, B)``: a further displacement along the current profile (mm, arc length), so
+        the rolling-direction strain is ``stretch + du/dA`` (``|du/dA|`` well below 1).
     """
 
     R0: np.ndarray
@@ -68,6 +72,7 @@ class DeflectedLiner:
     stretch: float = 0.0
     blend: float = 3.0
     reach: float = 300.0
+    displacement: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
     _arc: CubicSpline = field(init=False, repr=False)
     _x_of_arc: CubicSpline = field(init=False, repr=False)
 
@@ -81,8 +86,21 @@ class DeflectedLiner:
         self._arc = CubicSpline(x, arc)
         self._x_of_arc = CubicSpline(arc, x)
 
-    def deformed(self, deflection: float, stretch: float) -> "DeflectedLiner":
-        return DeflectedLiner(self.R0, self.t0, self.radius, deflection, stretch, self.blend, self.reach)
+    def deformed(self, deflection: float, stretch: float = 0.0,
+                 displacement: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> "DeflectedLiner":
+        return DeflectedLiner(self.R0, self.t0, self.radius, deflection, stretch, self.blend, self.reach, displacement)
+
+    def _arc_of(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        sigma = np.asarray(A, float) * (1 + self.stretch)
+        return sigma if self.displacement is None else sigma + self.displacement(A, B)
+
+    def _material_arc(self, sigma: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """A whose current arc length is sigma (fixed point: converges as |du/dA| << 1)."""
+        A = sigma / (1 + self.stretch)
+        if self.displacement is not None:
+            for _ in range(8):
+                A = (sigma - self.displacement(A, B)) / (1 + self.stretch)
+        return A
 
     def _profile(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Height above the undeflected bottom and its slope, at rolling coordinate x."""
@@ -98,14 +116,14 @@ class DeflectedLiner:
 
     def position(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
         """Current camera-frame positions (N, 3) of material points (A, B)."""
-        x = self._x_of_arc(np.asarray(A, float) * (1 + self.stretch))
+        x = self._x_of_arc(self._arc_of(A, B))
         z, _ = self._profile(x)
         return np.column_stack([x, np.asarray(B, float), z]) @ self.R0.T + self.t0
 
     def material(self, X: np.ndarray) -> np.ndarray:
         """Material coordinates (N, 2) of current camera-frame points on the liner."""
         q = (np.asarray(X, float) - self.t0) @ self.R0
-        return np.column_stack([self._arc(q[:, 0]) / (1 + self.stretch), q[:, 1]])
+        return np.column_stack([self._material_arc(self._arc(q[:, 0]), q[:, 1]), q[:, 1]])
 
     def intersect(self, origin: np.ndarray, d: np.ndarray):
         o = (np.broadcast_to(origin, d.shape) - self.t0) @ self.R0
@@ -125,7 +143,8 @@ class DeflectedLiner:
             q = o + v * s[:, None]
         ok = (s > 0) & (np.abs(q[:, 0]) < self.reach) & (v[:, 2] - self._profile(q[:, 0])[1] * v[:, 0] < 0)
         s = np.where(ok, s, np.nan)
-        return s, np.where(ok, self._arc(np.clip(q[:, 0], -self.reach, self.reach)) / (1 + self.stretch), np.nan), q[:, 1]
+        A = self._material_arc(self._arc(np.clip(q[:, 0], -self.reach, self.reach)), q[:, 1])
+        return s, np.where(ok, A, np.nan), q[:, 1]
 
 
 def liner_images(rig: Rig, liner: DeflectedLiner, speckle: Speckle, half: tuple[float, float], *,
