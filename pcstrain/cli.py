@@ -79,6 +79,12 @@ def _parse_roi(text: Optional[str]) -> Optional[tuple[int, int, int, int]]:
     return rect
 
 
+def _contrast_window(n: Optional[int]) -> Optional[int]:
+    if n is not None and n < 3:
+        raise InputError(f"--contrast-window {n}: must be at least 3 px")
+    return n
+
+
 @calibrate_app.command("stereo")
 def calibrate_stereo_cmd(
     board: str = typer.Option(..., help="chessboard:COLS:ROWS:SQUARE_MM, circles:..., acircles:..., "
@@ -236,6 +242,8 @@ def dic_cmd(
     order: int = typer.Option(1, help="shape function order: 1 or 2"),
     mask: Optional[Path] = typer.Option(None, help="mask image: non-zero pixels are in the region of interest"),
     zncc_min: float = typer.Option(0.9, help="points correlating worse are invalid"),
+    contrast_window: Optional[int] = typer.Option(None, help="local contrast rescaling: min/max over windows of N px "
+                                                  "stretched to full range (uneven lighting, tyre paper Fig. 36)"),
 ) -> None:
     import numpy as np
 
@@ -250,7 +258,8 @@ def dic_cmd(
     rect = _parse_roi(roi)
     m = read_grey(mask) if mask is not None else None
     region = roi_mask(a.shape, rect=rect, mask=m)
-    reference = Reference.prepare(a, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min), roi=region)
+    reference = Reference.prepare(a, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min,
+                                                   contrast_window=_contrast_window(contrast_window)), roi=region)
     shape = a.shape
     del a, region, m
     b = read_grey(cur, native=True)
@@ -280,6 +289,8 @@ def reconstruct_cmd(
                                       "into the other cameras are always 2nd order)"),
     workers: int = typer.Option(1, help="parallel frames (dask processes)"),
     scheduler: Optional[str] = typer.Option(None, help="address of a dask distributed scheduler"),
+    zncc_min: float = typer.Option(0.9, help="points correlating worse are invalid"),
+    contrast_window: Optional[int] = typer.Option(None, help="local contrast rescaling over windows of N px"),
 ) -> None:
     """Calibrated images to a time series of 3-D points (points.csv, series.h5, VTP/PVD, PLY)."""
     from pcstrain.dic.engine import DICSettings
@@ -320,7 +331,9 @@ def reconstruct_cmd(
     w, h = rig.reference.image_size
     region = roi_mask((h, w), rect=rect)
     with _progress(len(frames) - 1, "frames") as bar:
-        series = reconstruct_series(rig, frames, output, DICSettings(subset=subset, step=step, order=order), region,
+        settings = DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min,
+                               contrast_window=_contrast_window(contrast_window))
+        series = reconstruct_series(rig, frames, output, settings, region,
                                     workers, scheduler, progress=lambda k, n: bar.update(1), mode=mode,
                                     reference=reference)
     valid = series.valid.sum(axis=1)
@@ -506,6 +519,8 @@ def contact_patch_cmd(
     band: str = typer.Option("-2:2", help="Y0:Y1 lateral band of the sections, mm from the patch centroid"),
     force: Optional[Path] = typer.Option(None, help="CSV frame,force[,deflection_mm]: force correlation and stiffness"),
     smooth: int = typer.Option(5, help="moving-average window along the sections (points)"),
+    centre: Optional[str] = typer.Option(None, help="X,Y,Z: the patch centre in the calibration's frame "
+                                                    "(default: the reference points' centroid)"),
 ) -> None:
     """Tyre contact patch: sections along the rolling direction, peaks, maps per load, force correlation."""
 
@@ -531,7 +546,14 @@ def contact_patch_cmd(
     comps = [c for c in ("e_xx", "e_yy") if c in strains]
     if not comps:
         raise InputError(f"{strain}: no e_xx or e_yy column (contact-patch needs a plane strain.csv)")
-    coords = patch_coordinates(positions[0])
+    c0 = None
+    if centre is not None:
+        try:
+            c0 = np.array([float(v) for v in centre.split(",")])
+            assert c0.shape == (3,) and np.all(np.isfinite(c0))
+        except (ValueError, AssertionError):
+            raise InputError(f"--centre {centre!r}: expected three numbers X,Y,Z") from None
+    coords = patch_coordinates(positions[0], c0)
     results = {c: analyse_sections(coords, strains[c], (y0, y1), c, smooth) for c in comps}
     F = positions.shape[0]
     frames = np.arange(F)

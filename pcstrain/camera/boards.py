@@ -310,11 +310,19 @@ def _calibrate_mono(obj: list, img: list, size: tuple[int, int], lens: str, flag
     return rms, K, np.ravel(dist)[:LENS_MODELS[lens]], rvecs, tvecs
 
 
-def _calibrate_pair(obj: list, il: list, ir: list, size_l, size_r, lens: str, flags: int):
+def _calibrate_pair(obj: list, il: list, ir: list, size_l, size_r, lens: str, flags: int,
+                    singles: tuple[tuple[list, list], tuple[list, list]] = (([], []), ([], []))):
     """(rms, K1, d1, K2, d2, R, T, per-view RMS, left RMS alone, right RMS alone) of a stereo pair:
-    each camera alone, then refined together."""
-    rms_l, K1, d1, _, _ = _calibrate_mono(obj, il, size_l, lens, flags)
-    rms_r, K2, d2, _, _ = _calibrate_mono(obj, ir, size_r, lens, flags)
+    each camera alone, then refined together.
+
+    ``singles`` holds, per camera, (object points, image points) of views only that camera
+    saw: they enter its intrinsics (a wide lens's corners are often seen by one camera
+    only), which the joint fit then holds fixed.
+    """
+    rms_l, K1, d1, _, _ = _calibrate_mono(obj + singles[0][0], il + singles[0][1], size_l, lens, flags)
+    rms_r, K2, d2, _, _ = _calibrate_mono(obj + singles[1][0], ir + singles[1][1], size_r, lens, flags)
+    if singles[0][0] or singles[1][0]:
+        flags |= cv2.fisheye.CALIB_FIX_INTRINSIC if lens == "fisheye" else cv2.CALIB_FIX_INTRINSIC
     if lens == "fisheye":
         o64 = [o.reshape(-1, 1, 3).astype(np.float64) for o in obj]
         out = cv2.fisheye.stereoCalibrate(
@@ -439,8 +447,10 @@ def calibrate_stereo(spec: BoardSpec, left: list[np.ndarray], right: list[np.nda
 
     The standard lens is the two-camera case of :func:`calibrate_rig` (one bundle
     adjustment); the rational and fisheye models are fitted by OpenCV's stereo
-    calibration for that model, each camera alone first. ``names`` name the views
-    (and the left images), ``right_names`` the right images.
+    calibration for that model: each camera alone first (views where only that camera
+    found the board included, its intrinsics then held fixed), then both together on
+    the views both see. ``names`` name the views (and the left images),
+    ``right_names`` the right images.
     """
     _check_lens(lens)
     if len(left) != len(right):
@@ -476,13 +486,18 @@ def _calibrate_stereo_lens(spec: BoardSpec, left: list[np.ndarray], right: list[
         if len(common) >= 6:
             pairs.append((i, target_points(spec, common).astype(np.float32), a.image_points[ia].astype(np.float32),
                           b.image_points[ib].astype(np.float32)))
+    paired = {p[0] for p in pairs}
+    singles = tuple(([target_points(spec, d.ids).astype(np.float32) for i, d in enumerate(ds) if d is not None and i not in paired],
+                     [d.image_points.astype(np.float32) for i, d in enumerate(ds) if d is not None and i not in paired])
+                    for ds in (dl, dr))
     rejected: list[str] = []
     while True:
         _need_views(len(pairs), "stereo calibration")
         obj = [p[1] for p in pairs]
         il = [p[2] for p in pairs]
         ir = [p[3] for p in pairs]
-        rms, K1, d1, K2, d2, R, T, errs, rms_l, rms_r = _calibrate_pair(obj, il, ir, size_l, size_r, lens, flags)
+        rms, K1, d1, K2, d2, R, T, errs, rms_l, rms_r = _calibrate_pair(obj, il, ir, size_l, size_r, lens, flags,
+                                                                        singles)
         bad = _outliers(errs)
         if not bad.any():
             break
