@@ -56,10 +56,10 @@ def test_recovers_3_degrees_and_2_mm(mesh):
     report, d, reg = compare(cloud, mesh)
     dR = reg.transform[:3, :3] @ R.T
     angle = np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
-    assert angle < 0.01
-    assert np.linalg.norm(reg.transform[:3, 3] - t) < 0.005
-    # Isotropic noise sigma puts the normal distance ~N(0, sigma): p99 of |d| = 2.576 sigma.
-    assert report["p99_mm"] == pytest.approx(2.576 * 0.05, rel=0.05)
+    assert angle < 0.004  # 0.0017 measured
+    assert np.linalg.norm(reg.transform[:3, 3] - t) < 0.004  # 0.0018 mm measured
+    # Isotropic noise sigma puts the normal distance ~N(0, sigma): p99 of |d| = 2.576 sigma (0.8 % off measured).
+    assert report["p99_mm"] == pytest.approx(2.576 * 0.05, rel=0.02)
     assert report["rmse_mm"] == pytest.approx(0.05, rel=0.05)
     assert sum(report["histogram"]["counts"]) == report["n_points"] == 20000
     assert reg.converged and not reg.warnings

@@ -40,14 +40,14 @@ def test_translation_bias_and_noise_floor(speckle, reference):
     u0, v0 = 0.37, -0.21
     res = correlate(reference, _current(speckle, lambda x, y: (x - u0, y - v0)))
     assert res.valid.all()
-    assert abs(np.mean(res.u) - u0) <= 0.0015 and abs(np.mean(res.v) - v0) <= 0.0015
+    assert abs(np.mean(res.u) - u0) <= 0.001 and abs(np.mean(res.v) - v0) <= 0.001  # 0.0006, 0.0007 measured
     for values, axis in ((res.u, 0), (res.v, 1)):
         floor = noise_floor(reference, 31, NOISE, axis)
         assert 0.0005 < floor < 0.003
         assert np.std(values) <= 1.3 * floor
 
 
-@pytest.mark.parametrize("stretch, tolerance", [(0.01, 20e-6), (0.08, 100e-6)])
+@pytest.mark.parametrize("stretch, tolerance", [(0.01, 5e-6), (0.08, 5e-6)])  # measured 1.9 and 0.8e-6
 def test_uniform_stretch(speckle, reference, stretch, tolerance):
     c = SIZE / 2
     res = correlate(reference, _current(speckle, lambda x, y: ((x - c) / (1 + stretch) + c, y)))

@@ -99,7 +99,7 @@ def test_cylinder_axial_and_radial_to_1e6():
 
 
 def test_strain_noise_matches_cst_error_propagation():
-    """0.002 mm position noise on a 2 mm grid: measured strain noise within 20 % of the prediction."""
+    """0.002 mm position noise on a 2 mm grid: measured strain noise within 5 % of the prediction (2.3 % seen)."""
     ref = _grid(nx=31, ny=21)
     rng = np.random.default_rng(1)
     sigma = 0.002
@@ -111,7 +111,7 @@ def test_strain_noise_matches_cst_error_propagation():
         for k, name in enumerate(("e_xx", "e_yy", "e_xy")):
             measured = np.sqrt(np.nanmean(field[name][1:] ** 2))
             predicted = np.sqrt(np.nanmean(pred[:, k] ** 2))
-            assert measured == pytest.approx(predicted, rel=0.2), (spacing, name, measured, predicted)
+            assert measured == pytest.approx(predicted, rel=0.05), (spacing, name, measured, predicted)
             assert 1e-4 < measured < 2e-3
 
 
