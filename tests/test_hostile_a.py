@@ -321,3 +321,18 @@ def test_a_noisy_cylinder_passes_and_its_noise_is_measured(tmp_path, capsys):
     src = _points_csv(tmp_path / "points.csv", ref)
     code, _, err = _run(["strain", "--points", str(src), "--surface", "cylinder", "-o", str(tmp_path / "s.csv")], capsys)
     assert code == 0 and "warning" not in err, err
+
+
+# --- calibrate stereo: lists that do not pair the same board poses ---------------------------------------------------
+
+def test_calibrate_stereo_refuses_mispaired_views(stereo_board_views, tmp_path, capsys):
+    _, _, left, right = stereo_board_views
+    n = 6
+    for k in range(n):  # every right view is of the next pose: each camera alone calibrates fine
+        cv2.imwrite(str(tmp_path / f"left_{k}.png"), left[k])
+        cv2.imwrite(str(tmp_path / f"right_{k}.png"), right[(k + 1) % n])
+    out = tmp_path / "calibration.json"
+    code, _, err = _run(["calibrate", "stereo", "--board", "chessboard:11:8:15", "--left", str(tmp_path / "left_*.png"),
+                         "--right", str(tmp_path / "right_*.png"), "-o", str(out)], capsys)
+    _assert_one_line_error(code, err, "do not belong together", "stereo RMS")
+    assert not out.exists()

@@ -4,8 +4,8 @@ Each finished frame is written atomically to ``OUTDIR/frames/frame_NNNNN.npz`` w
 digests of every input that shaped it (:mod:`pcstrain.stereo.resume`); a rerun skips the
 frames already there whose inputs all match and redoes the rest, saying what changed,
 so an interrupted test costs nothing and a changed input never mixes with old frames.
-One run at a time writes to a folder (a lock file names the other run). With subset DIC every frame starts from frame 0's
-matches only, so frames are independent: processed in order or in parallel by dask
+One run at a time writes to a folder (a lock file names the other run). With subset DIC
+every frame starts from frame 0's matches only, so frames are independent: processed in order or in parallel by dask
 workers, the results are the same. Target dots (``ptv``, ``hybrid``) are tracked
 frame to frame, in order.
 """
