@@ -38,13 +38,9 @@ def strict(obj: Any) -> Any:
     return obj
 
 
-def dumps(obj: Any) -> str:
-    """Strict JSON text of ``obj`` (see :func:`strict`), indented for people to read."""
-    return json.dumps(strict(obj), indent=2, allow_nan=False) + "\n"
-
-
 def write_json(obj: Any, path: str | os.PathLike) -> Path:
-    """Write ``obj`` as strict JSON, atomically; returns ``path``."""
+    """Write ``obj`` as strict, indented JSON (see :func:`strict`), atomically; returns ``path``."""
     with atomic_open(path, "w") as fh:
-        fh.write(dumps(obj))
+        json.dump(strict(obj), fh, indent=2, allow_nan=False)
+        fh.write("\n")
     return Path(path)
