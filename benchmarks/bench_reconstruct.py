@@ -1,11 +1,23 @@
-"""Stereo reconstruction speed: one frame of two 1280 x 1024 images with ~10,000 points, and
-frames per minute over a 20-frame series with 1 and 2 workers.
+"""Stereo reconstruction speed and memory.
 
-    python benchmarks/bench_reconstruct.py [--frames 20]
+Speed: one frame of two 1280 x 1024 images with ~10,000 points (split into the 2-D
+matches and the stereo side: rays, refraction, triangulation), and frames per minute
+over a series with 1 and 2 workers, every worker on one numba thread (so the ratio
+shows how frames scale with processes, not with numba's threads).
+
+Memory (``--memory``): peak RSS of ``reconstruct_series`` on 2 MP (1600 x 1200) frames,
+each run in a fresh process, for a short and a long series: the peak must not grow
+with the frame count.
+
+    python benchmarks/bench_reconstruct.py [--frames 20] [--memory]
 """
 from __future__ import annotations
 
 import argparse
+import os
+import resource
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -14,6 +26,7 @@ import cv2
 import numpy as np
 
 from pcstrain.dic.engine import DICSettings
+from pcstrain.io.calibration import save_rig
 from pcstrain.stereo.reconstruct import StereoReconstructor
 from pcstrain.stereo.series import reconstruct_series
 from pcstrain.synth.render import Plane, render
@@ -21,46 +34,120 @@ from pcstrain.synth.rigs import layout_rig
 from pcstrain.synth.speckle import Speckle
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--frames", type=int, default=20)
-    args = ap.parse_args()
-    rig, R0, t0 = layout_rig(150.0, 300.0, np.radians(14.0), 2400.0, (1280, 1024))
-    left, right = rig.cameras.values()
-    speckle = Speckle.random(200, 160, radius=0.2, density=0.5, seed=1)
-    plane_t = R0 @ np.array([-100.0, -80.0, 0.0]) + t0
+def scene(size: tuple[int, int], f_px: float, supersample: int = 2):
+    rig, R0, t0 = layout_rig(150.0, 300.0, np.radians(14.0), f_px, size)
+    speckle = Speckle.random(200, 160, radius=0.2 * 2400.0 / f_px, density=0.5, seed=1)
+    plane = Plane(R0, R0 @ np.array([-100.0, -80.0, 0.0]) + t0)
     rng = np.random.default_rng(0)
 
-    def images(e):
+    def images(e: float) -> list[np.ndarray]:
         pat = lambda a, b: speckle.evaluate(a / (1 + e), b)  # noqa: E731
-        return [render(c, Plane(R0, plane_t), pat, rng=rng, supersample=2).astype(float) for c in (left, right)]
+        return [render(c, plane, pat, rng=rng, supersample=supersample).astype(float) for c in rig.cameras.values()]
 
+    return rig, images
+
+
+def write_series(folder: Path, images, n_frames: int, distinct: int | None = None) -> list[list[Path]]:
+    """n_frames image pairs; with ``distinct``, that many are rendered and the rest are hard links to them."""
+    frames = []
+    for k in range(n_frames):
+        paths = [folder / f"{name}_{k:04d}.png" for name in ("left", "right")]
+        if distinct is None or k < distinct:
+            for p, img in zip(paths, images(0.0005 * k)):
+                cv2.imwrite(str(p), img)
+        else:
+            for p, src in zip(paths, frames[k % distinct]):
+                os.link(src, p)
+        frames.append(paths)
+    return frames
+
+
+def speed(n_frames: int) -> None:
+    import numba
+
+    rig, images = scene((1280, 1024), 2400.0)
     t = time.perf_counter()
     recon = StereoReconstructor(rig, images(0.0), DICSettings(step=10))
     t_prep = time.perf_counter() - t
     frame_images = images(0.005)
     recon.frame(frame_images)
+    import pcstrain.stereo.reconstruct as rc
+
+    spent = {"stereo": 0.0}
+    assemble = rc.StereoReconstructor._assemble
+
+    def timed(self, views):
+        t0 = time.perf_counter()
+        out = assemble(self, views)
+        spent["stereo"] += time.perf_counter() - t0
+        return out
+
+    rc.StereoReconstructor._assemble = timed
     t = time.perf_counter()
     f, _ = recon.frame(frame_images)
     t_frame = time.perf_counter() - t
-    print(f"frame 0 (stereo, with SIFT seeds): {t_prep:.2f} s; one frame: {int(f.valid.sum())} points in {t_frame:.2f} s "
-          f"(target <= 1 s for ~10,000)")
+    rc.StereoReconstructor._assemble = assemble
+    print(f"frame 0 (stereo, with SIFT seeds): {t_prep:.2f} s; one frame: {int(f.valid.sum())} points in "
+          f"{t_frame:.2f} s (target <= 0.4 s for ~10,000): 2-D matches {t_frame - spent['stereo']:.2f} s, "
+          f"rays + triangulation {spent['stereo']:.2f} s")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        frames = []
-        for k in range(args.frames):
-            paths = []
-            for name, img in zip(("left", "right"), images(0.0005 * k)):
-                p = tmp / f"{name}_{k:03d}.png"
-                cv2.imwrite(str(p), img)
-                paths.append(p)
-            frames.append(paths)
+        frames = write_series(tmp, images, n_frames)
+        rates = {}
+        numba.set_num_threads(1)  # one thread per worker, also for the single in-process worker
         for workers in (1, 2):
-            out = tmp / f"out{workers}"
             t = time.perf_counter()
-            reconstruct_series(rig, frames, out, DICSettings(step=10), workers=workers)
+            reconstruct_series(rig, frames, tmp / f"out{workers}", DICSettings(step=10), workers=workers)
             dt = time.perf_counter() - t
-            print(f"{args.frames} frames with {workers} worker(s): {dt:.1f} s = {60 * args.frames / dt:.0f} frames/min")
+            rates[workers] = 60 * n_frames / dt
+            print(f"{n_frames} frames with {workers} worker(s), one numba thread each: {dt:.1f} s = "
+                  f"{rates[workers]:.0f} frames/min")
+        print(f"2 workers / 1 worker: {rates[2] / rates[1]:.2f}x (target >= 1.7x on 2 cores; "
+              f"{os.cpu_count()} cores here)")
+
+
+def _child(folder: str, n_frames: int) -> None:
+    """In a fresh process: reconstruct the first n_frames of the folder and print the peak RSS (MB)."""
+    from pcstrain.io.calibration import load_rig
+
+    folder = Path(folder)
+    rig = load_rig(folder / "calibration.json")
+    frames = [[folder / f"{name}_{k:04d}.png" for name in ("left", "right")] for k in range(n_frames)]
+    with tempfile.TemporaryDirectory() as out:
+        reconstruct_series(rig, frames, Path(out), DICSettings(step=10))
+    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+
+
+def memory(long: int) -> None:
+    rig, images = scene((1600, 1200), 2400.0 * 1600 / 1280, supersample=1)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        save_rig(rig, tmp / "calibration.json")
+        write_series(tmp, images, long, distinct=4)
+        peaks = {}
+        for n in (5, long):
+            t = time.perf_counter()
+            out = subprocess.run([sys.executable, __file__, "--child", str(tmp), str(n)], capture_output=True,
+                                 text=True, check=True)
+            peaks[n] = float(out.stdout.split()[-1])
+            print(f"2 MP frames, {n} frames: peak RSS {peaks[n]:.0f} MB in {time.perf_counter() - t:.0f} s "
+                  f"(target <= 500 MB whatever the frame count)")
+        print(f"peak growth from {5} to {long} frames: {peaks[long] - peaks[5]:+.0f} MB")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--memory", action="store_true", help="peak RSS on 2 MP frames instead of speed")
+    ap.add_argument("--long", type=int, default=60, help="frames of the long series of --memory")
+    ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        _child(args.child[0], int(args.child[1]))
+    elif args.memory:
+        memory(args.long)
+    else:
+        speed(args.frames)
 
 
 if __name__ == "__main__":

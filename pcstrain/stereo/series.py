@@ -14,7 +14,7 @@ import hashlib
 import json
 import logging
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -131,9 +131,7 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
     else:
         raise InputError(f"--mode {mode}: choose dic, ptv or hybrid")
     _check_frames(rig, ordered, frames)
-    n = len(ordered[0].valid)
-    series = PointSeries.from_arrays(np.stack([f.points for f in ordered]), ids=np.arange(n),
-                                     valid=np.stack([f.valid for f in ordered]), quality=np.stack([f.zncc for f in ordered]))
+    series = _series_of(ordered)
     write_outputs(series, ordered, rig, outdir)
     with atomic_open(outdir / "settings.json") as fh:  # what produced these results, for the report
         json.dump({"mode": mode, "reference": reference, "dic": dataclasses.asdict(settings),
@@ -234,15 +232,8 @@ def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], r
     if scheduler:
         check_address(scheduler)  # before frame 0's work, not after it
     recon = StereoReconstructor(rig, images0, settings, roi)
-    results: dict[int, StereoFrame] = {0: recon.frame0}
     _save_frame(outdir / "frames" / "frame_00000.npz", recon.frame0, key)
-    todo = []
-    for k in range(1, len(frames)):
-        done = _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", key)
-        if done is not None:
-            results[k] = done
-        else:
-            todo.append(k)
+    todo = [k for k in range(1, len(frames)) if _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", key) is None]
     if len(todo) < len(frames) - 1:
         log.warning("resuming: %d of %d frames already done", len(frames) - 1 - len(todo), len(frames) - 1)
 
@@ -257,8 +248,36 @@ def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], r
             # Not kept: memory stays flat over a long series; the files are read back at the end.
             if progress:
                 progress(k, len(frames) - 1)
-    return [results[k] if k in results else _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", key)
-            for k in range(len(frames))]
+    return _SavedFrames(outdir, key, recon.frame0, len(frames))
+
+
+class _SavedFrames(Sequence):
+    """The frames of a series as saved, each read back from its file when asked for, so that
+    memory does not grow with the number of frames."""
+
+    def __init__(self, outdir: Path, key: str, first: StereoFrame, n: int) -> None:
+        self.outdir, self.key, self.first, self.n = outdir, key, first, n
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(self.n))]
+        k = range(self.n)[k]
+        frame = self.first if k == 0 else _load_frame(self.outdir / "frames" / f"frame_{k:05d}.npz", self.key)
+        if frame is None:
+            raise InputError(f"{self.outdir / 'frames'}: frame {k}'s file vanished or changed during the run")
+        return frame
+
+
+def _series_of(frames: Sequence[StereoFrame]) -> PointSeries:
+    """The point series of the frames, filled one frame at a time (never all frames' files at once)."""
+    F, n = len(frames), len(frames[0].valid)
+    positions, valid, quality = np.empty((F, n, 3)), np.empty((F, n), bool), np.empty((F, n))
+    for k, f in enumerate(frames):
+        positions[k], valid[k], quality[k] = f.points, f.valid, f.zncc
+    return PointSeries.from_arrays(positions, ids=np.arange(n), valid=valid, quality=quality)
 
 
 def _cluster_frames(client, recon: StereoReconstructor, frames: list[list[Path]], todo: list[int],
@@ -292,25 +311,36 @@ def _cluster_frames(client, recon: StereoReconstructor, frames: list[list[Path]]
         client.cancel(list(futures) + [shared])
 
 
-def write_outputs(series: PointSeries, frames: list[StereoFrame], rig: Rig, outdir: Path) -> None:
+def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, outdir: Path) -> None:
     """points.csv, series.h5 (with pixels per camera and ray gaps), per-frame VTP with a PVD index, and PLY."""
     import pyvista as pv
 
+    import h5py
+
     write_points_csv(series, outdir / "points.csv")
-    displacements = series.displacements()
-    write_series_h5(series, outdir / "series.h5", displacements=displacements,
-                    pixels=np.stack([f.pixels for f in frames]), ray_gap=np.stack([f.ray_gap for f in frames]),
-                    reproj_px=np.stack([f.reproj_px for f in frames]),
-                    cameras=np.array(rig.names, dtype="S"))
+    with atomic_path(outdir / "series.h5") as tmp:
+        write_series_h5(series, tmp, cameras=np.array(rig.names, dtype="S"))
+        # The per-frame arrays go in frame by frame: memory does not grow with the series.
+        F, n = series.valid.shape
+        with h5py.File(tmp, "a") as h5:
+            def per_frame(name: str, shape: tuple[int, ...]):
+                return h5.create_dataset(name, (F,) + shape, float, chunks=(1,) + shape, compression="gzip")
+
+            disp, pix = per_frame("displacements", (n, 3)), per_frame("pixels", frames[0].pixels.shape)
+            gap, reproj = per_frame("ray_gap", (n,)), per_frame("reproj_px", (n,))
+            for k, f in enumerate(frames):
+                disp[k] = series.positions[k] - series.positions[0]
+                pix[k], gap[k], reproj[k] = f.pixels, f.ray_gap, f.reproj_px
     entries = []
     for k, f in enumerate(frames):
+        displacement = series.positions[k] - series.positions[0]
         ok = f.valid
         cloud = pv.PolyData(np.ascontiguousarray(np.nan_to_num(f.points[ok])))
         if ok.any():  # a frame that lost every point is an empty cloud
             cloud.point_data["id"] = series.ids[ok]
             cloud.point_data["zncc"] = f.zncc[ok]
             cloud.point_data["reprojection_px"] = f.reproj_px[ok]
-            cloud.point_data["displacement_mm"] = np.nan_to_num(displacements[k][ok])
+            cloud.point_data["displacement_mm"] = np.nan_to_num(displacement[ok])
         for suffix in ("vtp", "ply"):
             with atomic_path(outdir / "frames" / f"frame_{k:05d}.{suffix}") as tmp:
                 cloud.save(str(tmp))
