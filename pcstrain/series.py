@@ -156,12 +156,15 @@ def write_points_csv(series: PointSeries, path: str | os.PathLike) -> None:
     import pandas as pd
 
     F, N = series.valid.shape
-    frame = np.repeat(np.arange(F), N)
-    pos = series.positions.reshape(-1, 3)
-    df = pd.DataFrame({"frame": frame, "id": np.tile(series.ids, F), "X": pos[:, 0], "Y": pos[:, 1],
-                       "Z": pos[:, 2], "zncc": series.quality.ravel(), "valid": series.valid.ravel().astype(int)})
+    step = max(1, 500_000 // max(N, 1))  # frames per block of rows: memory does not grow with the series
     with atomic_open(path, "w", newline="") as fh:
-        df.to_csv(fh, index=False, float_format="%.6f", na_rep="")
+        for a in range(0, F, step):
+            b = min(F, a + step)
+            pos = series.positions[a:b].reshape(-1, 3)
+            df = pd.DataFrame({"frame": np.repeat(np.arange(a, b), N), "id": np.tile(series.ids, b - a),
+                               "X": pos[:, 0], "Y": pos[:, 1], "Z": pos[:, 2], "zncc": series.quality[a:b].ravel(),
+                               "valid": series.valid[a:b].ravel().astype(int)})
+            df.to_csv(fh, index=False, header=a == 0, float_format="%.6f", na_rep="")
 
 
 def write_series_h5(series: PointSeries, path: str | os.PathLike, **extra: np.ndarray) -> None:
