@@ -134,7 +134,8 @@ def optimise_layout(c: LayoutConstraints = LayoutConstraints(), starts: int = 8,
     def objective(v):
         t, Z, phi = v
         if cost == "eq6":
-            return depth_resolution_eq6(Z, t, phi, c.f_px)
+            # Eq. 6 as printed goes negative for baselines wider than the depth: its size is the resolution.
+            return abs(depth_resolution_eq6(Z, t, phi, c.f_px))
         return depth_resolution_measured(t, Z, phi, c.f_px, size)
 
     cons = _constraints(c)
