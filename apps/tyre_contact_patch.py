@@ -35,8 +35,8 @@ from pcstrain.synth.tyre import DeflectedLiner, liner_images, liner_roi, paper_r
 LOADS_KN = (0.0, 1.0, 2.0, 3.0, 4.0)
 K_PER_KN = -0.003  # centre strain per kN
 DEFLECTION_PER_KN = 5.0  # mm
-HALF_LENGTH, HALF_WIDTH = 12.0, 20.0  # mm, the strain field's
-SPECKLED = (50.0, 40.0)  # half-extents of the speckled liner (mm of arc, mm lateral)
+HALF_LENGTH, HALF_WIDTH = 30.0, 30.0  # mm, the strain field's
+SPECKLED = (70.0, 45.0)  # half-extents of the speckled liner (mm of arc, mm lateral)
 
 
 def displacement(load: float):
@@ -68,7 +68,7 @@ def run(outdir: Path, loads: tuple[float, ...], step: int = 8) -> dict:
         liner = ref.deformed(DEFLECTION_PER_KN * load, 0.0, displacement(load))
         for name, img in zip(rig.names, liner_images(rig, liner, speckle, SPECKLED, rng=rng)):
             cv2.imwrite(str(outdir / "images" / f"{name}_{k:02d}.png"), img)
-    ys, xs = np.nonzero(liner_roi(rig.reference, ref, SPECKLED, inset=15.0))
+    ys, xs = np.nonzero(liner_roi(rig.reference, ref, SPECKLED, inset=12.0))
     with open(outdir / "force.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["frame", "force_kn", "deflection_mm"])
@@ -81,7 +81,8 @@ def run(outdir: Path, loads: tuple[float, ...], step: int = 8) -> dict:
     _pcstrain("strain", "--points", str(outdir / "run" / "points.csv"), "--surface", "plane",
               "-o", str(outdir / "strain.csv"))
     centre = ref.position([0.0], [0.0])[0]  # the patch centre, known from the rig's design
-    _pcstrain("contact-patch", "--strain", str(outdir / "strain.csv"), "-o", str(outdir), "--band", "-2:2",
+    # 3-point average: points lie ~3.5 mm apart along the liner here, and 5 would flatten the centre.
+    _pcstrain("contact-patch", "--strain", str(outdir / "strain.csv"), "-o", str(outdir), "--band", "-2:2", "--smooth", "3",
               "--force", str(outdir / "force.csv"), "--centre", ",".join(f"{v:.6f}" for v in centre))
     summary = json.loads((outdir / "contact_patch.json").read_text())
     peaks = pd.read_csv(outdir / "peaks.csv")

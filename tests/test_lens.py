@@ -11,8 +11,8 @@ from pcstrain.errors import InputError
 from pcstrain.io.calibration import load_rig, rig_from_dict, rig_to_dict, save_rig
 from pcstrain.synth.rigs import WIDE_LENSES, wide_angle_camera, wide_angle_stereo_rig
 
-import os
-NOISE = float(os.environ.get("LENS_NOISE", 0.02))
+#: Board-corner noise (px): what sub-pixel detection leaves on rendered boards (test_boards.py).
+NOISE = 0.02
 POSE = dict(R=cv2.Rodrigues(np.array([0.1, -0.25, 0.05]))[0], t=[10.0, -5.0, 200.0])
 
 
