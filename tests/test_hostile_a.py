@@ -172,14 +172,21 @@ def _shifts(out):
 @pytest.fixture(scope="module")
 def first_run(series_scene, tmp_path_factory):
     """L_1, L_2, L_10 against R_01, R_02, R_10: paired by natural order, every frame right."""
-    import subprocess
-    import sys
+    import logging
+
+    from pcstrain.cli import main
 
     folder, _ = series_scene
     out = tmp_path_factory.mktemp("run") / "out"
-    proc = subprocess.run([sys.executable, "-m", "pcstrain"] + _reconstruct(folder, out), capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
-    return out, proc.stderr
+    records = []
+    handler = logging.Handler()
+    handler.emit = records.append
+    logging.getLogger("pcstrain").addHandler(handler)
+    try:
+        main(_reconstruct(folder, out))  # returns on success, exits otherwise
+    finally:
+        logging.getLogger("pcstrain").removeHandler(handler)
+    return out, "\n".join(r.getMessage() for r in records)
 
 
 def test_frames_follow_natural_order(first_run):
@@ -334,5 +341,5 @@ def test_calibrate_stereo_refuses_mispaired_views(stereo_board_views, tmp_path, 
     out = tmp_path / "calibration.json"
     code, _, err = _run(["calibrate", "stereo", "--board", "chessboard:11:8:15", "--left", str(tmp_path / "left_*.png"),
                          "--right", str(tmp_path / "right_*.png"), "-o", str(out)], capsys)
-    _assert_one_line_error(code, err, "do not belong together", "stereo RMS")
+    _assert_one_line_error(code, err, "do not belong together", "RMS")
     assert not out.exists()

@@ -133,8 +133,8 @@ def refine(cloud: np.ndarray, mesh: CadMesh, init: np.ndarray, robust: bool = Tr
     warnings = [] if converged else [f"ICP did not converge in {max_iterations} iterations; check the result"]
     rotations, translations = weak_directions(X[inliers])
     if rotations + translations:
-        parts = [f"{n} {what}{'s' if n > 1 else ''}" for n, what in ((rotations, "rotation"), (translations, "translation"))
-                 if n]
+        parts = [f"{n} {what}{'s' if n > 1 else ''}"
+                 for n, what in ((rotations, "rotation"), (translations, "translation")) if n]
         warnings.append(f"the cloud leaves {rotations + translations} of 6 degrees of freedom unconstrained "
                         f"({' and '.join(parts)}: a sphere, a surface of revolution or extrusion, or a flat patch): "
                         "the fit along them is arbitrary, kept from the initial transform where the mesh fixes nothing")
