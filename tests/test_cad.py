@@ -78,6 +78,16 @@ def test_robust_icp_ignores_outliers(mesh):
     assert robust.n_inliers < 9500
 
 
+def test_noise_free_cloud_registers(mesh):
+    # A cloud exactly on the mesh has residuals of rounding size: the robust scale must not
+    # weight every point out (it used to refuse with "no point of the cloud fits the mesh").
+    P = _sample(mesh, 5000, 0.0, np.random.default_rng(2))
+    cloud, R, t = _move(P, 0.5, (0.2, 0.0, 0.0))
+    reg = register(cloud, mesh, np.eye(4), robust=True)
+    assert np.linalg.norm(reg.transform[:3, 3] - t) < 1e-4
+    assert reg.n_inliers == len(P)
+
+
 def test_signed_distance_against_trimesh(mesh):
     rng = np.random.default_rng(2)
     P = _sample(mesh, 2000, 0.5, rng)

@@ -79,6 +79,8 @@ def global_alignment(cloud: np.ndarray, mesh: CadMesh, voxel: float | None = Non
     return np.asarray(icp.transformation)
 
 
+#: Smallest robust scale of the residuals, as a fraction of the part's size.
+SCALE_FLOOR = 1e-6
 #: Normal-matrix eigenvalues below this fraction of the largest are directions the cloud does not fix.
 DEGENERATE = 1e-8
 
@@ -109,7 +111,9 @@ def refine(cloud: np.ndarray, mesh: CadMesh, init: np.ndarray, robust: bool = Tr
         # Distance to the closest face's plane, in float64 (the query itself is float32).
         r = np.sum((X - mesh.vertices[mesh.faces[face, 0]]) * n, axis=1)
         if robust:
-            scale = 1.4826 * np.median(np.abs(r - np.median(r))) + 1e-12
+            # Floored at a precision far below any measurement: a noise-free cloud has a MAD of
+            # rounding size, which would otherwise weight every point out.
+            scale = max(1.4826 * np.median(np.abs(r - np.median(r))), SCALE_FLOOR * mesh.extent)
             u = r / (TUKEY_C * scale)
             w = np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
         # Rotations scaled by the part's size, so all six columns are in mm and comparable.
