@@ -274,8 +274,8 @@ def dic_cmd(
 def reconstruct_cmd(
     ctx: typer.Context,
     calibration: Path = typer.Option(..., help="calibration.json"),
-    left: str = typer.Option(..., help="glob of the reference (first) camera's images"),
-    right: str = typer.Option(..., help="glob of the second camera's images"),
+    left: Optional[str] = typer.Option(None, help="glob of the reference (first) camera's images"),
+    right: Optional[str] = typer.Option(None, help="glob of the second camera's images"),
     output: Path = typer.Option(..., "-o", "--output", help="output folder"),
     image: List[str] = typer.Option([], help="CAMERA=GLOB for any further camera in calibration.json"),
     subset: int = typer.Option(31, help="subset size in px (odd)"),
@@ -291,12 +291,17 @@ def reconstruct_cmd(
     scheduler: Optional[str] = typer.Option(None, help="address of a dask distributed scheduler"),
     zncc_min: float = typer.Option(0.9, help="points correlating worse are invalid"),
     contrast_window: Optional[int] = typer.Option(None, help="local contrast rescaling over windows of N px"),
+    pairs: Optional[str] = typer.Option(None, help="A:B,C:D: a 360-degree rig; each stereo pair (its first camera "
+                                                   "its reference) reconstructed on its own, images by --image, "
+                                                   "one merged points.csv with a pair column"),
 ) -> None:
     """Calibrated images to a time series of 3-D points (points.csv, series.h5, VTP/PVD, PLY)."""
     from pcstrain.dic.engine import DICSettings
     from pcstrain.dic.roi import roi_mask
     from pcstrain.io.calibration import load_rig
     from pcstrain.io.images import expand_glob, pair_frames
+    from pcstrain.camera.rig import Rig
+    from pcstrain.stereo.pairs import parse_pairs, reconstruct_pairs
     from pcstrain.stereo.series import reconstruct_series
 
     if mode not in ("dic", "ptv", "hybrid"):
@@ -313,12 +318,21 @@ def reconstruct_cmd(
     rig = load_rig(calibration)
     if len(rig.cameras) < 2:
         raise InputError(f"{calibration}: reconstruction needs at least two cameras")
-    globs = {rig.names[0]: left, rig.names[1]: right}
+    if pairs is not None and (left or right):
+        raise InputError("--pairs takes every camera's images by --image CAMERA=GLOB, not --left/--right")
+    if pairs is None and not (left and right):
+        raise InputError("give --left and --right (or --pairs with --image CAMERA=GLOB per camera)")
+    pair_list = parse_pairs(pairs, rig) if pairs is not None else None
+    globs = {rig.names[0]: left, rig.names[1]: right} if pair_list is None else {}
     for item in image:
         name, sep, pattern = item.partition("=")
         if not sep or name not in rig.cameras:
             raise InputError(f"--image {item!r}: expected CAMERA=GLOB with a camera of {calibration}")
         globs[name] = pattern
+    if pair_list is not None:  # only the pairs' cameras, in calibration order
+        rig = Rig({n: c for n, c in rig.cameras.items() if any(n in p for p in pair_list)},
+                  rms_px=rig.rms_px, cell=rig.cell)
+        globs = {n: g for n, g in globs.items() if n in rig.cameras}
     missing = [n for n in rig.names if n not in globs]
     if missing:
         raise InputError(f"camera {missing[0]} of {calibration} has no images (give --image {missing[0]}=GLOB)")
@@ -326,16 +340,23 @@ def reconstruct_cmd(
     frames = pair_frames(files)
     check_outputs({}, {"--calibration": calibration, **{f"(an image of camera {n})": f for n, fs in files.items() for f in fs}},
                   files=[output / n for n in ("points.csv", "series.h5", "points.pvd", "settings.json")],
-                  owned=[output / "frames"], folders={"-o": output})
+                  owned=[output / "frames"] + [output / f"pair_{i}" for i in range(len(pair_list or []))],
+                  folders={"-o": output})
     rect = _parse_roi(roi)
     w, h = rig.reference.image_size
     region = roi_mask((h, w), rect=rect)
-    with _progress(len(frames) - 1, "frames") as bar:
+    with _progress((len(frames) - 1) * len(pair_list or [0]), "frames") as bar:
         settings = DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min,
                                contrast_window=_contrast_window(contrast_window))
-        series = reconstruct_series(rig, frames, output, settings, region,
-                                    workers, scheduler, progress=lambda k, n: bar.update(1), mode=mode,
-                                    reference=reference)
+        if pair_list is None:
+            series = reconstruct_series(rig, frames, output, settings, region,
+                                        workers, scheduler, progress=lambda k, n: bar.update(1), mode=mode,
+                                        reference=reference)
+        else:
+            sizes = [rig.cameras[a].image_size for a, _ in pair_list]  # --roi is in each pair's reference camera
+            series, _ = reconstruct_pairs(rig, pair_list, frames, output, settings,
+                                          [roi_mask((h, w), rect=rect) for w, h in sizes], workers, scheduler,
+                                          progress=lambda k, n: bar.update(1), mode=mode, reference=reference)
     valid = series.valid.sum(axis=1)
     _say(f"{output / 'points.csv'}: {series.n_frames} frames, {series.n_points} points, "
          f"valid per frame {int(valid.min())}..{int(valid.max())}")

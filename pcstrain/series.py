@@ -151,8 +151,17 @@ def read_points_csv(path: str | os.PathLike) -> PointSeries:
     return PointSeries.from_arrays(pos, ref_ids, val, q)
 
 
-def write_points_csv(series: PointSeries, path: str | os.PathLike) -> None:
-    """Write the long-form points.csv atomically; invalid points have empty values and valid 0."""
+def write_points_csv(series: PointSeries, path: str | os.PathLike, pair: np.ndarray | None = None) -> None:
+    """Write the long-form points.csv atomically; invalid points have empty values and valid 0.
+
+    Parameters
+    ----------
+    series : PointSeries
+    path : path-like
+    pair : (N,) int array, optional
+        The stereo pair that reconstructed each point (a 360-degree rig): written as a
+        ``pair`` column after ``valid``.
+    """
     import pandas as pd
 
     F, N = series.valid.shape
@@ -160,6 +169,8 @@ def write_points_csv(series: PointSeries, path: str | os.PathLike) -> None:
     pos = series.positions.reshape(-1, 3)
     df = pd.DataFrame({"frame": frame, "id": np.tile(series.ids, F), "X": pos[:, 0], "Y": pos[:, 1],
                        "Z": pos[:, 2], "zncc": series.quality.ravel(), "valid": series.valid.ravel().astype(int)})
+    if pair is not None:
+        df["pair"] = np.tile(np.asarray(pair, dtype=np.int64), F)
     with atomic_open(path, "w", newline="") as fh:
         df.to_csv(fh, index=False, float_format="%.6f", na_rep="")
 

@@ -337,16 +337,23 @@ def _cluster_frames(client, recon: StereoReconstructor, frames: list[list[Path]]
         client.cancel(list(futures) + [shared])
 
 
-def write_outputs(series: PointSeries, frames: list[StereoFrame], rig: Rig, outdir: Path) -> None:
-    """points.csv, series.h5 (with pixels per camera and ray gaps), per-frame VTP with a PVD index, and PLY."""
+def write_outputs(series: PointSeries, frames: list[StereoFrame], rig: Rig, outdir: Path,
+                  pairs: list[tuple[str, str]] | None = None, pair: np.ndarray | None = None) -> None:
+    """points.csv, series.h5 (with pixels per camera and ray gaps), per-frame VTP with a PVD index, and PLY.
+
+    With ``pairs`` (a merged 360-degree series), ``pair`` gives each point's pair index:
+    points.csv gets the ``pair`` column, series.h5 the ``pair`` array, and ``pixels[k, c]``
+    is camera ``c`` of the point's own pair (``cameras`` then lists the pairs' names).
+    """
     import pyvista as pv
 
-    write_points_csv(series, outdir / "points.csv")
+    write_points_csv(series, outdir / "points.csv", pair=pair)
     displacements = series.displacements()
+    extra = {} if pair is None else {"pair": np.asarray(pair, dtype=np.int64)}
     write_series_h5(series, outdir / "series.h5", displacements=displacements,
                     pixels=np.stack([f.pixels for f in frames]), ray_gap=np.stack([f.ray_gap for f in frames]),
                     reproj_px=np.stack([f.reproj_px for f in frames]),
-                    cameras=np.array(rig.names, dtype="S"))
+                    cameras=np.array(rig.names if pairs is None else pairs, dtype="S"), **extra)
     entries = []
     for k, f in enumerate(frames):
         ok = f.valid

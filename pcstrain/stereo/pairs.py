@@ -1,0 +1,128 @@
+"""A 360-degree rig: several stereo pairs round one specimen, each reconstructed on its own, merged.
+
+Each pair is a rig of its two cameras (the first is its reference) and the
+calibration's cell, reconstructed by :func:`pcstrain.stereo.series.reconstruct_series`
+into ``OUTDIR/pair_I`` (its own resumable frame files, fingerprinted with that pair's
+cameras, so reordering or changing the pairs redoes what they change). All pairs share
+the calibration's world frame, so the merged cloud of a frame is the pairs' clouds side
+by side: ids are offset per pair to stay unique, and each point keeps its pair's index.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from pcstrain.camera.rig import Rig
+from pcstrain.dic.engine import DICSettings
+from pcstrain.errors import InputError
+from pcstrain.io.atomic import make_folder
+from pcstrain.io.jsonio import write_json
+from pcstrain.series import PointSeries
+from pcstrain.stereo.reconstruct import StereoFrame
+from pcstrain.stereo.resume import OutdirLock, _digest, frame_inputs, inputs_key
+from pcstrain.stereo.series import _load_frame, reconstruct_series, write_outputs
+
+
+def parse_pairs(text: str, rig: Rig) -> list[tuple[str, str]]:
+    """``A:B,C:D`` to camera-name pairs of ``rig``.
+
+    Raises
+    ------
+    InputError
+        On a malformed item, an unknown camera, a pair of one camera or a pair listed twice.
+    """
+    pairs = []
+    for item in text.split(","):
+        a, sep, b = item.strip().partition(":")
+        if not sep or not a or not b:
+            raise InputError(f"--pairs {text!r}: expected CAMERA:CAMERA[,CAMERA:CAMERA ...], got {item!r}")
+        for name in (a, b):
+            if name not in rig.cameras:
+                raise InputError(f"--pairs: camera {name!r} is not in the calibration (it has {', '.join(rig.names)})")
+        if a == b:
+            raise InputError(f"--pairs: {item!r} pairs camera {a} with itself")
+        if {a, b} in [set(p) for p in pairs]:
+            raise InputError(f"--pairs: {a}:{b} is listed twice (its points would be counted twice)")
+        pairs.append((a, b))
+    return pairs
+
+
+def pair_rig(rig: Rig, pair: tuple[str, str]) -> Rig:
+    """The two cameras of ``pair`` (the first is the reference) with the calibration's cell."""
+    return Rig({name: rig.cameras[name] for name in pair}, rms_px=rig.rms_px, cell=rig.cell)
+
+
+def reconstruct_pairs(rig: Rig, pairs: list[tuple[str, str]], frames: list[list[Path]], outdir: Path,
+                      settings: DICSettings = DICSettings(), rois: list[np.ndarray | None] | None = None,
+                      workers: int = 1, scheduler: str | None = None,
+                      progress: Callable[[int, int], None] | None = None, mode: str = "dic",
+                      reference: str = "first") -> tuple[PointSeries, np.ndarray]:
+    """Reconstruct each stereo pair on its own and write the merged series to ``outdir``.
+
+    Parameters
+    ----------
+    rig : Rig
+        The calibration holding every camera of ``pairs``, in one world frame.
+    pairs : list of (str, str)
+        Camera names; each pair's first camera is its reference.
+    frames : list of list of Path
+        ``frames[k][c]``: camera ``rig.names[c]``'s image of frame ``k``.
+    rois : list of (H, W) bool arrays or None, optional
+        One per pair, in its reference camera's image.
+    settings, workers, scheduler, progress, mode, reference
+        As in :func:`pcstrain.stereo.series.reconstruct_series` (``progress`` counts
+        every pair's frames).
+
+    Returns
+    -------
+    series : PointSeries
+        The merged series: pair ``i``'s points follow pair ``i - 1``'s, ids ``0 .. N-1``.
+    pair : (N,) int64
+        Each point's pair index.
+
+    Raises
+    ------
+    InputError
+        On bad input to any pair's reconstruction, or a pair that matches no point.
+    """
+    if not pairs:
+        raise InputError("--pairs: give at least one pair of cameras")
+    rois = rois if rois is not None else [None] * len(pairs)
+    outdir = Path(outdir)
+    make_folder(outdir)
+    col = {name: c for c, name in enumerate(rig.names)}
+    n_steps = (len(frames) - 1) * len(pairs)
+    parts, keys = [], []
+    with OutdirLock(outdir):
+        (outdir / "frames").mkdir(exist_ok=True)
+        for i, pair in enumerate(pairs):
+            sub = pair_rig(rig, pair)
+            sub_frames = [[fr[col[a]] for a in pair] for fr in frames]
+            step = (lambda k, n, i=i: progress(i * (len(frames) - 1) + k, n_steps)) if progress else None
+            reconstruct_series(sub, sub_frames, outdir / f"pair_{i}", settings, rois[i], workers, scheduler,
+                               progress=step, mode=mode, reference=reference)
+            inputs = frame_inputs(sub, sub_frames, settings, rois[i], mode, reference)
+            done = [_load_frame(outdir / f"pair_{i}" / "frames" / f"frame_{k:05d}.npz", inputs[k])[0]
+                    for k in range(len(frames))]
+            if any(f is None for f in done):  # written by this run a moment ago: only a concurrent writer does this
+                raise InputError(f"{outdir / f'pair_{i}'}: its frame files changed while being merged")
+            parts.append(done)
+            keys.append(inputs_key(inputs[0]))
+        merged = [StereoFrame(*(np.concatenate([getattr(p[k], name) for p in parts], axis=axis)
+                                for name, axis in (("points", 0), ("valid", 0), ("zncc", 0), ("ray_gap", 0),
+                                                   ("reproj_px", 0), ("pixels", 1))))
+                  for k in range(len(frames))]
+        pair = np.concatenate([np.full(len(p[0].valid), i, dtype=np.int64) for i, p in enumerate(parts)])
+        series = PointSeries.from_arrays(np.stack([f.points for f in merged]), ids=np.arange(len(pair)),
+                                         valid=np.stack([f.valid for f in merged]),
+                                         quality=np.stack([f.zncc for f in merged]))
+        write_outputs(series, merged, rig, outdir, pairs=pairs, pair=pair)
+        write_json({"mode": mode, "reference": reference, "pairs": [list(p) for p in pairs],
+                    "cameras": rig.names, "cell": rig.cell is not None, "frames": len(frames),
+                    "points_per_pair": [int(np.sum(pair == i)) for i in range(len(pairs))],
+                    "first_frame": [str(p) for p in frames[0]],
+                    "fingerprint": _digest({"pairs": [list(p) for p in pairs], "pair_fingerprints": keys})[:32]},
+                   outdir / "settings.json")
+    return series, pair

@@ -1,0 +1,115 @@
+"""A 360-degree rig through the cell: front and rear stereo pairs reconstructed each on its own and
+merged into one points.csv, on exactly ray-traced images (noise 1 grey level).
+
+The rig is the triaxial pair (cameras 25 and 85 degrees round the axis) and its copy turned 180
+degrees about the cell axis, each camera cut to a window about the arc its pair shares. Frame 1
+compresses the specimen 0.1 % axially with radial strain +0.03 % and shifts it 0.5 mm rigidly
+towards the front pair. The pairs' views do not overlap (each sees about 90 degrees of arc), so
+each half is held against the analytic surface.
+"""
+import json
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from pcstrain.camera.model import Camera
+from pcstrain.camera.rig import Cell, Rig
+from pcstrain.io.calibration import save_rig
+from pcstrain.synth.rigs import triaxial_rig
+from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_speckle
+
+from pcstrain.cli import main
+
+from test_cli_calibrate import _run
+
+CELL = Cell(r_inner=70.0, r_outer=80.0, n_wall=1.49, n_inside=1.33)
+AXIAL, RADIAL = -0.001, 0.0003
+TOWARDS_FRONT = 0.5 * np.array([np.cos(np.radians(55.0)), np.sin(np.radians(55.0)), 0.0])
+SIZE = (272, 144)
+
+
+def _window(cam: Camera, aim: np.ndarray) -> Camera:
+    """``cam`` cut to a SIZE window centred where it sees ``aim`` (the principal point moved)."""
+    u, v = cam.project(aim[None])[0]
+    K = cam.K.copy()
+    K[0, 2] -= round(u) - SIZE[0] // 2
+    K[1, 2] -= round(v) - SIZE[1] // 2
+    return Camera(K=K, dist=cam.dist, R=cam.R, t=cam.t, image_size=SIZE)
+
+
+def four_camera_rig() -> Rig:
+    """Front pair (left, right) and its copy turned 180 degrees about the axis (rear_left, rear_right)."""
+    base = triaxial_rig()
+    aim = np.array([37.5 * np.cos(np.radians(55.0)), 37.5 * np.sin(np.radians(55.0)), 80.0])
+    turn = np.diag([-1.0, -1.0, 1.0])  # 180 degrees about Z, the cell axis
+    cams = {}
+    for name, cam in base.cameras.items():
+        cams[name] = _window(cam, aim)
+    for name, cam in base.cameras.items():
+        rear = Camera(K=cam.K, dist=cam.dist, R=cam.R @ turn.T, t=cam.t, image_size=cam.image_size)
+        cams["rear_" + name] = _window(rear, turn @ aim)
+    return Rig(cams, cell=CELL)
+
+
+def _main(argv: list[str]) -> int:
+    try:
+        main(argv)
+    except SystemExit as exc:
+        return exc.code
+    return 0
+
+
+@pytest.fixture(scope="module")
+def run360(tmp_path_factory):
+    """The rendered frames and their merged reconstruction (step 10)."""
+    folder = tmp_path_factory.mktemp("pairs360")
+    rig = four_camera_rig()
+    specimen = CylinderSpecimen()
+    speckle = specimen_speckle(specimen, 0.4, seed=3)
+    rng = np.random.default_rng(0)
+    states = [specimen, specimen.deformed(axial=AXIAL, radial=RADIAL, shift=TOWARDS_FRONT)]
+    for k, state in enumerate(states):
+        for name, cam in rig.cameras.items():
+            cv2.imwrite(str(folder / f"{name}_{k}.png"), render_specimen(cam, state, speckle, CELL, rng=rng))
+    save_rig(rig, folder / "calibration.json")
+    out = folder / "run"
+    code = _main(["reconstruct", "--calibration", str(folder / "calibration.json"),
+                  *[a for n in rig.names for a in ("--image", f"{n}={folder}/{n}_*.png")],
+                  "--pairs", "left:right,rear_left:rear_right", "-o", str(out), "--step", "10"])
+    assert code == 0
+    return out, states
+
+
+def test_front_and_rear_pairs_merge_into_one_cloud_on_the_truth(run360):
+    out, (ref, moved) = run360
+    df = pd.read_csv(out / "points.csv")
+    assert list(df.columns) == ["frame", "id", "X", "Y", "Z", "zncc", "valid", "pair"]
+    f0, f1 = df[df.frame == 0].set_index("id"), df[df.frame == 1].set_index("id")
+    assert f0.index.is_unique and set(f0.pair) == {0, 1}
+    assert json.loads((out / "settings.json").read_text())["pairs"] == [["left", "right"], ["rear_left", "rear_right"]]
+    for p, side in ((0, 55.0), (1, 235.0)):
+        ok = (f0.pair == p) & (f0.valid == 1) & (f1.valid == 1)
+        assert ok.sum() >= 200, p
+        P0, P1 = f0.loc[ok, list("XYZ")].to_numpy(), f1.loc[ok, list("XYZ")].to_numpy()
+        theta = np.degrees(np.arctan2(P0[:, 1], P0[:, 0]))
+        assert np.abs(np.angle(np.exp(1j * np.radians(theta - side)))).max() < np.radians(60.0), p  # its own side
+        # Frame 0 on the reference surface; frame 1 where the material point of frame 0 moved.
+        gap0 = np.abs(np.hypot(P0[:, 0], P0[:, 1]) - ref.radius)
+        a, Z = ref.radius * np.arctan2(P0[:, 1], P0[:, 0]), P0[:, 2]
+        miss1 = np.linalg.norm(P1 - P0 - (moved.position(a, Z) - ref.position(a, Z)), axis=1)
+        print(p, ok.sum(), theta.min(), theta.max(), np.percentile(gap0, [50, 99, 100]), np.percentile(miss1, [50, 99, 100]))
+        assert np.median(gap0) <= 0.002 and np.median(miss1) <= 0.002, p
+
+
+def test_merged_cloud_hoop_strain_unbiased_by_a_rigid_shift(run360, tmp_path, capsys):
+    out, _ = run360
+    code, _, err = _run(["strain", "--points", str(out / "points.csv"), "--surface", "cylinder",
+                         "-o", str(tmp_path / "strain.csv")], capsys)
+    assert code == 0, err
+    s = pd.read_csv(tmp_path / "strain.csv")
+    pair = pd.read_csv(out / "points.csv").query("frame == 0").set_index("id").pair
+    s1 = s[s.frame == 1].dropna(subset=["e_radial"])
+    print(s1.e_radial.mean() - RADIAL, s1.groupby(s1.id.map(pair)).e_radial.mean() - RADIAL)
+    assert abs(s1.e_radial.mean() - RADIAL) <= 1e-5
