@@ -321,7 +321,8 @@ def reconstruct_cmd(
     if pairs is not None and (left or right):
         raise InputError("--pairs takes every camera's images by --image CAMERA=GLOB, not --left/--right")
     if pairs is None and not (left and right):
-        raise InputError("give --left and --right (or --pairs with --image CAMERA=GLOB per camera)")
+        raise _click_module().UsageError("give --left and --right (or --pairs with --image CAMERA=GLOB per camera)",
+                                         ctx=ctx)  # a missing option, as before --pairs made them optional
     pair_list = parse_pairs(pairs, rig) if pairs is not None else None
     globs = {rig.names[0]: left, rig.names[1]: right} if pair_list is None else {}
     for item in image:

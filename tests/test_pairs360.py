@@ -113,3 +113,19 @@ def test_merged_cloud_hoop_strain_unbiased_by_a_rigid_shift(run360, tmp_path, ca
     s1 = s[s.frame == 1].dropna(subset=["e_radial"])
     print(s1.e_radial.mean() - RADIAL, s1.groupby(s1.id.map(pair)).e_radial.mean() - RADIAL)
     assert abs(s1.e_radial.mean() - RADIAL) <= 1e-5
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--pairs", "left:nope"], "nope"),
+    (["--pairs", "left:left"], "itself"),
+    (["--pairs", "left:right,right:left"], "twice"),
+    (["--pairs", "left-right"], "left-right"),
+    (["--pairs", "left:right", "--left", "x.png"], "--left"),
+    ([], "--left and --right"),
+])
+def test_bad_pairs_refused_in_one_line(tmp_path, capsys, args, says):
+    save_rig(four_camera_rig(), tmp_path / "calibration.json")
+    code, _, err = _run(["reconstruct", "--calibration", str(tmp_path / "calibration.json"), "-o", str(tmp_path / "out"),
+                         "--image", f"left={tmp_path}/*.png", *args], capsys)
+    assert code != 0 and says in err and len(err.strip().splitlines()) <= 3 and "Traceback" not in err
+    assert not (tmp_path / "out" / "points.csv").exists()
