@@ -6,8 +6,13 @@ degrees about the cell axis, each camera cut to a window about the arc its pair 
 compresses the specimen 0.1 % axially with radial strain +0.03 % and shifts it 0.5 mm rigidly
 towards the front pair. The pairs' views do not overlap (each sees about 90 degrees of arc), so
 each half is held against the analytic surface.
+
+Measured (272 x 144 windows, step 10, 210 points per pair valid in both frames): distance of
+frame 0's points from the true surface <= 1.1 um, frame 1's displacement error <= 0.8 um (both
+pairs); zone-mean hoop (radial) strain of the merged cloud off by 2.9e-6 (3e-6 per side).
 """
 import json
+import shutil
 
 import cv2
 import numpy as np
@@ -99,8 +104,7 @@ def test_front_and_rear_pairs_merge_into_one_cloud_on_the_truth(run360):
         gap0 = np.abs(np.hypot(P0[:, 0], P0[:, 1]) - ref.radius)
         a, Z = ref.radius * np.arctan2(P0[:, 1], P0[:, 0]), P0[:, 2]
         miss1 = np.linalg.norm(P1 - P0 - (moved.position(a, Z) - ref.position(a, Z)), axis=1)
-        print(p, ok.sum(), theta.min(), theta.max(), np.percentile(gap0, [50, 99, 100]), np.percentile(miss1, [50, 99, 100]))
-        assert np.median(gap0) <= 0.002 and np.median(miss1) <= 0.002, p
+        assert gap0.max() <= 0.002 and miss1.max() <= 0.002, p
 
 
 def test_merged_cloud_hoop_strain_unbiased_by_a_rigid_shift(run360, tmp_path, capsys):
@@ -111,8 +115,29 @@ def test_merged_cloud_hoop_strain_unbiased_by_a_rigid_shift(run360, tmp_path, ca
     s = pd.read_csv(tmp_path / "strain.csv")
     pair = pd.read_csv(out / "points.csv").query("frame == 0").set_index("id").pair
     s1 = s[s.frame == 1].dropna(subset=["e_radial"])
-    print(s1.e_radial.mean() - RADIAL, s1.groupby(s1.id.map(pair)).e_radial.mean() - RADIAL)
     assert abs(s1.e_radial.mean() - RADIAL) <= 1e-5
+    assert np.abs(s1.groupby(s1.id.map(pair)).e_radial.mean() - RADIAL).max() <= 1e-5  # each side as well
+
+
+def test_reordered_pairs_redo_what_changed_and_merge_the_same_points(run360, tmp_path, caplog):
+    out, _ = run360
+    rerun = tmp_path / "run"
+    shutil.copytree(out, rerun)
+    folder = out.parent
+    code = _main(["reconstruct", "--calibration", str(folder / "calibration.json"),
+                  *[a for n in ("left", "right", "rear_left", "rear_right") for a in ("--image", f"{n}={folder}/{n}_*.png")],
+                  "--pairs", "rear_left:rear_right,left:right", "-o", str(rerun), "--step", "10"])
+    assert code == 0
+    # Each pair folder now holds the other pair: its saved frame is redone, never mixed in.
+    assert "pair_0: redoing saved frame 1: calibration" in caplog.text and "pair_1: redoing saved frame 1" in caplog.text
+    old, new = pd.read_csv(out / "points.csv"), pd.read_csv(rerun / "points.csv")
+    cols = ["frame", "X", "Y", "Z", "zncc", "valid"]
+    for p in (0, 1):
+        a = old[old.pair == p][cols].reset_index(drop=True)
+        b = new[new.pair == 1 - p][cols].reset_index(drop=True)
+        pd.testing.assert_frame_equal(a, b)
+    assert json.loads((rerun / "settings.json").read_text())["fingerprint"] != \
+        json.loads((out / "settings.json").read_text())["fingerprint"]
 
 
 @pytest.mark.parametrize("args, says", [
