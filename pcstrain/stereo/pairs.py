@@ -21,7 +21,7 @@ from pcstrain.io.atomic import make_folder
 from pcstrain.io.jsonio import write_json
 from pcstrain.series import PointSeries
 from pcstrain.stereo.reconstruct import StereoFrame
-from pcstrain.stereo.resume import OutdirLock, _digest, frame_inputs, inputs_key
+from pcstrain.stereo.resume import OutdirLock, frame_inputs, inputs_key
 from pcstrain.stereo.series import _load_frame, reconstruct_series, write_outputs
 
 
@@ -123,6 +123,7 @@ def reconstruct_pairs(rig: Rig, pairs: list[tuple[str, str]], frames: list[list[
                     "cameras": rig.names, "cell": rig.cell is not None, "frames": len(frames),
                     "points_per_pair": [int(np.sum(pair == i)) for i in range(len(pairs))],
                     "first_frame": [str(p) for p in frames[0]],
-                    "fingerprint": _digest({"pairs": [list(p) for p in pairs], "pair_fingerprints": keys})[:32]},
+                    "fingerprint": inputs_key({"pairs": ",".join(f"{a}:{b}" for a, b in pairs),
+                                               **{f"pair {i}": key for i, key in enumerate(keys)}})},
                    outdir / "settings.json")
     return series, pair
