@@ -9,6 +9,7 @@ by side: ids are offset per pair to stay unique, and each point keeps its pair's
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Callable
 
@@ -104,20 +105,16 @@ def reconstruct_pairs(rig: Rig, pairs: list[tuple[str, str]], frames: list[list[
             reconstruct_series(sub, sub_frames, outdir / f"pair_{i}", settings, rois[i], workers, scheduler,
                                progress=step, mode=mode, reference=reference)
             inputs = frame_inputs(sub, sub_frames, settings, rois[i], mode, reference)
-            done = [_load_frame(outdir / f"pair_{i}" / "frames" / f"frame_{k:05d}.npz", inputs[k])[0]
-                    for k in range(len(frames))]
-            if any(f is None for f in done):  # written by this run a moment ago: only a concurrent writer does this
-                raise InputError(f"{outdir / f'pair_{i}'}: its frame files changed while being merged")
-            parts.append(done)
+            parts.append((outdir / f"pair_{i}", inputs))
             keys.append(inputs_key(inputs[0]))
-        merged = [StereoFrame(*(np.concatenate([getattr(p[k], name) for p in parts], axis=axis)
-                                for name, axis in (("points", 0), ("valid", 0), ("zncc", 0), ("ray_gap", 0),
-                                                   ("reproj_px", 0), ("pixels", 1))))
-                  for k in range(len(frames))]
-        pair = np.concatenate([np.full(len(p[0].valid), i, dtype=np.int64) for i, p in enumerate(parts)])
-        series = PointSeries.from_arrays(np.stack([f.points for f in merged]), ids=np.arange(len(pair)),
-                                         valid=np.stack([f.valid for f in merged]),
-                                         quality=np.stack([f.zncc for f in merged]))
+        merged = _MergedFrames(parts)
+        pair = np.concatenate([np.full(len(f.valid), i, dtype=np.int64) for i, f in enumerate(merged.parts(0))])
+        pos, valid, zncc = np.full((len(frames), len(pair), 3), np.nan), np.zeros((len(frames), len(pair)), bool), \
+            np.full((len(frames), len(pair)), np.nan)
+        for k in range(len(frames)):
+            f = merged[k]
+            pos[k], valid[k], zncc[k] = f.points, f.valid, f.zncc
+        series = PointSeries.from_arrays(pos, ids=np.arange(len(pair)), valid=valid, quality=zncc)
         write_outputs(series, merged, rig, outdir, pairs=pairs, pair=pair)
         write_json({"mode": mode, "reference": reference, "pairs": [list(p) for p in pairs],
                     "cameras": rig.names, "cell": rig.cell is not None, "frames": len(frames),
@@ -127,3 +124,31 @@ def reconstruct_pairs(rig: Rig, pairs: list[tuple[str, str]], frames: list[list[
                                                **{f"pair {i}": key for i, key in enumerate(keys)}})},
                    outdir / "settings.json")
     return series, pair
+
+
+class _MergedFrames(Sequence):
+    """Frame ``k`` of every pair side by side, read from the pairs' frame files when asked for
+    (memory does not grow with the series)."""
+
+    def __init__(self, parts: list[tuple[Path, list[dict[str, str]]]]) -> None:
+        self._parts = parts
+
+    def __len__(self) -> int:
+        return len(self._parts[0][1])
+
+    def parts(self, k: int) -> list[StereoFrame]:
+        out = []
+        for folder, inputs in self._parts:
+            frame, _ = _load_frame(folder / "frames" / f"frame_{k:05d}.npz", inputs[k])
+            if frame is None:  # written by this run a moment ago: only another writer changes it
+                raise InputError(f"{folder}: frame {k}'s file changed while the pairs were merged")
+            out.append(frame)
+        return out
+
+    def __getitem__(self, k: int) -> StereoFrame:
+        if not 0 <= k < len(self):
+            raise IndexError(k)
+        parts = self.parts(k)
+        return StereoFrame(*(np.concatenate([getattr(f, name) for f in parts], axis=axis)
+                             for name, axis in (("points", 0), ("valid", 0), ("zncc", 0), ("ray_gap", 0),
+                                                ("reproj_px", 0), ("pixels", 1))))
