@@ -361,15 +361,22 @@ def _cluster_frames(client, recon: StereoReconstructor, frames: list[list[Path]]
         client.cancel(list(futures) + [shared])
 
 
-def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, outdir: Path) -> None:
-    """points.csv, series.h5 (with pixels per camera and ray gaps), per-frame VTP with a PVD index, and PLY."""
+def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, outdir: Path,
+                  pairs: list[tuple[str, str]] | None = None, pair: np.ndarray | None = None) -> None:
+    """points.csv, series.h5 (with pixels per camera and ray gaps), per-frame VTP with a PVD index, and PLY.
+
+    With ``pairs`` (a merged 360-degree series), ``pair`` gives each point's pair index:
+    points.csv gets the ``pair`` column, series.h5 the ``pair`` array, and ``pixels[k, c]``
+    is camera ``c`` of the point's own pair (``cameras`` then lists the pairs' names).
+    """
     import pyvista as pv
 
     import h5py
 
-    write_points_csv(series, outdir / "points.csv")
+    write_points_csv(series, outdir / "points.csv", pair=pair)
+    extra = {} if pair is None else {"pair": np.asarray(pair, dtype=np.int64)}
     with atomic_path(outdir / "series.h5") as tmp:
-        write_series_h5(series, tmp, cameras=np.array(rig.names, dtype="S"))
+        write_series_h5(series, tmp, cameras=np.array(rig.names if pairs is None else pairs, dtype="S"), **extra)
         # The per-frame arrays go in frame by frame: memory does not grow with the series.
         F, n = series.valid.shape
         with h5py.File(tmp, "a") as h5:
