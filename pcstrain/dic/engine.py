@@ -223,7 +223,7 @@ class Reference:
         # Gradients at the subsets' pixels need coefficients 2 px further, clean of the cut's apron.
         reach = settings.half + 2 + APRON
         box = _clip_box((c[:, 0].min() - reach, c[:, 1].min() - reach, c[:, 0].max() + reach + 1,
-                         c[:, 1].max() + reach + 1), shape)
+                         c[:, 1].max() + reach + 1), shape) if len(c) else (0, 0, min(shape[1], 8), min(shape[0], 8))
         img = _region(raw, box, settings)
         gx, gy = BSplineImage.from_image(img, settings.interpolation).gradients_at_pixels()
         # Subset standard deviation: the texture that seeds are chosen by.
@@ -267,6 +267,9 @@ class Reference:
         n = len(self.grid.centres)
         npar = n_params(s.order)
         state = _State(n, npar)
+        if n == 0:
+            return DICResult(self.grid.centres.copy(), state.params, state.zncc, state.tried, state.status, state.iters,
+                             s.order, self.grid)
         solver = _Solver(self, _Current(raw, s, self.shape))
         if guess is not None:
             guess = np.asarray(guess, float)
