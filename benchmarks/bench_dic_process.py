@@ -7,7 +7,7 @@ Default: a speckle pair (shift 0.37, -0.21 px) written as PNG, then `pcstrain di
 (subset 31 at the given step) and a script reading the same files and running
 OpenCV's pyramidal LK on the same grid, run in turn; prints the median wall time,
 points/s of each, their ratio (target >= 0.33), and the fixed per-image cost: a run
-on a one-subset ROI less the start-up of `python -c "import pcstrain.cli"` (target
+on a ROI of a few subsets less the start-up of `python -c "import pcstrain.cli"` (target
 <= 0.4 s at 1024x1024). Run it twice: the first run may compile numba's cache.
 
 ``--memory``: a big x big image with a roi x roi ROI; prints the peak RSS and time
@@ -69,9 +69,9 @@ def speed(size: int, step: int, subset: int, runs: int) -> None:
                                         rng=np.random.default_rng(1)))
         lk = [sys.executable, "-c", LK_SCRIPT, ref, cur, str(subset), str(step), f"{tmp}/lk.csv"]
         dic = _pcstrain(ref, cur, "-o", f"{tmp}/dic.csv", "--subset", str(subset), "--step", str(step))
-        c = size // 2
-        one = _pcstrain(ref, cur, "-o", f"{tmp}/one.csv", "--subset", str(subset),
-                        "--roi", f"{c - subset // 2},{c - subset // 2},{c + subset // 2},{c + subset // 2}")
+        c, h = size // 2, subset // 2
+        one = _pcstrain(ref, cur, "-o", f"{tmp}/one.csv", "--subset", str(subset), "--step", str(step),
+                        "--roi", f"{c - h},{c - h},{c + h + step},{c + h + step}")  # a few subsets
         start = [sys.executable, "-c", "import pcstrain.cli"]
         _run(dic)  # numba's cache, the OS's file cache
         times: dict[str, list[float]] = {"dic": [], "lk": [], "one": [], "start": []}
@@ -85,7 +85,7 @@ def speed(size: int, step: int, subset: int, runs: int) -> None:
     print(f"pcstrain dic : {n_dic} points in {med['dic']:.2f} s = {n_dic / med['dic']:8.0f} points/s")
     print(f"OpenCV LK    : {n_lk} points in {med['lk']:.2f} s = {n_lk / med['lk']:8.0f} points/s")
     print(f"ratio pcstrain / LK points/s: {(n_dic / med['dic']) / (n_lk / med['lk']):.3f} (target >= 0.33)")
-    print(f"fixed per-image cost: {med['one'] - med['start']:.2f} s (one-subset run {med['one']:.2f} s less "
+    print(f"fixed per-image cost: {med['one'] - med['start']:.2f} s (few-subset run {med['one']:.2f} s less "
           f"start-up {med['start']:.2f} s; target <= 0.4 s)")
 
 
