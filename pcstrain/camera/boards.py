@@ -395,8 +395,6 @@ def calibrate_rig(spec: BoardSpec, images: dict[str, list[np.ndarray]], files: d
     InputError
         Too few usable views for a camera, a camera sharing no view with the others, image sizes that differ.
     """
-    from pcstrain.camera.bundle import Observations, adjust, parameter_sigma
-
     cams = list(images)
     n_views = {len(v) for v in images.values()}
     if len(n_views) != 1:
@@ -413,6 +411,21 @@ def calibrate_rig(spec: BoardSpec, images: dict[str, list[np.ndarray]], files: d
         skipped += list(missing)
     if debug_dir is not None:
         _draw_detections(spec, images, files, dets, debug_dir)
+    rig, report = calibrate_detections(spec, dets, sizes, files, flags, view_names)
+    report.skipped = skipped
+    return rig, report
+
+
+def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str, tuple[int, int]],
+                         files: dict[str, list[str]], flags: int = 0,
+                         view_names: list[str] | None = None) -> tuple[Rig, CalibrationReport]:
+    """The bundle adjustment behind :func:`calibrate_rig`, from detections (``None`` where a camera
+    did not see the board); every camera must have at least :data:`MIN_VIEWS` detections."""
+    from pcstrain.camera.bundle import Observations, adjust, parameter_sigma
+
+    cams = list(dets)
+    nv = len(dets[cams[0]])
+    view_names = view_names or list(files[cams[0]])
     fix_k3 = bool(flags & cv2.CALIB_FIX_K3)
     init = {c: _calibrate_alone(spec, dets[c], sizes[c], flags, c) for c in cams}
     alternatives = symmetric_labellings(spec)
@@ -431,7 +444,7 @@ def calibrate_rig(spec: BoardSpec, images: dict[str, list[np.ndarray]], files: d
     rejected: list[str] = []
     bias = {}
     diameter = spec.dot_diameter if spec.kind == "markerdots" and spec.dot_diameter > 0 else None
-    for rounds in range(10):
+    for rounds in range(4 * len(cams) + 3):
         keys = sorted(use, key=lambda k: (cams.index(k[0]), k[1]))
         obs = Observations(np.concatenate([np.full(len(dets[c][v].ids), cams.index(c)) for c, v in keys]),
                            np.concatenate([np.full(len(dets[c][v].ids), v) for c, v in keys]),
@@ -441,7 +454,8 @@ def calibrate_rig(spec: BoardSpec, images: dict[str, list[np.ndarray]], files: d
                      fix=("k3",) if fix_k3 else ())
         per = {k: sol.rms((obs.camera == cams.index(k[0])) & (obs.view == k[1])) for k in keys}
         errs = np.array(list(per.values()))
-        bad = [k for k, b in zip(per, _outliers(errs)) if b]
+        # One at a time, worst first: a bad image also pulls its view's pose away from the other cameras.
+        bad = [list(per)[int(np.argmax(errs))]] if _outliers(errs).any() else []
         start, view_poses = sol.cameras, dict(sol.view_poses)
         if bad:
             names = [files[c][v] for c, v in bad]
@@ -453,7 +467,7 @@ def calibrate_rig(spec: BoardSpec, images: dict[str, list[np.ndarray]], files: d
                     raise InputError(f"camera {c}: only {sum(1 for k in use if k[0] == c)} views left after "
                                      f"rejecting outliers, need at least {MIN_VIEWS}")
             continue
-        if spec.kind != "markerdots" or rounds >= 2:
+        if bias or spec.kind != "markerdots" or any(dets[c][v].areas is None for c, v in keys):
             break
         # Dot centres are the centroids of the projected discs, not the projected centres: remove
         # that bias with the current solution (twice: it barely moves the solution).
@@ -466,8 +480,7 @@ def calibrate_rig(spec: BoardSpec, images: dict[str, list[np.ndarray]], files: d
     rig.extra["views_used"] = [view_names[v] for v in used_views]
     rig.extra["sigma"] = dict(zip(cams, sigma))
     view_rms = [sol.rms(np.isin(obs.view, [v])) for v in used_views]
-    report = CalibrationReport(sol.rms(), [view_names[v] for v in used_views], view_rms, skipped, rejected)
-    return rig, report
+    return rig, CalibrationReport(sol.rms(), [view_names[v] for v in used_views], view_rms, [], rejected)
 
 
 def _calibrate_alone(spec: BoardSpec, dets: list, size: tuple[int, int], flags: int, name: str):

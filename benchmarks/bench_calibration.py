@@ -1,0 +1,64 @@
+"""Stereo calibration from marker-dot plates seen in part: accuracy against the rendering cameras, and time.
+
+    python benchmarks/bench_calibration.py [--size 2448x2048] [--views 20] [--white-on-black]
+
+Renders (once, not timed) a converging pair and ``--views`` partial views of a 10 mm
+marker-dot plate with a lighting gradient of +-30 %, blur 0.8 px, noise and JPEG
+quality 90, then times detection plus bundle adjustment and prints the errors.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from pcstrain.camera.boards import calibrate_stereo, parse_board
+from pcstrain.camera.model import Camera
+from pcstrain.synth.boards import markerdot_pattern, photograph, plate_poses, render_plane_views
+from pcstrain.synth.rigs import look_at
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--size", default="2448x2048")
+    ap.add_argument("--views", type=int, default=20)
+    ap.add_argument("--white-on-black", action="store_true")
+    args = ap.parse_args()
+    w, h = (int(v) for v in args.size.split("x"))
+    f = 3500.0 * w / 1920
+    spec = parse_board("markerdots:10:4:3")
+    aim = np.array([0.0, 0.0, 450.0])
+    cams = []
+    for x, df, dist in ((-100.0, 0.0, [-0.08, 0.12, 0.0003, -0.0002, 0]), (100.0, 0.015, [-0.06, 0.08, -0.0002, 0.0003, 0])):
+        R, t = look_at([x, 0.0, 0.0], aim, up=(0, -1, 0))
+        K = [[f * (1 + df), 0, w / 2 - 3 + 8 * df * 100], [0, f * (1 + df), h / 2 + 4], [0, 0, 1]]
+        cams.append(Camera(K=K, dist=dist, R=R, t=t, image_size=(w, h)))
+    # Plate 1.2x the field of view at this focal length: 50-70 % of its dots in view.
+    rows = int(round(8 * (h / w) / (1200 / 1920)))
+    extent = (-12, 12, -rows, rows)
+    pattern = markerdot_pattern(spec, extent, dot_mm=5.0, white_on_black=args.white_on_black)
+    poses = plate_poses(np.array([c.center for c in cams]), aim, args.views, np.random.default_rng(2))
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(1)
+    images = [[photograph(r, rng) for r in render_plane_views(c, poses, pattern)] for c in cams]
+    t_render = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    rig, report = calibrate_stereo(spec, images[0], images[1])
+    t_cal = time.perf_counter() - t0
+    R_rel = cams[1].R @ cams[0].R.T
+    t_rel = cams[1].t - R_rel @ cams[0].t
+    est = list(rig.cameras.values())
+    f_err = max(abs(e.K[i, i] / c.K[i, i] - 1) for e, c in zip(est, cams) for i in (0, 1)) * 100
+    pp_err = max(np.linalg.norm(e.K[:2, 2] - c.K[:2, 2]) for e, c in zip(est, cams))
+    b_err = abs(np.linalg.norm(est[1].t) / np.linalg.norm(t_rel) - 1) * 100
+    ang = np.degrees(np.arccos(np.clip((np.trace(est[1].R.T @ R_rel) - 1) / 2, -1, 1)))
+    print(f"{args.views} views of {w}x{h} ({'white on black' if args.white_on_black else 'black on white'}), "
+          f"{len(report.view_names)} used")
+    print(f"focal length error {f_err:.4f} % (floor 0.1), principal point {pp_err:.3f} px (floor 2), "
+          f"baseline {b_err:.4f} % (floor 0.1), rotation {ang:.4f} deg (floor 0.02), RMS {report.rms_px:.4f} px (floor 0.1)")
+    print(f"calibration (detection + bundle adjustment) {t_cal:.1f} s (target 30 s on 2 cores); rendering {t_render:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,139 @@
+"""Marker-dot plates seen in part: detection, labels, stereo floors in both polarities, CLI messages."""
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from pcstrain.camera.boards import BoardNotFound, calibrate_stereo, find_board, parse_board, target_points
+from pcstrain.camera.model import Camera
+from pcstrain.camera.sheet import projected_disc_bias
+from pcstrain.cli import main
+from pcstrain.synth.boards import markerdot_pattern, photograph, plate_poses, render_plane_views
+from pcstrain.synth.rigs import look_at
+
+SPEC = parse_board("markerdots:10:4:3")
+EXTENT = (-12, 12, -8, 8)  # 25 x 17 dots, pitch 10 mm, 5 mm dots
+DARK, BRIGHT = 25.0, 190.0
+
+
+def _pair():
+    aim = np.array([0.0, 0.0, 450.0])
+    cams = []
+    for x, K, dist in ((-100.0, [[3500, 0, 955], [0, 3501, 605], [0, 0, 1]], [-0.08, 0.12, 0.0003, -0.0002, 0]),
+                       (100.0, [[3550, 0, 965], [0, 3549, 595], [0, 0, 1]], [-0.06, 0.08, -0.0002, 0.0003, 0])):
+        R, t = look_at([x, 0.0, 0.0], aim, up=(0, -1, 0))
+        cams.append(Camera(K=K, dist=dist, R=R, t=t, image_size=(1920, 1200)))
+    return cams, aim
+
+
+@pytest.fixture(scope="module")
+def plate_views():
+    """Noise-free 1920x1200 renders of 5 partial views per camera (black dots on white)."""
+    cams, aim = _pair()
+    poses = plate_poses(np.array([c.center for c in cams]), aim, 5, np.random.default_rng(2))
+    pattern = markerdot_pattern(SPEC, EXTENT, dot_mm=5.0)
+    return cams, poses, [render_plane_views(c, poses, pattern, dark=DARK, bright=BRIGHT) for c in cams]
+
+
+def _photos(renders, white_on_black: bool, seed: int):
+    """Lighting gradient +-30 %, blur 0.8 px, noise, JPEG 90; the other polarity is the same plate in negative."""
+    rng = np.random.default_rng(seed)
+    return [[photograph(DARK + BRIGHT - r if white_on_black else r, rng) for r in cam] for cam in renders]
+
+
+def test_views_are_partial(plate_views):
+    cams, poses, _ = plate_views
+    j, i = np.mgrid[EXTENT[2]:EXTENT[3] + 1, EXTENT[0]:EXTENT[1] + 1]
+    X = np.column_stack([i.ravel() * 10.0, j.ravel() * 10.0, np.zeros(i.size)])
+    for cam in cams:
+        for R, t in poses:
+            uv = cam.project(X @ R.T + t)
+            inside = np.all((uv > 0) & (uv < [1920, 1200]), axis=1)
+            assert 0.4 < inside.mean() < 0.8
+
+
+@pytest.mark.parametrize("white_on_black", [False, True])
+def test_detected_dots_are_labelled_and_subpixel(plate_views, white_on_black):
+    cams, poses, renders = plate_views
+    img = _photos([renders[0][:1]], white_on_black, 7)[0][0]
+    det = find_board(SPEC, img)
+    R, t = poses[0]
+    X = target_points(SPEC, det.ids)
+    cam = cams[0]
+    pos = lambda a, b: np.column_stack([a, b, np.zeros_like(a)]) @ R.T + t  # noqa: E731
+    true = cam.project(X @ R.T + t) + projected_disc_bias(cam, pos, X[:, :2], np.full(len(X), 5.0))
+    err = np.linalg.norm(det.image_points - true, axis=1)
+    assert len(det.ids) > 150 and err.max() < 0.25  # every label right (a wrong one is 87 px off)
+    assert np.sqrt(np.mean(err ** 2)) < 0.06
+
+
+@pytest.mark.parametrize("white_on_black", [False, True])
+def test_stereo_floors(plate_views, white_on_black):
+    cams, _, renders = plate_views
+    left, right = _photos(renders, white_on_black, 11 + white_on_black)
+    rig, report = calibrate_stereo(SPEC, left, right)
+    assert report.rms_px <= 0.1 and len(report.view_names) == 5
+    R0, t0 = cams[0].R, cams[0].t
+    for est, true in zip(rig.cameras.values(), cams):
+        assert abs(est.K[0, 0] / true.K[0, 0] - 1) < 0.001 and abs(est.K[1, 1] / true.K[1, 1] - 1) < 0.001
+        assert np.linalg.norm(est.K[:2, 2] - true.K[:2, 2]) < 2.0
+    R_rel, t_rel = cams[1].R @ R0.T, cams[1].t - cams[1].R @ R0.T @ t0
+    right_est = rig.cameras["right"]
+    assert abs(np.linalg.norm(right_est.t) / np.linalg.norm(t_rel) - 1) < 0.001
+    angle = np.degrees(np.arccos(np.clip((np.trace(right_est.R.T @ R_rel) - 1) / 2, -1, 1)))
+    assert angle < 0.02
+    sigma = rig.extra["sigma"]["right"]
+    assert set(sigma) >= {"K", "dist", "R", "t"} and 0 < sigma["K"][0][0] < 1.0
+
+
+def test_plate_without_a_marker_says_what_was_found(plate_views):
+    cams, poses, renders = plate_views
+    img = _photos([renders[0][:1]], False, 3)[0][0].copy()
+    R, t = poses[0]
+    uv = cams[0].project(np.array([[40.0, 0, 0]]) @ R.T + t)[0]  # the +x marker, painted over
+    cv2.circle(img, (int(uv[0]), int(uv[1])), 40, int(np.median(img)), -1)
+    with pytest.raises(BoardNotFound, match=r"found \d+ dots, 2 of 3 markers"):
+        find_board(SPEC, img)
+
+
+def _run(argv, capsys):
+    code = 0
+    try:
+        main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_cli_stereo_names_the_right_file_and_writes_views_used(plate_views, tmp_path, capsys):
+    _, _, renders = plate_views
+    left, right = _photos(renders, False, 5)
+    for k, (a, b) in enumerate(zip(left, right)):
+        cv2.imwrite(str(tmp_path / f"L_{k}.png"), a)
+        cv2.imwrite(str(tmp_path / f"R_{k}.png"), np.full_like(b, 128) if k == 4 else b)
+    out = tmp_path / "calibration.json"
+    code, stdout, err = _run(["calibrate", "stereo", "--board", "markerdots:10:4:3", "--left", str(tmp_path / "L_*.png"),
+                              "--right", str(tmp_path / "R_*.png"), "-o", str(out), "--debug-dir", str(tmp_path / "dbg")],
+                             capsys)
+    assert code == 0, err
+    assert "R_4.png: board not found" in err and "L_4.png" not in err and "found 0 dots, 0 of 3 markers" in err
+    data = json.loads(out.read_text())
+    assert data["views_used"] == ["L_0.png", "L_1.png", "L_2.png", "L_3.png", "L_4.png"]
+    assert set(data["sigma"]) == {"left", "right"} and len(data["sigma"]["right"]["dist"]) == 5
+    assert (tmp_path / "dbg" / "left_L_0.png").is_file()
+
+
+def test_cli_rig_where_no_view_works_is_one_short_error(tmp_path, capsys):
+    for cam in ("a", "b", "c"):
+        for k in range(6):
+            cv2.imwrite(str(tmp_path / f"{cam}_{k}.png"), np.full((120, 160), 200, np.uint8))
+    out = tmp_path / "calibration.json"
+    code, _, err = _run(["calibrate", "rig", "--board", "markerdots:10:4:3", "--image", f"a={tmp_path / 'a_*.png'}",
+                         "--image", f"b={tmp_path / 'b_*.png'}", "--image", f"c={tmp_path / 'c_*.png'}", "-o", str(out)],
+                        capsys)
+    assert code != 0 and not out.exists()
+    lines = err.strip().splitlines()
+    assert len(lines) <= 3 and "Traceback" not in err
+    assert "only 0 of 6 views usable" in err and "a_0.png" in err and "0 of 3 markers" in err
