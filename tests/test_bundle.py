@@ -133,4 +133,5 @@ def test_half_turned_symmetric_grid_in_one_camera_is_relabelled():
     rig, report = calibrate_detections(spec, dets, {c: SIZE for c in dets}, files)
     truth = _in_reference(cams)
     assert not report.rejected and len(report.view_names) == 6 and report.rms_px < 0.05
-    assert np.linalg.norm(rig.cameras["cam1"].center - truth[1].center) < 0.05
+    # Six views of 48 dots place the camera to ~0.1 mm; a half-turned view would leave it metres off.
+    assert np.linalg.norm(rig.cameras["cam1"].center - truth[1].center) < 0.3

@@ -107,7 +107,7 @@ def _run(argv, capsys):
     return code, out.out, out.err
 
 
-def test_cli_stereo_names_the_right_file_and_writes_views_used(plate_views, tmp_path, capsys):
+def test_cli_stereo_names_the_right_file_and_writes_views_used(plate_views, tmp_path, capsys, caplog):
     _, _, renders = plate_views
     left, right = _photos(renders, False, 5)
     for k, (a, b) in enumerate(zip(left, right)):
@@ -118,7 +118,8 @@ def test_cli_stereo_names_the_right_file_and_writes_views_used(plate_views, tmp_
                               "--right", str(tmp_path / "R_*.png"), "-o", str(out), "--debug-dir", str(tmp_path / "dbg")],
                              capsys)
     assert code == 0, err
-    assert "R_4.png: board not found" in err and "L_4.png" not in err and "found 0 dots, 0 of 3 markers" in err
+    warned = caplog.text
+    assert "R_4.png: board not found" in warned and "L_4.png" not in warned and "found 0 dots, 0 of 3 markers" in warned
     data = json.loads(out.read_text())
     assert data["views_used"] == ["L_0.png", "L_1.png", "L_2.png", "L_3.png", "L_4.png"]
     assert set(data["sigma"]) == {"left", "right"} and len(data["sigma"]["right"]["dist"]) == 5
