@@ -65,6 +65,7 @@ def _calibrate(ring, seed, noise=0.03):
     return calibrate_detections(SPEC, dets, {c: SIZE for c in dets}, files)
 
 
+@pytest.mark.slow
 def test_four_camera_ring_centres_and_sigmas(ring):
     truth = _in_reference(ring[0])
     runs = [_calibrate(ring, seed) for seed in range(10)]
