@@ -137,4 +137,4 @@ def test_cli_rig_where_no_view_works_is_one_short_error(tmp_path, capsys):
     assert code != 0 and not out.exists()
     lines = err.strip().splitlines()
     assert len(lines) <= 3 and "Traceback" not in err
-    assert "only 0 of 6 views usable" in err and "a_0.png" in err and "0 of 3 markers" in err
+    assert "only 0 usable views of 6" in err and "a_0.png" in err and "0 of 3 markers" in err

@@ -303,7 +303,7 @@ def _report_missing(missing: dict[str, str], total: int, usable: int, what: str)
     if usable < MIN_VIEWS:
         first = next(iter(missing.items()), None)
         why = f"; e.g. {first[0]}: {first[1]}" if first else ""
-        raise InputError(f"{what}: only {usable} of {total} views usable, need at least {MIN_VIEWS} "
+        raise InputError(f"{what}: only {usable} usable views of {total}, need at least {MIN_VIEWS} "
                          f"(board not found in {len(missing)}{why})")
     for name, why in missing.items():
         log.warning("%s: board not found (%s), view skipped", name, why)
