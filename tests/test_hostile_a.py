@@ -341,5 +341,5 @@ def test_calibrate_stereo_refuses_mispaired_views(stereo_board_views, tmp_path, 
     out = tmp_path / "calibration.json"
     code, _, err = _run(["calibrate", "stereo", "--board", "chessboard:11:8:15", "--left", str(tmp_path / "left_*.png"),
                          "--right", str(tmp_path / "right_*.png"), "-o", str(out)], capsys)
-    _assert_one_line_error(code, err, "do not belong together", "RMS")
+    _assert_one_line_error(code, err, "do not belong together")
     assert not out.exists()

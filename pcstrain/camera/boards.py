@@ -726,6 +726,11 @@ def _relative_poses(cams, init) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         cands = [_compose_rel(*init[a][2][v], *init[b][2][v]) for v in shared]
         k = _consensus(cands)
         agree = [cand for cand in cands if _rotation_angle(cand[0], cands[k][0]) < 2]
+        # Views taken at one moment all give one relative pose; lists that are not pairs scatter.
+        if len(agree) < max(2, len(cands) // 2):
+            raise InputError(f"the cameras' views do not belong together: only {len(agree)} of the {len(cands)} views "
+                             f"cameras {a} and {b} share agree on their relative pose; check that every list holds "
+                             "the same board poses in the same order")
         R_ab = Rotation.from_matrix(np.array([cand[0] for cand in agree])).mean().as_matrix()
         t_ab = np.median(np.array([cand[1] for cand in agree]), axis=0)
         Ra, ta = rel[a]
