@@ -65,7 +65,7 @@ def test_reconstruct_bad_calibration(tyre_files, tmp_path, capsys, edit, needle)
     (["--mode", "blobs"], "--mode blobs"),
     (["--reference", "last"], "--reference last"),
     (["--mode", "ptv", "--reference", "previous"], "--reference previous"),
-    (["--mode", "ptv"], "PTV"),  # a speckle pattern has no target dots
+    (["--mode", "ptv", "--step", "10"], "--step does not apply"),
     (["--subset", "8"], "odd"),
     (["--roi", "0,0,9999,10"], "--roi"),
 ])
@@ -73,6 +73,13 @@ def test_reconstruct_bad_options(tyre_files, tmp_path, capsys, extra, needle):  
     out = tmp_path / "out"
     code, _, err = _run(_args(tyre_files[0], out) + extra, capsys)
     _assert_one_line_error(code, err, needle)
+    assert not (out / "points.csv").exists()
+
+
+def test_reconstruct_ptv_on_speckle_is_refused(tyre_files, tmp_path, capsys):  # noqa: F811
+    out = tmp_path / "out"
+    code, _, err = _run(_args(tyre_files[0], out)[:-2] + ["--mode", "ptv"], capsys)  # a speckle has no target dots
+    _assert_one_line_error(code, err, "PTV")
     assert not (out / "points.csv").exists()
 
 

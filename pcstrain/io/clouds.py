@@ -85,7 +85,8 @@ def write_ply(points: np.ndarray, fields: dict[str, np.ndarray], path: str | os.
     columns = [("x", "<f8", P[:, 0]), ("y", "<f8", P[:, 1]), ("z", "<f8", P[:, 2])]
     flat = {}
     for name, values in fields.items():
-        v = np.asarray(values).reshape(len(P), -1)
+        v = np.asarray(values)
+        v = v.reshape(len(P), int(np.prod(v.shape[1:])))  # explicit width: an empty frame has 0 points
         flat.update({name: v[:, 0]} if v.shape[1] == 1 else {f"{name}_{'xyz'[i]}": v[:, i] for i in range(v.shape[1])})
     for name, v in flat.items():
         if v.dtype.kind in "iub":

@@ -253,7 +253,9 @@ def check_plane(points: np.ndarray, plane: PlaneFit) -> None:
     InputError
         When part of the surface turns more than :data:`MAX_PLANE_TILT_DEG` from the plane's normal.
     """
-    P = _finite(points, 8, "plane fit")
+    P = _finite(points, 3, "plane fit")
+    if len(P) < 8:  # too few to tell noise from shape; a handful of points cannot fold either
+        return
     noise, normals = local_geometry(P)
     span = float(np.linalg.norm(np.ptp(plane_coords(P, plane), axis=0)))
     noise, limit = _limit(noise, span, P)
