@@ -5,6 +5,8 @@ import cv2
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # minutes of rendering: `make test-all` runs it, `make test` (CI) does not
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "apps"))
 
 

@@ -16,6 +16,7 @@ from pcstrain.synth.render import Plane, render
 from conftest import shared
 
 
+@pytest.mark.slow
 def test_stereo_calibration_meets_accuracy_floors(stereo_board_views):
     truth, spec, left, right = stereo_board_views
     rig, report = calibrate_stereo(spec, left, right)
@@ -101,6 +102,7 @@ def _mono_views(spec: BoardSpec, n: int = 8):
     return cam, views
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("text", ["acircles:4:11:14", "circles:9:6:18", "charuco:9:7:20:15"])
 def test_circle_grids_and_charuco_calibrate(text):
     spec = parse_board(text)
@@ -125,6 +127,7 @@ def test_opencv_sample_stereo_set():
     assert rig.baseline() == pytest.approx(3.345, rel=0.01)
 
 
+@pytest.mark.slow
 def test_dice_rendered_checkerboard_set_matches_gold():
     import xml.etree.ElementTree as ET
 

@@ -332,6 +332,7 @@ def test_a_noisy_cylinder_passes_and_its_noise_is_measured(tmp_path, capsys):
 
 # --- calibrate stereo: lists that do not pair the same board poses ---------------------------------------------------
 
+@pytest.mark.slow
 def test_calibrate_stereo_refuses_mispaired_views(stereo_board_views, tmp_path, capsys):
     _, _, left, right = stereo_board_views
     n = 6

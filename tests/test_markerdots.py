@@ -12,6 +12,8 @@ from pcstrain.cli import main
 from pcstrain.synth.boards import markerdot_pattern, photograph, plate_poses, render_plane_views
 from pcstrain.synth.rigs import look_at
 
+pytestmark = pytest.mark.slow  # minutes of rendering: `make test-all` runs it, `make test` (CI) does not
+
 SPEC = parse_board("markerdots:10:4:3")
 EXTENT = (-12, 12, -8, 8)  # 25 x 17 dots, pitch 10 mm, 5 mm dots
 DARK, BRIGHT = 25.0, 190.0

@@ -11,6 +11,8 @@ from pcstrain.synth.render import Plane, render
 from pcstrain.synth.rigs import tyre_rig as synth_tyre_rig
 from pcstrain.synth.speckle import Speckle
 
+pytestmark = pytest.mark.slow  # minutes of rendering: `make test-all` runs it, `make test` (CI) does not
+
 STRAIN = 0.01
 
 

@@ -10,6 +10,8 @@ from pcstrain.stereo.reconstruct import StereoReconstructor
 from pcstrain.synth.speckle import Speckle
 from pcstrain.synth.tyre import DeflectedLiner, liner_images, liner_roi, paper_rig
 
+pytestmark = pytest.mark.slow  # minutes of rendering: `make test-all` runs it, `make test` (CI) does not
+
 HALF = (40.0, 30.0)  # speckled part of the liner, mm either side of the patch centre
 STRETCHES = (0.01, 0.08)
 DEFLECTION = 20.0
