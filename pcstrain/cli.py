@@ -136,6 +136,11 @@ def calibrate_rig_cmd(
          f"centres mm {centres}")
 
 
+def _camera_flag(name: str, n_cameras: int) -> str:
+    """The option that named a camera's images: --left/--right for a pair, --image CAMERA= for a rig."""
+    return f"--{name}" if n_cameras == 2 and name in ("left", "right") else f"--image {name}="
+
+
 def _calibrate_board_rig(board: str, files: dict, output: Path, fix_k3: bool, debug_dir: Optional[Path],
                          lens: str = "standard"):
     """Detect, calibrate and write calibration.json; the per-view lines of the report are printed."""
@@ -146,7 +151,7 @@ def _calibrate_board_rig(board: str, files: dict, output: Path, fix_k3: bool, de
     from pcstrain.io.images import pair_frames, read_grey_u8
 
     pair_frames(files)  # refuses different counts (views pair by order), warns of names that disagree
-    check_outputs({"-o": output}, {f"(an image of camera {n})": f for n, fs in files.items() for f in fs})
+    check_outputs({"-o": output}, {f"{_camera_flag(n, len(files))} {f}": f for n, fs in files.items() for f in fs})
     spec = parse_board(board)
     images = {n: [read_grey_u8(f) for f in fs] for n, fs in files.items()}
     names = {n: [f.name for f in fs] for n, fs in files.items()}

@@ -184,14 +184,19 @@ def write_series_h5(series: PointSeries, path: str | os.PathLike, **extra: np.nd
 
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as h5:
-            h5.attrs["format"] = "pcstrain-series-1"
-            h5.attrs["units"] = "mm"
-            h5["ids"] = series.ids
-            h5.create_dataset("positions", data=series.positions, compression="gzip", shuffle=True)
-            h5["valid"] = series.valid
-            h5.create_dataset("quality", data=series.quality, compression="gzip")
-            for name, arr in extra.items():
-                h5.create_dataset(name, data=arr, compression="gzip")
+            fill_series_h5(h5, series, **extra)
+
+
+def fill_series_h5(h5, series: PointSeries, **extra: np.ndarray) -> None:
+    """Write the series' arrays into an open HDF5 file (for writers that add arrays of their own)."""
+    h5.attrs["format"] = "pcstrain-series-1"
+    h5.attrs["units"] = "mm"
+    h5["ids"] = series.ids
+    h5.create_dataset("positions", data=series.positions, compression="gzip", shuffle=True)
+    h5["valid"] = series.valid
+    h5.create_dataset("quality", data=series.quality, compression="gzip")
+    for name, arr in extra.items():
+        h5.create_dataset(name, data=arr, compression="gzip")
 
 
 def read_series_h5(path: str | os.PathLike) -> PointSeries:

@@ -32,6 +32,7 @@ def test_stereo_calibration_meets_accuracy_floors(stereo_board_views):
     assert np.allclose(rig.cameras["right"].R, truth.cameras["right"].R, atol=2e-4)
 
 
+@pytest.mark.slow
 def test_detected_corners_are_subpixel_accurate(stereo_board_views):
     truth, spec, left, _ = stereo_board_views
     # Re-render one pose to know where its corners truly are.

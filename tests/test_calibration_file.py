@@ -79,7 +79,7 @@ def test_failed_write_leaves_no_file(tmp_path, monkeypatch):
     def boom(*args, **kwargs):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(mod.json, "dumps", boom)
+    monkeypatch.setattr(mod.json, "dump", boom)
     path = tmp_path / "calibration.json"
     with pytest.raises(InputError, match="No space left"):
         save_rig(_rig(), path)

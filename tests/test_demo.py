@@ -3,11 +3,13 @@ import json
 
 import cv2
 import numpy as np
+import pytest
 
 from pcstrain.demo import AXIAL_STEPS, POISSON, run_demo
 from pcstrain.render.maps import rendering_available
 
 
+@pytest.mark.slow
 def test_demo_pipeline(tmp_path):
     lines = []
     report = run_demo(tmp_path, say=lines.append)

@@ -154,7 +154,7 @@ def test_stereo_calibration_through_a_90_degree_lens(lens):
                     shared.append((R, t))
     assert len(shared) >= 30
     il, ir = ([corners(c, R, t) for R, t in shared] for c in cams)
-    rms, K1, d1, K2, d2, R, T, _ = _calibrate_pair([obj] * len(shared), il, ir, size, size, lens, 0, tuple(singles))
+    rms, K1, d1, K2, d2, R, T, _, _, _ = _calibrate_pair([obj] * len(shared), il, ir, size, size, lens, 0, tuple(singles))
     assert rms <= 0.1
     est = [Camera(K=K1, dist=d1, image_size=size, model=lens), Camera(K=K2, dist=d2, R=R, t=T, image_size=size, model=lens)]
     # The liner near the patch, round and deflected 20 mm, wherever both cameras see it.

@@ -17,6 +17,8 @@ from pcstrain.stereo.series import reconstruct_series
 from pcstrain.synth.rigs import triaxial_rig
 from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_dots
 
+pytestmark = pytest.mark.slow  # minutes of rendering: `make test-all` runs it, `make test` (CI) does not
+
 CELL = Cell(r_inner=70.0, r_outer=80.0, n_wall=1.49, n_inside=1.33)
 
 

@@ -29,7 +29,7 @@ from pcstrain.io.clouds import write_ply
 from pcstrain.io.jsonio import write_json
 from pcstrain.io.images import read_grey
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
-from pcstrain.series import PointSeries, write_points_csv, write_series_h5
+from pcstrain.series import PointSeries, fill_series_h5, write_points_csv
 from pcstrain.dic.series import iter_track
 from pcstrain.stereo.resume import OutdirLock, changed, frame_inputs, inputs_key
 from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor, triangulate_pixels
@@ -376,10 +376,11 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
     write_points_csv(series, outdir / "points.csv", pair=pair)
     extra = {} if pair is None else {"pair": np.asarray(pair, dtype=np.int64)}
     with atomic_path(outdir / "series.h5") as tmp:
-        write_series_h5(series, tmp, cameras=np.array(rig.names if pairs is None else pairs, dtype="S"), **extra)
-        # The per-frame arrays go in frame by frame: memory does not grow with the series.
+        # One temporary file, filled here (a nested atomic write would leave its temporary behind
+        # when an interrupt rolls the outputs back); the per-frame arrays go in frame by frame.
         F, n = series.valid.shape
-        with h5py.File(tmp, "a") as h5:
+        with h5py.File(tmp, "w") as h5:
+            fill_series_h5(h5, series, cameras=np.array(rig.names if pairs is None else pairs, dtype="S"), **extra)
             def per_frame(name: str, shape: tuple[int, ...]):
                 return h5.create_dataset(name, (F,) + shape, float, chunks=(1,) + shape, compression="gzip")
 
