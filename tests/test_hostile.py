@@ -402,8 +402,6 @@ def test_reconstruct_hostile(files, tmp_path, capsys, monkeypatch):
     _no_debris(tmp_path)
 
 
-@pytest.mark.xfail(reason="frames now run on a dask LocalCluster: the run can end before the test sees its "
-                          "worker processes", strict=False)
 def test_reconstruct_sigterm_stops_dask_workers(files, tmp_path):
     psutil = pytest.importorskip("psutil")
     out = tmp_path / "out"
@@ -414,7 +412,7 @@ def test_reconstruct_sigterm_stops_dask_workers(files, tmp_path):
         kids = []
         while time.monotonic() < deadline and proc.poll() is None:
             kids = [k for k in psutil.Process(proc.pid).children(recursive=True)]
-            if len(kids) >= 2 and (out / "frames" / "reconstructor.pkl").exists():
+            if len(kids) >= 2:  # the local dask cluster's worker processes are up
                 break
             time.sleep(0.05)
         assert proc.poll() is None and len(kids) >= 2, "the workers never started"
