@@ -8,9 +8,10 @@ import pytest
 from pcstrain.camera.boards import BoardNotFound, calibrate_stereo, find_board, parse_board, target_points
 from pcstrain.camera.model import Camera
 from pcstrain.camera.sheet import projected_disc_bias
-from pcstrain.cli import main
 from pcstrain.synth.boards import markerdot_pattern, photograph, plate_poses, render_plane_views
 from pcstrain.synth.rigs import look_at
+
+from test_cli_calibrate import _run
 
 pytestmark = pytest.mark.slow  # minutes of rendering: `make test-all` runs it, `make test` (CI) does not
 
@@ -97,16 +98,6 @@ def test_plate_without_a_marker_says_what_was_found(plate_views):
     cv2.circle(img, (int(uv[0]), int(uv[1])), 40, int(np.median(img)), -1)
     with pytest.raises(BoardNotFound, match=r"found \d+ dots, 2 of 3 markers"):
         find_board(SPEC, img)
-
-
-def _run(argv, capsys):
-    code = 0
-    try:
-        main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def test_cli_stereo_names_the_right_file_and_writes_views_used(plate_views, tmp_path, capsys, caplog):
