@@ -11,7 +11,7 @@ from typing import List, Optional
 import typer
 
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import output_transaction
+from pcstrain._atomic import output_transaction
 from pcstrain.io.paths import check_outputs
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -554,7 +554,7 @@ def contact_patch_cmd(
     import numpy as np
 
     from pcstrain.analysis.contact_patch import analyse_sections, force_correlation, patch_coordinates, vertical_stiffness
-    from pcstrain.io.atomic import atomic_open
+    from pcstrain._atomic import atomic_open
     from pcstrain.io.jsonio import write_json
     from pcstrain.io.strain_table import read_strain_csv
     from pcstrain.io.tables import read_columns

@@ -26,7 +26,7 @@ from pcstrain.camera.sheet import calibrate_sheet_image, sheet_from_dict
 from pcstrain.dic.engine import DICSettings
 from pcstrain.dic.roi import roi_mask
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import atomic_open, atomic_path, make_folder
+from pcstrain._atomic import atomic_open, atomic_path, make_folder
 from pcstrain.io.calibration import save_rig
 from pcstrain.io.images import read_grey
 from pcstrain.io.jsonio import write_json

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import atomic_open, atomic_path
+from pcstrain._atomic import atomic_open, atomic_path
 
 POINTS_COLUMNS = ("frame", "id", "X", "Y", "Z", "zncc", "valid")
 

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import pcstrain.io.atomic as atomic
+import pcstrain._atomic as atomic
 from pcstrain.io.calibration import save_rig
 from pcstrain.io.jsonio import write_json
 from pcstrain.series import PointSeries, read_series, write_points_csv

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import atomic_path
+from pcstrain._atomic import atomic_path
 
 
 def is_points_series(path: str | os.PathLike) -> bool:

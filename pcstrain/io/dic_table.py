@@ -6,7 +6,7 @@ import os
 import numpy as np
 
 from pcstrain.dic.engine import DICResult
-from pcstrain.io.atomic import atomic_open
+from pcstrain._atomic import atomic_open
 
 
 def write_dic_csv(result: DICResult, path: str | os.PathLike) -> None:

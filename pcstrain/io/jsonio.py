@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from pcstrain.io.atomic import atomic_open
+from pcstrain._atomic import atomic_open
 
 
 def strict(obj: Any) -> Any:

@@ -8,7 +8,7 @@ import numpy as np
 
 from pcstrain.analysis.strain import StrainField
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import atomic_open
+from pcstrain._atomic import atomic_open
 
 COLUMNS = {"plane": ("e_xx", "e_yy", "e_xy"), "cylinder": ("e_axial", "e_circ", "e_radial")}
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from pcstrain.analysis.cylinder import ZoneStrains
 from pcstrain.analysis.precision import STRAINS, ZonePrecision
-from pcstrain.io.atomic import atomic_open
+from pcstrain._atomic import atomic_open
 
 ZONE_COLUMNS = ("frame", "zone", "e_axial", "e_circ", "e_radial", "e_vol", "e_axial_gauge", "n_points")
 

@@ -7,7 +7,7 @@ from pathlib import Path
 from PIL import Image
 
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import atomic_path
+from pcstrain._atomic import atomic_path
 
 
 def animate(frames: list[str | os.PathLike], path: str | os.PathLike, seconds_per_frame: float = 0.5) -> Path:

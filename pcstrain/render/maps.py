@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import atomic_open, atomic_path, make_folder
+from pcstrain._atomic import atomic_open, atomic_path, make_folder
 
 os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")

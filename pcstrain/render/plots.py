@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pcstrain.io.atomic import atomic_path  # noqa: E402
+from pcstrain._atomic import atomic_path  # noqa: E402
 
 if TYPE_CHECKING:
     from pcstrain.analysis.contact_patch import Peak, Section

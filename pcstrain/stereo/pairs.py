@@ -18,7 +18,7 @@ import numpy as np
 from pcstrain.camera.rig import Rig
 from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import make_folder
+from pcstrain._atomic import make_folder
 from pcstrain.io.jsonio import write_json
 from pcstrain.series import PointSeries
 from pcstrain.stereo.reconstruct import StereoFrame

@@ -24,7 +24,7 @@ from pcstrain.camera.rig import Rig
 from pcstrain.cluster import check_address, cluster, host_threads
 from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import atomic_open, atomic_path, make_folder
+from pcstrain._atomic import atomic_open, atomic_path, make_folder
 from pcstrain.io.clouds import write_ply
 from pcstrain.io.jsonio import write_json
 from pcstrain.io.images import read_grey
