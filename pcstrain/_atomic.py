@@ -70,6 +70,9 @@ class _Journal:
 
 
 _JOURNAL: contextvars.ContextVar[_Journal | None] = contextvars.ContextVar("pcstrain_output_journal", default=None)
+# Final paths with an atomic write open in this context: a second one on the same path would
+# race the first for the final name (and its temporary could outlive a rollback).
+_OPEN: contextvars.ContextVar[frozenset[Path]] = contextvars.ContextVar("pcstrain_open_writes", default=frozenset())
 
 
 @contextlib.contextmanager
@@ -153,8 +156,17 @@ def atomic_path(path: str | os.PathLike, keep: bool = False) -> Iterator[Path]:
 
     ``keep``: the file stays even when an enclosing :func:`output_transaction` fails
     (for per-frame files a rerun resumes from).
+
+    Raises
+    ------
+    InputError
+        When the folder is missing or unwritable, ``path`` is not a regular file, the write
+        fails, or an atomic write of the same ``path`` is already open (nested writes are refused).
     """
     path = Path(path)
+    final = Path(os.path.abspath(path))
+    if final in _OPEN.get():
+        raise InputError(f"{path}: already being written (a nested atomic write of the same file)")
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise InputError(f"{folder}: output folder does not exist")
@@ -168,12 +180,13 @@ def atomic_path(path: str | os.PathLike, keep: bool = False) -> Iterator[Path]:
         os.close(fd)
         tmp = Path(name)
     journal = None if keep else _JOURNAL.get()
+    _OPEN.set(_OPEN.get() | {final})
     try:
         yield tmp
         os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; results get the usual umask permissions
         with _signals_held():
             if journal is not None:
-                journal.before_replace(Path(os.path.abspath(path)))
+                journal.before_replace(final)
             os.replace(tmp, path)
     except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
@@ -181,6 +194,8 @@ def atomic_path(path: str | os.PathLike, keep: bool = False) -> Iterator[Path]:
         if isinstance(exc, OSError):
             raise InputError(f"{path}: write failed ({exc.strerror})") from None
         raise
+    finally:
+        _OPEN.set(_OPEN.get() - {final})  # not a token reset: writes may close out of order
 
 
 @contextlib.contextmanager

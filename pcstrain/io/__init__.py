@@ -1,4 +1,4 @@
-"""Files in and out: images, calibration.json, other tools' calibrations, atomic writes."""
+"""Files in and out, one module per format: images, calibration.json, other tools' calibrations, tables, clouds."""
 from pcstrain._lazy import attach
 
 # Lazy (its public names and submodules load on first use): importing the package costs nothing.
