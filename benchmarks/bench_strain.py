@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 from pcstrain.analysis.strain import surface_strain
-from pcstrain.series import PointSeries
+from pcstrain.points import PointSeries
 
 
 def _plane(n: int, frames: int, rng: np.random.Generator) -> PointSeries:

@@ -18,7 +18,7 @@ from pcstrain.analysis.cylinder import zone_strains
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.dic.engine import DICSettings
-from pcstrain.series import PointSeries
+from pcstrain.points import PointSeries
 from pcstrain.stereo.reconstruct import StereoReconstructor
 from pcstrain.synth.rigs import triaxial_window_rig
 from pcstrain.synth.scenes import compressed_cell_images

@@ -398,7 +398,7 @@ def strain_cmd(
     from pcstrain.analysis.strain import surface_strain
     from pcstrain.io.strain_table import write_strain_csv
     from pcstrain.render.maps import write_strain_vtk
-    from pcstrain.series import read_series
+    from pcstrain.points import read_series
 
     if surface not in ("plane", "cylinder"):
         raise InputError(f"--surface {surface!r}: choose plane or cylinder")

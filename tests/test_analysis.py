@@ -8,7 +8,7 @@ from pcstrain.analysis.smoothing import averaged_precision, moving_average, nois
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.errors import InputError
 from pcstrain.io.tables import read_columns
-from pcstrain.series import PointSeries
+from pcstrain.points import PointSeries
 
 
 def _barrelled_series(axial=(0.0, -0.002, -0.004, -0.006), nu=0.3, bulge=0.0):

@@ -10,7 +10,7 @@ import pandas as pd
 import numpy as np
 import pytest
 
-from pcstrain.series import PointSeries, write_points_csv
+from pcstrain.points import PointSeries, write_points_csv
 from test_cli_calibrate import _assert_one_line_error, _run
 from test_cli_reconstruct import _args, tyre_files  # noqa: F401 - fixture
 from test_stereo_tyre import tyre_rig  # noqa: F401 - fixture

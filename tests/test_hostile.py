@@ -22,7 +22,7 @@ import pytest
 import pcstrain._atomic as atomic
 from pcstrain.io.calibration import save_rig
 from pcstrain.io.jsonio import write_json
-from pcstrain.series import PointSeries, read_series, write_points_csv
+from pcstrain.points import PointSeries, read_series, write_points_csv
 from test_cli_calibrate import _assert_one_line_error, _run
 
 ROOT = Path(__file__).resolve().parents[1]

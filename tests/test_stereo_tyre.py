@@ -5,7 +5,7 @@ import pytest
 
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.dic.engine import DICSettings
-from pcstrain.series import PointSeries
+from pcstrain.points import PointSeries
 from pcstrain.stereo.reconstruct import StereoReconstructor
 from pcstrain.synth.render import Plane, render
 from pcstrain.synth.rigs import tyre_rig as synth_tyre_rig

@@ -7,7 +7,7 @@ from pcstrain.analysis.strain import surface_strain
 from pcstrain.errors import InputError
 from pcstrain.mesh.noise import strain_noise
 from pcstrain.mesh.rigid import fit_rigid
-from pcstrain.series import PointSeries
+from pcstrain.points import PointSeries
 
 
 def _grid(step=2.0, nx=21, ny=16, z=300.0):

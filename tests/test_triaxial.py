@@ -5,7 +5,7 @@ import pytest
 from pcstrain.analysis.cylinder import parse_zones, zone_strains, zone_strains_of
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.errors import InputError
-from pcstrain.series import PointSeries
+from pcstrain.points import PointSeries
 
 AXIAL = np.array([0.0, -0.002, -0.004, -0.006, -0.008])
 
@@ -167,7 +167,7 @@ def test_static_series_precision_and_smoothing(tmp_path, capsys):
 def test_strain_command_radial_and_smooth_options(tmp_path, capsys):
     import pandas as pd
 
-    from pcstrain.series import write_points_csv
+    from pcstrain.points import write_points_csv
     from test_cli_calibrate import _assert_one_line_error, _run
 
     pos, _ = _compressed(coarse=True)

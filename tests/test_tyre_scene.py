@@ -5,7 +5,7 @@ import pytest
 
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.dic.engine import DICSettings
-from pcstrain.series import PointSeries
+from pcstrain.points import PointSeries
 from pcstrain.stereo.reconstruct import StereoReconstructor
 from pcstrain.synth.speckle import Speckle
 from pcstrain.synth.tyre import DeflectedLiner, liner_images, liner_roi, paper_rig

@@ -9,7 +9,7 @@ from scipy.ndimage import uniform_filter1d
 from pcstrain.errors import InputError
 
 if TYPE_CHECKING:
-    from pcstrain.series import PointSeries
+    from pcstrain.points import PointSeries
 
 
 def moving_average(values: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
@@ -92,6 +92,6 @@ def smooth_series(series: "PointSeries", n: int) -> "PointSeries":
     InputError
         If ``n`` is not a positive odd number.
     """
-    from pcstrain.series import PointSeries
+    from pcstrain.points import PointSeries
 
     return PointSeries.from_arrays(smooth_frames(series.positions, n), series.ids, series.valid, series.quality)

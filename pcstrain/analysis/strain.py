@@ -31,7 +31,7 @@ from pcstrain.mesh.rigid import RigidMotion, fit_rigid
 from pcstrain.mesh.surfaces import (CylinderFit, check_cylinder, check_plane, fit_cylinder, fit_plane, plane_coords,
                                     unroll)
 from pcstrain.mesh.triangulation import Mesh, delaunay_mesh, star_mesh
-from pcstrain.series import PointSeries
+from pcstrain.points import PointSeries
 
 log = logging.getLogger(__name__)
 

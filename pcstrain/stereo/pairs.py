@@ -20,7 +20,7 @@ from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
 from pcstrain._atomic import make_folder
 from pcstrain.io.jsonio import write_json
-from pcstrain.series import PointSeries
+from pcstrain.points import PointSeries
 from pcstrain.stereo.reconstruct import StereoFrame
 from pcstrain.stereo.resume import OutdirLock, frame_inputs, inputs_key
 from pcstrain.stereo.series import _load_frame, reconstruct_series, write_outputs
