@@ -43,7 +43,7 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "InputError": "errors", "read_grey": "io.images",
     # 2-D DIC
     "DICSettings": "dic.engine", "Reference": "dic.engine", "correlate": "dic.engine",
-    "find_targets": "dic.ptv", "track_targets": "dic.ptv", "track_series": "dic.series",
+    "find_targets": "dic.ptv", "track_targets": "dic.ptv", "track_series": "dic.tracking",
     # 3-D points
     "triangulate": "stereo.triangulate", "StereoReconstructor": "stereo.reconstruct",
     "reconstruct_series": "stereo.series",

@@ -16,7 +16,7 @@ import numpy as np
 from pcstrain.camera.rig import Rig
 from pcstrain.dic.engine import DICResult, DICSettings, NoSeedError, Reference
 from pcstrain.dic.roi import Grid
-from pcstrain.dic.series import displacement_at_offset, reference_at
+from pcstrain.dic.tracking import displacement_at_offset, reference_at
 from pcstrain.errors import InputError
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.stereo.matching import feature_seeds

@@ -30,7 +30,7 @@ from pcstrain.io.jsonio import write_json
 from pcstrain.io.images import read_grey
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.points import PointSeries, fill_series_h5, write_points_csv
-from pcstrain.dic.series import iter_track
+from pcstrain.dic.tracking import iter_track
 from pcstrain.stereo.resume import OutdirLock, changed, frame_inputs, inputs_key
 from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor, triangulate_pixels
 from pcstrain.stereo.targets import reconstruct_targets

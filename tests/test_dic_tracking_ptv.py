@@ -6,7 +6,7 @@ from pcstrain.camera.model import Camera
 from pcstrain.dic.engine import DICSettings, correlate
 from pcstrain.dic.preprocess import local_contrast
 from pcstrain.dic.ptv import DIC_ONLY, LOST, PTV_DIC, find_targets, track_targets
-from pcstrain.dic.series import track_series
+from pcstrain.dic.tracking import track_series
 from pcstrain.dic.speckle_quality import assess_speckle
 from pcstrain.errors import InputError
 from pcstrain.synth.boards import dot_pattern
