@@ -30,7 +30,7 @@ from pcstrain.mesh.cst import MEASURES, TriangleFrames, components, strain_tenso
 from pcstrain.mesh.rigid import RigidMotion, fit_rigid
 from pcstrain.mesh.surfaces import (CylinderFit, check_cylinder, check_plane, fit_cylinder, fit_plane, plane_coords,
                                     unroll)
-from pcstrain.mesh.triangulation import Mesh, delaunay_mesh, star_mesh
+from pcstrain.mesh.meshing import Mesh, delaunay_mesh, star_mesh
 from pcstrain.points import PointSeries
 
 log = logging.getLogger(__name__)

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 
 from pcstrain.mesh.cst import TriangleFrames, _inv2
-from pcstrain.mesh.triangulation import Mesh
+from pcstrain.mesh.meshing import Mesh
 
 
 def strain_noise(mesh: Mesh, frames: TriangleFrames, sigma_displacement: float,
