@@ -28,7 +28,7 @@ import numpy as np
 from pcstrain.dic.engine import DICSettings
 from pcstrain.io.calibration import save_rig
 from pcstrain.stereo.reconstruct import StereoReconstructor
-from pcstrain.stereo.series import reconstruct_series
+from pcstrain.pipeline.run import reconstruct_series
 from pcstrain.synth.render import Plane, render
 from pcstrain.synth.rigs import layout_rig
 from pcstrain.synth.speckle import Speckle

@@ -19,7 +19,7 @@ import numpy as np
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.dic.engine import DICSettings
 from pcstrain.io.strain_table import write_strain_csv
-from pcstrain.stereo.series import reconstruct_series
+from pcstrain.pipeline.run import reconstruct_series
 from pcstrain.synth.render import Plane, render
 from pcstrain.synth.rigs import layout_rig
 from pcstrain.synth.speckle import Speckle

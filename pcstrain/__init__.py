@@ -46,7 +46,7 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "find_targets": "dic.ptv", "track_targets": "dic.ptv", "track_series": "dic.tracking",
     # 3-D points
     "triangulate": "stereo.triangulate", "StereoReconstructor": "stereo.reconstruct",
-    "reconstruct_series": "stereo.series",
+    "reconstruct_series": "pipeline.run",
     "PointSeries": "points", "read_series": "points", "write_points_csv": "points",
     # strain
     "surface_strain": "analysis.strain", "secant_modulus": "analysis.cylinder", "zone_strains": "analysis.cylinder",

@@ -306,8 +306,8 @@ def reconstruct_cmd(
     from pcstrain.io.calibration import load_rig
     from pcstrain.io.images import expand_glob, pair_frames
     from pcstrain.camera.rig import Rig
-    from pcstrain.stereo.pairs import parse_pairs, reconstruct_pairs
-    from pcstrain.stereo.series import reconstruct_series
+    from pcstrain.pipeline.pairs import parse_pairs, reconstruct_pairs
+    from pcstrain.pipeline.run import reconstruct_series
 
     if mode not in ("dic", "ptv", "hybrid"):
         raise InputError(f"--mode {mode}: choose dic, ptv or hybrid")
@@ -683,7 +683,7 @@ def report_cmd(results: Path = typer.Argument(..., help="a results folder (recon
 @app.command("demo")
 def demo_cmd(outdir: Path = typer.Argument(Path("demo_out"), help="folder for the demo's outputs")) -> None:
     """Run the main job on the embedded default data and say where the results are."""
-    from pcstrain.demo import run_demo
+    from pcstrain.pipeline.demo import run_demo
 
     check_outputs({}, {}, folders={"OUTDIR": outdir})
     run_demo(outdir, say=_say)

@@ -5,7 +5,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pcstrain.demo import AXIAL_STEPS, POISSON, run_demo
+from pcstrain.pipeline.demo import AXIAL_STEPS, POISSON, run_demo
 from pcstrain.render.maps import rendering_available
 
 

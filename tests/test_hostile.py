@@ -343,7 +343,7 @@ def _recon(folder, out, *extra):
 
 
 def test_reconstruct_hostile(files, tmp_path, capsys, monkeypatch):
-    import pcstrain.stereo.series as stereo_series
+    import pcstrain.pipeline.run as stereo_series
 
     rig = files / "rig"
     out = tmp_path / "out"
@@ -564,7 +564,7 @@ def test_report_hostile(files, tmp_path, capsys, monkeypatch):
 
 
 def test_demo_hostile(tmp_path, capsys, monkeypatch):
-    import pcstrain.demo as demo
+    import pcstrain.pipeline.demo as demo
 
     blocker = tmp_path / "a_file"
     blocker.write_text("x")

@@ -54,7 +54,7 @@ def test_uniform_one_percent_strain_in_3d(tyre_rig):
 def test_reference_previous_follows_a_30_percent_stretch(tyre_rig, tmp_path):
     import cv2
 
-    from pcstrain.stereo.series import reconstruct_series
+    from pcstrain.pipeline.run import reconstruct_series
 
     rig, R0, t0 = tyre_rig
     speckle = Speckle.random(120, 100, radius=0.35, density=0.5, seed=6)

@@ -1,7 +1,7 @@
 """A 360-degree rig: several stereo pairs round one specimen, each reconstructed on its own, merged.
 
 Each pair is a rig of its two cameras (the first is its reference) and the
-calibration's cell, reconstructed by :func:`pcstrain.stereo.series.reconstruct_series`
+calibration's cell, reconstructed by :func:`pcstrain.pipeline.run.reconstruct_series`
 into ``OUTDIR/pair_I`` (its own resumable frame files, fingerprinted with that pair's
 cameras, so reordering or changing the pairs redoes what they change). All pairs share
 the calibration's world frame, so the merged cloud of a frame is the pairs' clouds side
@@ -22,8 +22,8 @@ from pcstrain._atomic import make_folder
 from pcstrain.io.jsonio import write_json
 from pcstrain.points import PointSeries
 from pcstrain.stereo.reconstruct import StereoFrame
-from pcstrain.stereo.resume import OutdirLock, frame_inputs, inputs_key
-from pcstrain.stereo.series import _load_frame, reconstruct_series, write_outputs
+from pcstrain.pipeline.resume import OutdirLock, frame_inputs, inputs_key
+from pcstrain.pipeline.run import _load_frame, reconstruct_series, write_outputs
 
 
 def parse_pairs(text: str, rig: Rig) -> list[tuple[str, str]]:
@@ -73,7 +73,7 @@ def reconstruct_pairs(rig: Rig, pairs: list[tuple[str, str]], frames: list[list[
     rois : list of (H, W) bool arrays or None, optional
         One per pair, in its reference camera's image.
     settings, workers, scheduler, progress, mode, reference
-        As in :func:`pcstrain.stereo.series.reconstruct_series` (``progress`` counts
+        As in :func:`pcstrain.pipeline.run.reconstruct_series` (``progress`` counts
         every pair's frames).
 
     Returns

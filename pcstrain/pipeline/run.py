@@ -1,7 +1,7 @@
 """A series of frames to a point-cloud series, with per-frame files that make reruns resume.
 
 Each finished frame is written atomically to ``OUTDIR/frames/frame_NNNNN.npz`` with the
-digests of every input that shaped it (:mod:`pcstrain.stereo.resume`); a rerun skips the
+digests of every input that shaped it (:mod:`pcstrain.pipeline.resume`); a rerun skips the
 frames already there whose inputs all match and redoes the rest, saying what changed,
 so an interrupted test costs nothing and a changed input never mixes with old frames.
 One run at a time writes to a folder (a lock file names the other run). With subset DIC
@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from pcstrain.camera.rig import Rig
-from pcstrain.cluster import check_address, cluster, host_threads
+from pcstrain.pipeline.cluster import check_address, cluster, host_threads
 from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
 from pcstrain._atomic import atomic_open, atomic_path, make_folder
@@ -31,7 +31,7 @@ from pcstrain.io.images import read_grey
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.points import PointSeries, fill_series_h5, write_points_csv
 from pcstrain.dic.tracking import iter_track
-from pcstrain.stereo.resume import OutdirLock, changed, frame_inputs, inputs_key
+from pcstrain.pipeline.resume import OutdirLock, changed, frame_inputs, inputs_key
 from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor, triangulate_pixels
 from pcstrain.stereo.targets import reconstruct_targets
 
@@ -88,7 +88,7 @@ def _frame_task(recon: StereoReconstructor, paths: list[Path], shapes: list[tupl
     """One frame on a dask worker; the client saves what it returns (workers need no access to OUTDIR)."""
     from distributed import get_worker
 
-    from pcstrain.cluster import use_core_share
+    from pcstrain.pipeline.cluster import use_core_share
 
     use_core_share(totals)
     for p in paths:

@@ -58,7 +58,7 @@ def frame_inputs(rig: Rig, frames: list[list[Path]], settings: DICSettings, roi:
     settings : DICSettings
     roi : (H, W) bool array or None
     mode, reference : str
-        As in :func:`pcstrain.stereo.series.reconstruct_series`.
+        As in :func:`pcstrain.pipeline.run.reconstruct_series`.
 
     Returns
     -------
