@@ -47,7 +47,7 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     # 3-D points
     "triangulate": "stereo.triangulate", "StereoReconstructor": "stereo.reconstruct",
     "reconstruct_series": "pipeline.run",
-    "PointSeries": "points", "read_series": "points", "write_points_csv": "points",
+    "PointSeries": "points", "read_series": "io.points_files", "write_points_csv": "io.points_files",
     # strain
     "surface_strain": "analysis.strain", "secant_modulus": "analysis.cylinder", "zone_strains": "analysis.cylinder",
     "find_section_peaks": "analysis.contact_patch", "force_correlation": "analysis.contact_patch",

@@ -398,7 +398,7 @@ def strain_cmd(
     from pcstrain.analysis.strain import surface_strain
     from pcstrain.io.strain_table import write_strain_csv
     from pcstrain.render.maps import write_strain_vtk
-    from pcstrain.points import read_series
+    from pcstrain.io.points_files import read_series
 
     if surface not in ("plane", "cylinder"):
         raise InputError(f"--surface {surface!r}: choose plane or cylinder")
@@ -471,8 +471,9 @@ def triaxial_cmd(
     """
     import numpy as np
 
-    from pcstrain.analysis.cylinder import parse_zones, read_stress_csv, zone_strains_of
+    from pcstrain.analysis.cylinder import parse_zones, zone_strains_of
     from pcstrain.analysis.smoothing import smooth_frames
+    from pcstrain.io.frame_tables import read_stress_csv
     from pcstrain.io.strain_table import read_strain_csv
     from pcstrain.mesh.cst import MEASURES
 
@@ -496,11 +497,14 @@ def triaxial_cmd(
         e = {k: smooth_frames(v, smooth) for k, v in e.items()}
     result = zone_strains_of(pos, e["e_axial"], e["e_circ"], e["e_radial"], measure, table)
     if global_ is not None:
-        from pcstrain.analysis.triaxial import read_global_csv
+        from pcstrain.analysis.triaxial import global_strains
+        from pcstrain.io.frame_tables import read_global_csv
         from pcstrain.mesh.surfaces import fit_cylinder
 
         ok = np.all(np.isfinite(pos[0]), axis=1)
-        result["global"] = read_global_csv(global_, n_frames, height, fit_cylinder(pos[0][ok]).radius)
+        apparatus = read_global_csv(global_, n_frames)
+        result["global"] = global_strains(apparatus["ram_mm"], apparatus["dvol_mm3"], height,
+                                          fit_cylinder(pos[0][ok]).radius)
     precision = None
     if static:  # computed before anything is written, so a refused report leaves no zones.csv either
         from pcstrain.analysis.precision import point_precision, static_precision

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from pcstrain.analysis.contact_patch import find_section_peaks, force_correlation, section, vertical_stiffness
-from pcstrain.analysis.cylinder import read_stress_csv, secant_modulus, zone_strains
+from pcstrain.analysis.cylinder import secant_modulus, zone_strains
+from pcstrain.io.frame_tables import read_stress_csv
 from pcstrain.analysis.smoothing import averaged_precision, moving_average, noise_level
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.errors import InputError

@@ -10,7 +10,8 @@ import pandas as pd
 import numpy as np
 import pytest
 
-from pcstrain.points import PointSeries, write_points_csv
+from pcstrain.points import PointSeries
+from pcstrain.io.points_files import write_points_csv
 from test_cli_calibrate import _assert_one_line_error, _run
 from test_cli_reconstruct import _args, tyre_files  # noqa: F401 - fixture
 from test_stereo_tyre import tyre_rig  # noqa: F401 - fixture

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from pcstrain.io.calibration import save_rig
-from pcstrain.points import read_series
+from pcstrain.io.points_files import read_series
 
 from test_cli_calibrate import _assert_one_line_error, _run
 from test_stereo_tyre import tyre_rig  # noqa: F401 - fixture

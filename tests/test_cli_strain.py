@@ -2,7 +2,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pcstrain.points import PointSeries, write_points_csv
+from pcstrain.points import PointSeries
+from pcstrain.io.points_files import write_points_csv
 
 from test_cli_calibrate import _assert_one_line_error, _run
 

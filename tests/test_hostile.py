@@ -22,7 +22,8 @@ import pytest
 import pcstrain._atomic as atomic
 from pcstrain.io.calibration import save_rig
 from pcstrain.io.jsonio import write_json
-from pcstrain.points import PointSeries, read_series, write_points_csv
+from pcstrain.points import PointSeries
+from pcstrain.io.points_files import read_series, write_points_csv
 from test_cli_calibrate import _assert_one_line_error, _run
 
 ROOT = Path(__file__).resolve().parents[1]

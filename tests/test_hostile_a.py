@@ -162,7 +162,7 @@ def _reconstruct(folder, out, left="L_*.png", right="R_*.png", calibration="cali
 
 
 def _shifts(out):
-    from pcstrain.points import read_points_csv
+    from pcstrain.io.points_files import read_points_csv
 
     s = read_points_csv(out / "points.csv")
     d = s.positions - s.positions[0]
@@ -292,7 +292,8 @@ def test_pairing_by_natural_order_warns_when_the_numbers_disagree(tmp_path, capl
 # --- surface models judged against the points' own noise ------------------------------------------------------------
 
 def _points_csv(path, ref, stretch=0.002, sigma=0.01, seed=0):
-    from pcstrain.points import PointSeries, write_points_csv
+    from pcstrain.points import PointSeries
+    from pcstrain.io.points_files import write_points_csv
 
     rng = np.random.default_rng(seed)
     cur = ref * [1 + stretch, 1 + stretch, 1 - stretch]

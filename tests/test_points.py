@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from pcstrain.errors import InputError
-from pcstrain.points import PointSeries, read_points_csv, read_series, write_points_csv, write_series_h5
+from pcstrain.points import PointSeries
+from pcstrain.io.points_files import read_points_csv, read_series, write_points_csv, write_series_h5
 
 
 def _series():

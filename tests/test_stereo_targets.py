@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.cli import main
 from pcstrain.io.calibration import save_rig
-from pcstrain.points import read_series
+from pcstrain.io.points_files import read_series
 from pcstrain.pipeline.run import reconstruct_series
 from pcstrain.synth.rigs import triaxial_rig
 from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_dots

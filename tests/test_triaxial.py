@@ -167,7 +167,7 @@ def test_static_series_precision_and_smoothing(tmp_path, capsys):
 def test_strain_command_radial_and_smooth_options(tmp_path, capsys):
     import pandas as pd
 
-    from pcstrain.points import write_points_csv
+    from pcstrain.io.points_files import write_points_csv
     from test_cli_calibrate import _assert_one_line_error, _run
 
     pos, _ = _compressed(coarse=True)

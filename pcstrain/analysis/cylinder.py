@@ -24,14 +24,12 @@ The zone gives, per frame:
 from __future__ import annotations
 
 import logging
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from pcstrain.analysis.strain import StrainField
 from pcstrain.errors import InputError
-from pcstrain.io.tables import read_columns
 from pcstrain.mesh.surfaces import fit_cylinder, unroll
 
 log = logging.getLogger(__name__)
@@ -208,21 +206,6 @@ def _to_stretch(e: np.ndarray, measure: str) -> np.ndarray:
 
 def _from_stretch(lam: np.ndarray, measure: str) -> np.ndarray:
     return {"stretch": lam - 1, "small": lam - 1, "green": 0.5 * (lam ** 2 - 1), "log": np.log(lam)}[measure]
-
-
-def read_stress_csv(path: str | os.PathLike, n_frames: int, column: str | None = None) -> np.ndarray:
-    """Deviator stress by frame from a CSV with a ``frame`` column (kPa or any unit).
-
-    Every frame of the strain series must have a stress value.
-    """
-    frames, stress = read_columns(path, "frame", column)
-    out = np.full(n_frames, np.nan)
-    f = frames.astype(int)
-    ok = (f >= 0) & (f < n_frames)
-    out[f[ok]] = stress[ok]
-    if np.isnan(out).any():
-        raise InputError(f"{path}: no stress for frame {int(np.flatnonzero(np.isnan(out))[0])}")
-    return out
 
 
 def secant_modulus(stress: np.ndarray, axial: np.ndarray, radial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -10,8 +10,6 @@ a cylinder.
 from __future__ import annotations
 
 import logging
-import os
-from pathlib import Path
 
 import numpy as np
 
@@ -21,63 +19,35 @@ from pcstrain.errors import InputError
 
 log = logging.getLogger(__name__)
 
-GLOBAL_COLUMNS = ("ram_mm", "dvol_mm3")
 
-
-def read_global_csv(path: str | os.PathLike, n_frames: int, height_mm: float | None,
-                    radius_mm: float) -> ZoneStrains:
-    """Global strains per frame from a CSV ``frame`` plus ``ram_mm`` and/or ``dvol_mm3``.
+def global_strains(ram_mm: np.ndarray, dvol_mm3: np.ndarray, height_mm: float, radius_mm: float) -> ZoneStrains:
+    """Global strains per frame from the apparatus' ram travel and volume change.
 
     Parameters
     ----------
-    path : the CSV; every frame of the image series needs a row.
-    n_frames : frames of the image series.
-    height_mm : the specimen's initial height (needed for both columns).
-    radius_mm : the specimen's initial radius (for its volume).
+    ram_mm, dvol_mm3 : (F,) ndarray
+        Ram displacement (mm, compression positive) and specimen volume change (mm³) per frame; an
+        all-NaN array leaves the strains that need it NaN.
+    height_mm, radius_mm : float
+        The specimen's initial height and radius (mm).
 
     Returns
     -------
-    ZoneStrains named ``global`` (circumferential and gauge strains NaN; a column the CSV
-    lacks leaves its strains NaN).
+    ZoneStrains
+        Named ``global``: axial from the ram, volumetric from the volume, radial from both
+        (circumferential and gauge strains NaN).
 
     Raises
     ------
     InputError
-        On a missing file, frame or column, a non-numeric value, or no ``height_mm``.
+        When ``height_mm`` is not a positive number.
     """
-    import pandas as pd
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such global-measurement file")
-    try:
-        df = pd.read_csv(path, skipinitialspace=True)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError):
-        raise InputError(f"{path}: not a CSV file") from None
-    have = [c for c in GLOBAL_COLUMNS if c in df.columns]
-    if "frame" not in df.columns or not have:
-        raise InputError(f"{path}: need a frame column and at least one of {', '.join(GLOBAL_COLUMNS)}")
     if height_mm is None or not height_mm > 0:
-        raise InputError("--global needs --height (the specimen's initial height in mm, > 0)")
-    values = {}
-    frames = pd.to_numeric(df["frame"], errors="coerce").to_numpy(float)
-    for c in ("frame", *have):
-        col = pd.to_numeric(df[c], errors="coerce").to_numpy(float)
-        bad = ~np.isfinite(col)
-        if bad.any():
-            raise InputError(f"{path}: line {int(np.flatnonzero(bad)[0]) + 2}: {c} must be a number")
-        values[c] = col
-    if np.any(frames != np.round(frames)):
-        raise InputError(f"{path}: frame must be a whole number")
-    out = {c: np.full(n_frames, np.nan) for c in GLOBAL_COLUMNS}
-    f = frames.astype(int)
-    ok = (f >= 0) & (f < n_frames)
-    for c in have:
-        out[c][f[ok]] = values[c][ok]
-        if np.isnan(out[c]).any():
-            raise InputError(f"{path}: no {c} for frame {int(np.flatnonzero(np.isnan(out[c]))[0])}")
-    axial = -(out["ram_mm"] - out["ram_mm"][0]) / height_mm
-    vol = (out["dvol_mm3"] - out["dvol_mm3"][0]) / (np.pi * radius_mm ** 2 * height_mm)
+        raise InputError(f"height_mm {height_mm}: the specimen's initial height must be > 0")
+    ram, dvol = np.asarray(ram_mm, float), np.asarray(dvol_mm3, float)
+    n_frames = len(ram)
+    axial = -(ram - ram[0]) / height_mm
+    vol = (dvol - dvol[0]) / (np.pi * radius_mm ** 2 * height_mm)
     with np.errstate(invalid="ignore"):
         radial = np.sqrt((1 + vol) / (1 + axial)) - 1
     nan = np.full(n_frames, np.nan)
@@ -126,7 +96,7 @@ def table1(zones: dict[str, ZoneStrains], stress: np.ndarray, e_level: float = 1
 
     Parameters
     ----------
-    zones : zone strains by name (a ``global`` entry from :func:`read_global_csv` included)
+    zones : zone strains by name (a ``global`` entry from :func:`global_strains` included)
     stress : deviator stress per frame, kPa, compression positive
     e_level, nu_level : axial strain levels (plain ratios)
 

@@ -42,7 +42,7 @@ def read_cloud(path: str | os.PathLike, frame: int = 0) -> np.ndarray:
         except (pd.errors.EmptyDataError, pd.errors.ParserError):
             raise InputError(f"{path}: not a CSV file") from None
         if "frame" in df.columns:
-            from pcstrain.points import read_points_csv
+            from pcstrain.io.points_files import read_points_csv
 
             series = read_points_csv(path)
             if not 0 <= frame < series.n_frames:

@@ -2,13 +2,13 @@
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import numpy as np
 
 from pcstrain.analysis.strain import StrainField
 from pcstrain.errors import InputError
 from pcstrain._atomic import atomic_open
+from pcstrain.io.tables import long_form, numeric, read_table, require
 
 COLUMNS = {"plane": ("e_xx", "e_yy", "e_xy"), "cylinder": ("e_axial", "e_circ", "e_radial")}
 
@@ -49,52 +49,16 @@ def read_strain_csv(path: str | os.PathLike, surface: str | None = None
         On a missing file or column, a non-numeric value, an id not in frame 0, a duplicate
         row or a missing frame.
     """
-    import pandas as pd
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such strain file")
-    try:
-        df = pd.read_csv(path, skipinitialspace=True)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError):
-        raise InputError(f"{path}: not a CSV file") from None
+    df = read_table(path, "strain")
     if surface is None:
         surface = next((name for name, cols in COLUMNS.items() if set(cols) <= set(df.columns)), "plane")
     need = ("frame", "id", "X", "Y", "Z") + COLUMNS[surface]
-    missing = [c for c in need if c not in df.columns]
-    if missing:
-        raise InputError(f"{path}: missing column {missing[0]} (a {surface} strain.csv has {','.join(need)})")
+    require(df, need, path, f"a {surface} strain.csv has {','.join(need)}")
     if df.empty:
         raise InputError(f"{path}: no data rows")
-    cols = {}
-    for name in need:
-        col = pd.to_numeric(df[name], errors="coerce")
-        bad = (col.isna() & df[name].notna()) | ~np.isfinite(col.fillna(0.0))
-        if name in ("frame", "id"):
-            bad |= col.isna() | (col != np.round(col))
-        if bad.any():
-            line = int(np.flatnonzero(bad.to_numpy())[0]) + 2
-            raise InputError(f"{path}: line {line}: {name} is not a {'whole ' if name in ('frame', 'id') else ''}"
-                             f"number ({df[name].iloc[line - 2]!r})")
-        cols[name] = col.to_numpy(float)
-    frames, ids = cols["frame"].astype(np.int64), cols["id"].astype(np.int64)
-    if frames.min() != 0:
-        raise InputError(f"{path}: no frame 0 (the reference)")
-    ref_ids = np.unique(ids[frames == 0])
-    unknown = ~np.isin(ids, ref_ids)
-    if unknown.any():
-        k = int(np.flatnonzero(unknown)[0])
-        raise InputError(f"{path}: line {k + 2}: id {ids[k]} is not in frame 0")
-    n_frames = int(frames.max()) + 1
-    gap = np.setdiff1d(np.arange(n_frames), frames)
-    if gap.size:
-        raise InputError(f"{path}: frame {int(gap[0])} is missing")
-    index = np.searchsorted(ref_ids, ids)
-    key = frames * len(ref_ids) + index
-    _, first, counts = np.unique(key, return_index=True, return_counts=True)
-    if (counts > 1).any():
-        k = int(first[np.flatnonzero(counts > 1)[0]])
-        raise InputError(f"{path}: frame {frames[k]}: id {ids[k]} appears twice")
+    cols = {name: numeric(df, name, path, integer=name in ("frame", "id"), blank=True) for name in need}
+    frames, ids = cols["frame"], cols["id"]
+    ref_ids, index, n_frames = long_form(frames, ids, path)
     pos = np.full((n_frames, len(ref_ids), 3), np.nan)
     pos[frames, index] = np.column_stack([cols[c] for c in "XYZ"])
     strains = {}

@@ -29,7 +29,8 @@ from pcstrain.io.clouds import write_ply
 from pcstrain.io.jsonio import write_json
 from pcstrain.io.images import read_grey
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
-from pcstrain.points import PointSeries, fill_series_h5, write_points_csv
+from pcstrain.points import PointSeries
+from pcstrain.io.points_files import fill_series_h5, write_points_csv
 from pcstrain.dic.tracking import iter_track
 from pcstrain.pipeline.resume import OutdirLock, changed, frame_inputs, inputs_key
 from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor, triangulate_pixels
