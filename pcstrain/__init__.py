@@ -55,6 +55,6 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "smooth_series": "analysis.smoothing", "static_precision": "analysis.precision",
     # CAD and reports
     "compare": "cad.compare", "load_mesh": "cad.meshes",
-    "animate": "render.animation", "strain_map": "render.maps", "write_strain_vtk": "render.maps",
+    "animate": "render.animation", "strain_map": "render.maps", "write_strain_vtk": "io.vtk",
     "write_report": "report",
 })

@@ -397,7 +397,7 @@ def strain_cmd(
 
     from pcstrain.analysis.strain import surface_strain
     from pcstrain.io.strain_table import write_strain_csv
-    from pcstrain.render.maps import write_strain_vtk
+    from pcstrain.io.vtk import write_strain_vtk
     from pcstrain.io.points_files import read_series
 
     if surface not in ("plane", "cylinder"):
@@ -652,9 +652,11 @@ def cad_compare_cmd(
     """Register a measured cloud to a CAD mesh (ICP) and report point-to-mesh distances."""
     import numpy as np
 
-    from pcstrain.cad.compare import compare, read_transform, write_report
+    from pcstrain.cad.compare import compare
+    from pcstrain.io.cad_files import read_transform, write_cad_report
     from pcstrain.cad.meshes import load_mesh
-    from pcstrain.io.clouds import is_points_series, read_cloud, write_scalar_cloud
+    from pcstrain.io.clouds import is_points_series, read_cloud
+    from pcstrain.io.vtk import write_scalar_cloud
 
     vtp = output.with_name(output.stem + "_distances.vtp")
     check_outputs({"-o": output}, {"--points": points, "--mesh": mesh, "--init": init}, files=[vtp])
@@ -666,7 +668,7 @@ def cad_compare_cmd(
     cad = load_mesh(mesh)
     T0 = read_transform(init) if init is not None else None
     report, d, reg = compare(cloud, cad, T0, robust)
-    write_report(report, output)
+    write_cad_report(report, output)
     write_scalar_cloud(reg.apply(cloud[np.all(np.isfinite(cloud), axis=1)]), {"distance_mm": d}, vtp)
     for w in report["warnings"]:
         typer.echo(f"pcstrain: warning: {w}", err=True)

@@ -242,19 +242,19 @@ def test_strain_hostile(files, tmp_path, capsys, monkeypatch):
     _assert_one_line_error(code, err, "s_frames")
     inner.unlink()
     (tmp_path / "s_frames").rmdir()
-    import pcstrain.render.maps as maps
+    import pcstrain.io.vtk as vtk
 
     args = base + ["plane", "-o", str(tmp_path / "s.csv")]
     before = _tree(tmp_path)
     for sig in (signal.SIGINT, signal.SIGTERM):
         with monkeypatch.context() as m:
-            _signal_at(m, maps, "_surface", sig, after=1)  # strain.csv and frame 0's VTP already written
+            _signal_at(m, vtk, "surface_polydata", sig, after=1)  # strain.csv and frame 0's VTP already written
             _interrupted(*_run(args, capsys)[::2], sig)
         assert _tree(tmp_path) == before  # no strain.csv, VTPs, .pvd or frames folder
     assert _run(args, capsys)[0] == 0
     done = _tree(tmp_path)
     with monkeypatch.context() as m:
-        _signal_at(m, maps, "_surface", signal.SIGTERM, after=2)
+        _signal_at(m, vtk, "surface_polydata", signal.SIGTERM, after=2)
         _interrupted(*_run(args + ["--measure", "green"], capsys)[::2], signal.SIGTERM)
     assert _tree(tmp_path) == done  # the earlier complete set, byte for byte
     _no_debris(tmp_path)
@@ -320,11 +320,11 @@ def test_cad_compare_hostile(files, tmp_path, capsys, monkeypatch):
     report = _strict(out.read_text())
     assert report["n_points"] == 190 and (tmp_path / "r_distances.vtp").is_file()
     done = _tree(tmp_path)
-    import pcstrain.io.clouds as clouds
+    import pcstrain.io.vtk as vtk
 
     for sig, target in ((signal.SIGINT, out), (signal.SIGTERM, tmp_path / "new.json")):
         with monkeypatch.context() as m:
-            _signal_at(m, clouds, "write_scalar_cloud", sig)  # report.json written, the VTP not yet
+            _signal_at(m, vtk, "write_scalar_cloud", sig)  # report.json written, the VTP not yet
             _interrupted(*_run(base + [str(cloud), "-o", str(target)], capsys)[::2], sig)
         assert _tree(tmp_path) == done  # the earlier report and VTP as they were; no new ones
     _no_debris(tmp_path)

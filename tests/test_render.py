@@ -3,7 +3,8 @@ import cv2
 import numpy as np
 import pytest
 
-from pcstrain.render.maps import rendering_available, strain_map, strain_map_series, write_strain_vtk
+from pcstrain.io.vtk import write_strain_vtk
+from pcstrain.render.maps import rendering_available, strain_map, strain_map_series
 
 
 def _plane():

@@ -72,7 +72,7 @@ def test_every_public_name_still_resolves():
         mod = importlib.import_module(f"pcstrain.{pkg}")
         for name in mod.__all__:
             assert getattr(mod, name) is not None, f"pcstrain.{pkg}.{name}"
-    assert pcstrain.render.maps.write_strain_vtk is pcstrain.write_strain_vtk  # submodules as attributes
+    assert pcstrain.io.vtk.write_strain_vtk is pcstrain.write_strain_vtk  # submodules as attributes
     with pytest.raises(AttributeError, match="no_such_name"):
         pcstrain.no_such_name  # noqa: B018
 

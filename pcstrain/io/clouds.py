@@ -58,17 +58,6 @@ def read_cloud(path: str | os.PathLike, frame: int = 0) -> np.ndarray:
     raise InputError(f"{path}: unknown point-cloud format {ext!r} (use PLY, PCD or CSV)")
 
 
-def write_scalar_cloud(points: np.ndarray, scalars: dict[str, np.ndarray], path: str | os.PathLike) -> None:
-    """A point cloud with named scalar fields as a VTK PolyData file (.vtp) for ParaView, atomically."""
-    import pyvista as pv
-
-    cloud = pv.PolyData(np.ascontiguousarray(points, float))
-    for name, values in scalars.items():
-        cloud.point_data[name] = np.asarray(values, float)
-    with atomic_path(path) as tmp:
-        cloud.save(str(tmp))
-
-
 def write_ply(points: np.ndarray, fields: dict[str, np.ndarray], path: str | os.PathLike) -> None:
     """A binary PLY point cloud with extra per-point properties (e.g. ``id``), atomically.
 

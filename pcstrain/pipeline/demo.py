@@ -33,7 +33,8 @@ from pcstrain.io.jsonio import write_json
 from pcstrain.io.strain_table import write_strain_csv
 from pcstrain.io.zone_table import write_table1_csv, write_zones_csv
 from pcstrain.mesh.surfaces import unroll
-from pcstrain.render.maps import rendering_available, strain_map, strain_map_series, write_strain_vtk
+from pcstrain.io.vtk import write_strain_vtk
+from pcstrain.render.maps import rendering_available, strain_map, strain_map_series
 from pcstrain.render.animation import animate
 from pcstrain.render.plots import modulus_plot, quality_map, reprojection_plot, unrolled_map
 from pcstrain.report import write_report

@@ -26,12 +26,14 @@ from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
 from pcstrain._atomic import atomic_open, atomic_path, make_folder
 from pcstrain.io.clouds import write_ply
+from pcstrain.io.vtk import write_vtk_series
 from pcstrain.io.jsonio import write_json
 from pcstrain.io.images import read_grey
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.points import PointSeries
 from pcstrain.io.points_files import fill_series_h5, write_points_csv
 from pcstrain.dic.tracking import iter_track
+from pcstrain.render.maps import surface_polydata
 from pcstrain.pipeline.resume import OutdirLock, changed, frame_inputs, inputs_key
 from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor, triangulate_pixels
 from pcstrain.stereo.targets import reconstruct_targets
@@ -370,8 +372,6 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
     points.csv gets the ``pair`` column, series.h5 the ``pair`` array, and ``pixels[k, c]``
     is camera ``c`` of the point's own pair (``cameras`` then lists the pairs' names).
     """
-    import pyvista as pv
-
     import h5py
 
     write_points_csv(series, outdir / "points.csv", pair=pair)
@@ -390,20 +390,12 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
             for k, f in enumerate(frames):
                 disp[k] = series.positions[k] - series.positions[0]
                 pix[k], gap[k], reproj[k] = f.pixels, f.ray_gap, f.reproj_px
-    entries = []
-    for k, f in enumerate(frames):
-        displacement = series.positions[k] - series.positions[0]
-        ok = f.valid
+    def cloud(k: int, f: StereoFrame):
         # Only the valid points, each with its id; a displacement with no frame-0 position stays NaN.
+        ok = f.valid
         fields = {"id": series.ids[ok], "zncc": f.zncc[ok], "reprojection_px": f.reproj_px[ok],
-                  "displacement_mm": displacement[ok]}
-        cloud = pv.PolyData(np.ascontiguousarray(f.points[ok]))
-        if ok.any():  # a frame that lost every point is an empty cloud
-            cloud.point_data.update(fields)
-        with atomic_path(outdir / "frames" / f"frame_{k:05d}.vtp") as tmp:
-            cloud.save(str(tmp))
+                  "displacement_mm": (series.positions[k] - series.positions[0])[ok]}
         write_ply(f.points[ok], fields, outdir / "frames" / f"frame_{k:05d}.ply")
-        entries.append(f'    <DataSet timestep="{k}" file="frames/frame_{k:05d}.vtp"/>')
-    with atomic_open(outdir / "points.pvd") as fh:
-        fh.write('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
-                 + "\n".join(entries) + "\n  </Collection>\n</VTKFile>\n")
+        return surface_polydata(f.points[ok], None, fields)
+
+    write_vtk_series((cloud(k, f) for k, f in enumerate(frames)), outdir / "points.pvd", "frames")

@@ -3,5 +3,5 @@ from pcstrain._lazy import attach
 
 # Lazy (its public names and submodules load on first use): importing the package costs nothing.
 __getattr__, __dir__, __all__ = attach(__name__, {
-    "animate": "animation", "strain_map": "maps", "write_strain_vtk": "maps",
+    "animate": "animation", "strain_map": "maps",
 })

@@ -1,4 +1,4 @@
-"""Off-screen 3-D strain maps (pyvista/VTK) and per-frame VTK files for ParaView.
+"""Off-screen 3-D strain maps (pyvista/VTK); the VTK files for ParaView are written by :mod:`pcstrain.io.vtk`.
 
 Rendering goes through EGL, never a window, so it works on machines with no display.
 Where no OpenGL back end exists VTK can crash the process outright, so
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pcstrain.errors import InputError
-from pcstrain._atomic import atomic_open, atomic_path, make_folder
+from pcstrain._atomic import atomic_path, make_folder
 
 os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
@@ -35,21 +35,37 @@ def rendering_available() -> bool:
     return out.returncode == 0 and out.stdout.strip().endswith("ok")
 
 
-def _surface(points: np.ndarray, triangles: np.ndarray, fields: dict[str, np.ndarray]):
-    """PolyData of the points with a position (lost points are left out, never put at the origin)
-    and the triangles whose three corners have one."""
+def surface_polydata(points: np.ndarray, triangles: np.ndarray | None, fields: dict[str, np.ndarray]):
+    """PyVista PolyData of the points that have a position, with the triangles whose three corners have one.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray
+        A lost point (NaN) is left out, never put at the origin.
+    triangles : (T, 3) int ndarray or None
+        None: a point cloud (one vertex cell per point).
+    fields : dict of (N,) or (N, k) ndarray
+        Point data by name; integer fields stay integers, the rest become float.
+
+    Returns
+    -------
+    pyvista.PolyData
+    """
     import pyvista as pv
 
     P = np.asarray(points, float)
     keep = np.all(np.isfinite(P), axis=1)
-    index = np.cumsum(keep) - 1
-    tri = np.asarray(triangles, np.int64).reshape(-1, 3)
-    tri = index[tri[np.all(keep[tri], axis=1)]]
-    faces = np.column_stack([np.full(len(tri), 3), tri]).ravel()
-    mesh = pv.PolyData(np.ascontiguousarray(P[keep]), faces)
-    for name, values in fields.items():
-        values = np.asarray(values)
-        mesh.point_data[name] = values[keep] if values.dtype.kind in "iu" else values[keep].astype(float)
+    if triangles is None:
+        mesh = pv.PolyData(np.ascontiguousarray(P[keep]))
+    else:
+        index = np.cumsum(keep) - 1
+        tri = np.asarray(triangles, np.int64).reshape(-1, 3)
+        tri = index[tri[np.all(keep[tri], axis=1)]]
+        mesh = pv.PolyData(np.ascontiguousarray(P[keep]), np.column_stack([np.full(len(tri), 3), tri]).ravel())
+    if keep.any():  # a frame that lost every point is an empty cloud, without fields
+        for name, values in fields.items():
+            values = np.asarray(values)
+            mesh.point_data[name] = values[keep] if values.dtype.kind in "iu" else values[keep].astype(float)
     return mesh
 
 
@@ -69,7 +85,7 @@ def strain_map(points: np.ndarray, triangles: np.ndarray, values: np.ndarray, pa
 
     if not rendering_available():
         raise InputError("no off-screen OpenGL here: install libegl1 or libosmesa6 to render strain maps")
-    mesh = _surface(points, triangles, {label: values})
+    mesh = surface_polydata(points, triangles, {label: values})
     ok = np.isfinite(values)
     if limits is None:
         limits = (float(np.nanpercentile(values, 1)), float(np.nanpercentile(values, 99))) if ok.any() else (0.0, 1.0)
@@ -106,30 +122,3 @@ def strain_map_series(positions: np.ndarray, triangles: np.ndarray, values: np.n
         paths.append(folder / f"{label}_{f:05d}.png")
         strain_map(positions[f], triangles, values[f], paths[-1], label, limits, view, size, f"{label}, frame {f}")
     return paths
-
-
-def write_strain_vtk(points: np.ndarray, triangles: np.ndarray, fields: dict[str, np.ndarray], folder: str | os.PathLike,
-                     name: str = "strain", ids: np.ndarray | None = None) -> Path:
-    """One .vtp per frame (every field as point data) and a .pvd time index; returns the .pvd path.
-
-    ``points`` is (F, N, 3) and every field (F, N); points whose position is NaN in a frame
-    are left out of that frame's file. ``ids`` (N,) integers are written as the ``id``
-    point field so each point can be followed across frames.
-    """
-    folder = Path(folder)
-    make_folder(folder / f"{name}_frames")
-    entries = []
-    for f in range(len(points)):
-        per_frame = {k: v[f] for k, v in fields.items()}
-        if ids is not None:
-            per_frame = {"id": np.asarray(ids, np.int64), **per_frame}
-        mesh = _surface(points[f], triangles, per_frame)
-        rel = f"{name}_frames/frame_{f:05d}.vtp"
-        with atomic_path(folder / rel) as tmp:
-            mesh.save(str(tmp))
-        entries.append(f'    <DataSet timestep="{f}" file="{rel}"/>')
-    pvd = folder / f"{name}.pvd"
-    with atomic_open(pvd) as fh:
-        fh.write('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
-                 + "\n".join(entries) + "\n  </Collection>\n</VTKFile>\n")
-    return pvd
