@@ -56,5 +56,5 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     # CAD and reports
     "compare": "cad.compare", "load_mesh": "cad.meshes",
     "animate": "render.animation", "strain_map": "render.maps", "write_strain_vtk": "io.vtk",
-    "write_report": "report",
+    "write_report": "pipeline.report",
 })

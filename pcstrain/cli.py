@@ -680,7 +680,7 @@ def cad_compare_cmd(
 def report_cmd(results: Path = typer.Argument(..., help="a results folder (reconstruct, strain, demo or app output)"),
                title: Optional[str] = typer.Option(None, help="page title")) -> None:
     """One self-contained HTML page indexing every figure, table and setting of a results folder."""
-    from pcstrain.report import write_report
+    from pcstrain.pipeline.report import write_report
 
     out = write_report(results, title)
     _say(f"{out}: report of {results}")

@@ -10,7 +10,7 @@ from PIL import Image
 from pcstrain.errors import InputError
 from pcstrain.render.animation import animate
 from pcstrain.render.plots import field_map, histogram_plot, load_plot, quality_map, reprojection_plot
-from pcstrain.report import write_report
+from pcstrain.pipeline.report import write_report
 from test_cli_calibrate import _assert_one_line_error, _run
 
 

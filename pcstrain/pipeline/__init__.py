@@ -3,5 +3,5 @@ from pcstrain._lazy import attach
 
 # Lazy (its public names and submodules load on first use): importing the package costs nothing.
 __getattr__, __dir__, __all__ = attach(__name__, {
-    "reconstruct_series": "run", "reconstruct_pairs": "pairs", "run_demo": "demo",
+    "reconstruct_series": "run", "reconstruct_pairs": "pairs", "run_demo": "demo", "write_report": "report",
 })

@@ -37,7 +37,7 @@ from pcstrain.io.vtk import write_strain_vtk
 from pcstrain.render.maps import rendering_available, strain_map, strain_map_series
 from pcstrain.render.animation import animate
 from pcstrain.render.plots import modulus_plot, quality_map, reprojection_plot, unrolled_map
-from pcstrain.report import write_report
+from pcstrain.pipeline.report import write_report
 from pcstrain.pipeline.run import reconstruct_series
 from pcstrain.synth.rigs import CELL_SHEET, sheet_images, triaxial_rig
 from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_speckle
