@@ -1,7 +1,7 @@
 """A 360-degree rig: several stereo pairs round one specimen, each reconstructed on its own, merged.
 
 Each pair is a rig of its two cameras (the first is its reference) and the
-calibration's cell, reconstructed by :func:`pcstrain.pipeline.run.reconstruct_series`
+calibration's cell, reconstructed by :func:`pcstrain.pipeline.run.run`
 into ``OUTDIR/pair_I`` (its own resumable frame files, fingerprinted with that pair's
 cameras, so reordering or changing the pairs redoes what they change). All pairs share
 the calibration's world frame, so the merged cloud of a frame is the pairs' clouds side
@@ -22,8 +22,8 @@ from pcstrain._atomic import make_folder
 from pcstrain.io.jsonio import write_json
 from pcstrain.points import PointSeries
 from pcstrain.stereo.reconstruct import StereoFrame
-from pcstrain.pipeline.resume import OutdirLock, frame_inputs, inputs_key
-from pcstrain.pipeline.run import _load_frame, reconstruct_series, write_outputs
+from pcstrain.pipeline.resume import FrameStore, OutdirLock, frame_inputs, inputs_key
+from pcstrain.pipeline.run import RunSettings, run, write_outputs
 
 
 def parse_pairs(text: str, rig: Rig) -> list[tuple[str, str]]:
@@ -89,23 +89,24 @@ def reconstruct_pairs(rig: Rig, pairs: list[tuple[str, str]], frames: list[list[
         On bad input to any pair's reconstruction, or a pair that matches no point.
     """
     if not pairs:
-        raise InputError("--pairs: give at least one pair of cameras")
+        raise InputError("pairs: give at least one pair of cameras")
     rois = rois if rois is not None else [None] * len(pairs)
-    outdir = Path(outdir)
-    make_folder(outdir)
     col = {name: c for c, name in enumerate(rig.names)}
     n_steps = (len(frames) - 1) * len(pairs)
+    jobs = []
+    for i, pair in enumerate(pairs):  # every pair's settings checked before any work
+        step = (lambda k, n, i=i: progress(i * (len(frames) - 1) + k, n_steps)) if progress else None
+        jobs.append(RunSettings(pair_rig(rig, pair), [[fr[col[a]] for a in pair] for fr in frames],
+                                Path(outdir) / f"pair_{i}", settings, rois[i], workers, scheduler, step, mode, reference))
+    outdir = Path(outdir)
+    make_folder(outdir)
     parts, keys = [], []
     with OutdirLock(outdir):
-        (outdir / "frames").mkdir(exist_ok=True)
-        for i, pair in enumerate(pairs):
-            sub = pair_rig(rig, pair)
-            sub_frames = [[fr[col[a]] for a in pair] for fr in frames]
-            step = (lambda k, n, i=i: progress(i * (len(frames) - 1) + k, n_steps)) if progress else None
-            reconstruct_series(sub, sub_frames, outdir / f"pair_{i}", settings, rois[i], workers, scheduler,
-                               progress=step, mode=mode, reference=reference)
-            inputs = frame_inputs(sub, sub_frames, settings, rois[i], mode, reference)
-            parts.append((outdir / f"pair_{i}", inputs))
+        FrameStore(outdir).folder.mkdir(exist_ok=True)
+        for job in jobs:
+            run(job)
+            inputs = frame_inputs(job.rig, job.frames, settings, job.roi, mode, reference)
+            parts.append((job.store, inputs))
             keys.append(inputs_key(inputs[0]))
         merged = _MergedFrames(parts)
         pair = np.concatenate([np.full(len(f.valid), i, dtype=np.int64) for i, f in enumerate(merged.parts(0))])
@@ -130,7 +131,7 @@ class _MergedFrames(Sequence):
     """Frame ``k`` of every pair side by side, read from the pairs' frame files when asked for
     (memory does not grow with the series)."""
 
-    def __init__(self, parts: list[tuple[Path, list[dict[str, str]]]]) -> None:
+    def __init__(self, parts: list[tuple[FrameStore, list[dict[str, str]]]]) -> None:
         self._parts = parts
 
     def __len__(self) -> int:
@@ -138,10 +139,10 @@ class _MergedFrames(Sequence):
 
     def parts(self, k: int) -> list[StereoFrame]:
         out = []
-        for folder, inputs in self._parts:
-            frame, _ = _load_frame(folder / "frames" / f"frame_{k:05d}.npz", inputs[k])
+        for store, inputs in self._parts:
+            frame, _ = store.load(k, inputs[k])
             if frame is None:  # written by this run a moment ago: only another writer changes it
-                raise InputError(f"{folder}: frame {k}'s file changed while the pairs were merged")
+                raise InputError(f"{store.folder.parent}: frame {k}'s file changed while the pairs were merged")
             out.append(frame)
         return out
 

@@ -20,6 +20,7 @@ import pandas as pd
 from markdown_it import MarkdownIt
 
 from pcstrain.errors import InputError
+from pcstrain.pipeline.resume import FrameStore
 from pcstrain._atomic import atomic_open
 
 #: Subfolders of a results folder whose figures belong to it (per-frame strain maps).
@@ -59,12 +60,12 @@ _STYLE = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:
 def _status(folder: Path) -> list[str]:
     """Warnings about a run that did not finish."""
     out = []
-    frames_dir = folder / "frames"
-    frames = sorted(frames_dir.glob("frame_*.npz")) if frames_dir.is_dir() else []
+    store = FrameStore(folder)
+    frames = store.saved()
     if frames and not (folder / "points.csv").exists():
-        out.append(f"incomplete run: {len(frames)} frame files in {frames_dir} but no points.csv "
+        out.append(f"incomplete run: {len(frames)} frame files in {store.folder} but no points.csv "
                    f"(rerun pcstrain reconstruct with the same arguments to resume)")
-    places = [folder] + [folder / d for d in ("frames", *FIGURE_SUBFOLDERS) if (folder / d).is_dir()]
+    places = [folder] + [folder / d for d in (FrameStore.FOLDER, *FIGURE_SUBFOLDERS) if (folder / d).is_dir()]
     parts = sorted(p.name for d in places for p in d.glob(".*.part*"))
     if parts:
         out.append(f"{len(parts)} unfinished temporary files (an interrupted write): {', '.join(parts[:3])}")

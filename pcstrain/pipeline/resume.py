@@ -1,4 +1,5 @@
-"""What each saved frame of a reconstruction was made from, and the lock that keeps one run per folder.
+"""Saved frames of a reconstruction (:class:`FrameStore`), what each was made from, and the lock that
+keeps one run per folder.
 
 A frame file records the digests of everything that shapes it: the whole calibration
 (every camera's K, distortion, pose and image size, and the cell block), the DIC
@@ -16,12 +17,17 @@ import os
 import socket
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from pcstrain._atomic import atomic_path
 from pcstrain.camera.rig import Rig
 from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
+
+if TYPE_CHECKING:
+    from pcstrain.stereo.reconstruct import StereoFrame
 
 
 def file_digest(path: str | os.PathLike) -> str:
@@ -95,6 +101,85 @@ def changed(saved: dict[str, str] | None, now: dict[str, str]) -> list[str]:
     if saved is None:
         return ["the file's format"]
     return [name for name in now if saved.get(name) != now[name]]
+
+
+class FrameStore:
+    """The per-frame result files of one output folder: ``OUTDIR/frames/frame_NNNNN.npz``.
+
+    Each file holds a :class:`~pcstrain.stereo.reconstruct.StereoFrame` and the digests of
+    the inputs it was made from (:func:`frame_inputs`); :meth:`load` returns it only when
+    they all match, so a rerun resumes without mixing old and new inputs.
+
+    Parameters
+    ----------
+    outdir : path-like
+        The run's output folder.
+    """
+
+    FOLDER = "frames"
+
+    def __init__(self, outdir: str | os.PathLike) -> None:
+        self.folder = Path(outdir) / self.FOLDER
+
+    def path(self, k: int, suffix: str = ".npz") -> Path:
+        """The file of frame ``k`` (``suffix`` ``.vtp`` or ``.ply``: the frame's cloud for other tools)."""
+        return self.folder / f"frame_{k:05d}{suffix}"
+
+    def saved(self) -> list[Path]:
+        """The frame files there now, in order."""
+        return sorted(self.folder.glob("frame_*.npz")) if self.folder.is_dir() else []
+
+    def save(self, k: int, frame: StereoFrame, inputs: dict[str, str]) -> None:
+        """Write frame ``k`` atomically; the file stays when the run is interrupted (a rerun resumes).
+
+        Parameters
+        ----------
+        k : int
+        frame : StereoFrame
+        inputs : dict
+            The frame's input digests (one of :func:`frame_inputs`).
+        """
+        with atomic_path(self.path(k), keep=True) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, points=frame.points, valid=frame.valid, zncc=frame.zncc, ray_gap=frame.ray_gap,
+                         reproj_px=frame.reproj_px, pixels=frame.pixels, key=np.array(inputs_key(inputs)),
+                         inputs=np.array(json.dumps(inputs)))
+
+    def load(self, k: int, inputs: dict[str, str]) -> tuple[StereoFrame | None, list[str]]:
+        """Frame ``k`` as saved, if every input it was made from matches ``inputs``.
+
+        Parameters
+        ----------
+        k : int
+        inputs : dict
+            The frame's input digests now.
+
+        Returns
+        -------
+        frame : StereoFrame or None
+            None when there is no file, or it was made from other inputs, or it is damaged.
+        changed : list of str
+            The inputs that differ (empty when there is no file).
+        """
+        from pcstrain.stereo.reconstruct import StereoFrame
+
+        path = self.path(k)
+        if not path.is_file():
+            return None, []
+        try:
+            with np.load(path) as z:
+                if str(z["key"]) != inputs_key(inputs):
+                    return None, changed(json.loads(str(z["inputs"])) if "inputs" in z.files else None, inputs)
+                return StereoFrame(z["points"], z["valid"], z["zncc"], z["ray_gap"], z["reproj_px"], z["pixels"]), []
+        except (OSError, ValueError, KeyError):
+            return None, ["a damaged frame file"]
+
+    def remove_beyond(self, n_frames: int) -> None:
+        """Frame files beyond ``n_frames`` (left by a longer earlier run) go, so the folder holds one run."""
+        for path in self.folder.glob("frame_*.*"):
+            stem = path.name.split(".")[0][len("frame_"):]
+            if stem.isdigit() and int(stem) >= n_frames and path.suffix in (".npz", ".vtp", ".ply"):
+                path.unlink(missing_ok=True)
 
 
 class OutdirLock:

@@ -12,9 +12,9 @@ frame to frame, in order.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -24,7 +24,7 @@ from pcstrain.camera.rig import Rig
 from pcstrain.pipeline.cluster import check_address, cluster, host_threads
 from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
-from pcstrain._atomic import atomic_open, atomic_path, make_folder
+from pcstrain._atomic import atomic_path, make_folder
 from pcstrain.io.clouds import write_ply
 from pcstrain.io.vtk import write_vtk_series
 from pcstrain.io.jsonio import write_json
@@ -34,32 +34,11 @@ from pcstrain.points import PointSeries
 from pcstrain.io.points_files import fill_series_h5, write_points_csv
 from pcstrain.dic.tracking import iter_track
 from pcstrain.render.maps import surface_polydata
-from pcstrain.pipeline.resume import OutdirLock, changed, frame_inputs, inputs_key
+from pcstrain.pipeline.resume import FrameStore, OutdirLock, frame_inputs, inputs_key
 from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor, triangulate_pixels
 from pcstrain.stereo.targets import reconstruct_targets
 
 log = logging.getLogger(__name__)
-
-
-def _save_frame(path: Path, frame: StereoFrame, inputs: dict[str, str]) -> None:
-    with atomic_path(path, keep=True) as tmp:  # kept when the run is interrupted: a rerun resumes
-        with open(tmp, "wb") as fh:
-            np.savez(fh, points=frame.points, valid=frame.valid, zncc=frame.zncc, ray_gap=frame.ray_gap,
-                     reproj_px=frame.reproj_px, pixels=frame.pixels, key=np.array(inputs_key(inputs)),
-                     inputs=np.array(json.dumps(inputs)))
-
-
-def _load_frame(path: Path, inputs: dict[str, str]) -> tuple[StereoFrame | None, list[str]]:
-    """The saved frame if every input it was made from matches ``inputs``; else None and what differs."""
-    if not path.is_file():
-        return None, []
-    try:
-        with np.load(path) as z:
-            if str(z["key"]) != inputs_key(inputs):
-                return None, changed(json.loads(str(z["inputs"])) if "inputs" in z.files else None, inputs)
-            return StereoFrame(z["points"], z["valid"], z["zncc"], z["ray_gap"], z["reproj_px"], z["pixels"]), []
-    except (OSError, ValueError, KeyError):
-        return None, ["a damaged frame file"]
 
 
 def _report_redone(outdir: Path, redone: dict[int, list[str]]) -> None:
@@ -102,75 +81,162 @@ def _frame_task(recon: StereoReconstructor, paths: list[Path], shapes: list[tupl
     return k, frame
 
 
+#: Matching modes: subset DIC, target dots by blob centroid, target dots by blob-guided DIC.
+MODES = ("dic", "ptv", "hybrid")
+#: What each frame is matched against: frame 0, or the previous frame (tracked).
+REFERENCES = ("first", "previous")
+
+
+@dataclass
+class RunSettings:
+    """One reconstruction run: its inputs, where it writes and how it runs; checked once, on creation.
+
+    Parameters
+    ----------
+    rig : Rig
+    frames : list of list of Path
+        ``frames[k][c]``: camera ``c``'s image of frame ``k``.
+    outdir : Path
+        The output folder (its frame files make a rerun resume).
+    settings : DICSettings
+    roi : (H, W) bool ndarray or None
+        In the reference camera's image.
+    workers : int
+        Parallel frames (dask processes); 1 runs in this process.
+    scheduler : str or None
+        Address of a dask distributed scheduler.
+    progress : callable (done, total) or None
+    mode : str
+        One of :data:`MODES`.
+    reference : str
+        One of :data:`REFERENCES`; ``previous`` applies to mode ``dic``.
+
+    Raises
+    ------
+    InputError
+        On an unknown ``mode`` or ``reference``, ``reference`` previous with target dots, or ``workers`` < 1.
+    """
+
+    rig: Rig
+    frames: list[list[Path]]
+    outdir: Path
+    settings: DICSettings = field(default_factory=DICSettings)
+    roi: np.ndarray | None = None
+    workers: int = 1
+    scheduler: str | None = None
+    progress: Callable[[int, int], None] | None = None
+    mode: str = "dic"
+    reference: str = "first"
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise InputError(f"mode {self.mode!r}: choose dic, ptv or hybrid")
+        if self.reference not in REFERENCES:
+            raise InputError(f"reference {self.reference!r}: choose first or previous")
+        if self.reference == "previous" and self.mode != "dic":
+            raise InputError("reference 'previous' applies to mode 'dic' (target dots are tracked frame to frame anyway)")
+        if self.workers < 1:
+            raise InputError(f"workers {self.workers}: must be at least 1")
+        self.outdir = Path(self.outdir)
+        self.store = FrameStore(self.outdir)
+
+    def tick(self, k: int) -> None:
+        """Frame ``k`` is done."""
+        if self.progress:
+            self.progress(k, len(self.frames) - 1)
+
+
 def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, settings: DICSettings = DICSettings(),
                        roi: np.ndarray | None = None, workers: int = 1, scheduler: str | None = None,
                        progress: Callable[[int, int], None] | None = None, mode: str = "dic",
                        reference: str = "first") -> PointSeries:
-    """Reconstruct every frame (``frames[k]`` = one image path per camera) and write the outputs.
+    """Reconstruct every frame and write the outputs (points.csv, series.h5, VTP/PVD, PLY, settings.json).
 
-    ``mode``: ``dic`` (subset DIC on a grid), ``ptv`` (target dots by blob centroid) or
-    ``hybrid`` (target dots by blob-guided DIC), the last two matched between cameras by label.
-    ``reference``: with ``dic``, ``first`` matches every frame against frame 0; ``previous``
-    tracks each camera's view of the points frame to frame (incremental correlation, for
-    deformations too large for one match) and triangulates the tracked pixels.
+    Parameters
+    ----------
+    rig, frames, outdir, settings, roi, workers, scheduler, progress
+        As in :class:`RunSettings`.
+    mode : str
+        ``dic`` (subset DIC on a grid), ``ptv`` (target dots by blob centroid) or ``hybrid``
+        (target dots by blob-guided DIC), the last two matched between cameras by label.
+    reference : str
+        With ``dic``, ``first`` matches every frame against frame 0; ``previous`` tracks each
+        camera's view of the points frame to frame (incremental correlation, for deformations
+        too large for one match) and triangulates the tracked pixels.
+
+    Returns
+    -------
+    PointSeries
+        Positions in mm, in the calibration's world frame.
+
+    Raises
+    ------
+    InputError
+        On bad settings (see :class:`RunSettings`), unreadable images, another run writing
+        to ``outdir``, or a frame 0 with no reconstructed point.
     """
-    if reference not in ("first", "previous"):
-        raise InputError(f"--reference {reference}: choose first or previous")
-    if reference == "previous" and mode != "dic":
-        raise InputError("--reference previous applies to --mode dic (target dots are tracked frame to frame anyway)")
-    outdir = Path(outdir)
-    make_folder(outdir)
-    with OutdirLock(outdir):
-        (outdir / "frames").mkdir(exist_ok=True)
-        return _reconstruct_locked(rig, frames, outdir, settings, roi, workers, scheduler, progress, mode, reference)
+    return run(RunSettings(rig, frames, outdir, settings, roi, workers, scheduler, progress, mode, reference))
 
 
-def _reconstruct_locked(rig: Rig, frames: list[list[Path]], outdir: Path, settings: DICSettings,
-                        roi: np.ndarray | None, workers: int, scheduler: str | None,
-                        progress: Callable[[int, int], None] | None, mode: str, reference: str) -> PointSeries:
+def run(job: RunSettings) -> PointSeries:
+    """Carry out one reconstruction run (see :func:`reconstruct_series`).
+
+    Parameters
+    ----------
+    job : RunSettings
+
+    Returns
+    -------
+    PointSeries
+    """
+    make_folder(job.outdir)
+    with OutdirLock(job.outdir):
+        job.store.folder.mkdir(exist_ok=True)
+        return _reconstruct_locked(job)
+
+
+class _Images:
+    """Frame 0's images in memory, every other frame's read (and checked against them) when asked for."""
+
+    def __init__(self, frames: list[list[Path]]) -> None:
+        self.frames = frames
+        self.first = [read_grey(p) for p in frames[0]]
+
+    def __call__(self, k: int, c: int) -> np.ndarray:
+        return self.first[c] if k == 0 else _read_checked(self.frames[k][c], self.first[c].shape)
+
+    def camera(self, c: int, start: int = 0):
+        """Camera ``c``'s images from frame ``start`` on."""
+        for k in range(start, len(self.frames)):
+            yield self(k, c)
+
+
+def _reconstruct_locked(job: RunSettings) -> PointSeries:
+    rig, frames = job.rig, job.frames
     _check_cell(rig)
-    images0 = [read_grey(p) for p in frames[0]]
-    inputs = frame_inputs(rig, frames, settings, roi, mode, reference)
-
-    def read(k: int, c: int) -> np.ndarray:
-        return _read_checked(frames[k][c], images0[c].shape)
-
-    def camera_frames(c: int):
-        yield images0[c]
-        for k in range(1, len(frames)):
-            yield read(k, c)
-
-    if mode in ("ptv", "hybrid"):
+    images = _Images(frames)
+    inputs = frame_inputs(rig, frames, job.settings, job.roi, job.mode, job.reference)
+    if job.mode in ("ptv", "hybrid"):
         # Dots are tracked frame to frame with their velocities; deterministic, so a rerun
         # simply repeats the (quick) tracking.
-        ordered = reconstruct_targets(rig, [camera_frames(c) for c in range(len(rig.cameras))], images0,
-                                      refine=mode == "hybrid", roi=roi)
+        ordered = reconstruct_targets(rig, [images.camera(c) for c in range(len(rig.cameras))], images.first,
+                                      refine=job.mode == "hybrid", roi=job.roi)
         for k, frame in enumerate(ordered):
-            _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, inputs[k])
-    elif reference == "previous":
-        ordered = _incremental_frames(rig, frames, images0, read, outdir, inputs, settings, roi, progress)
-    elif mode == "dic":
-        ordered = _dic_frames(rig, frames, images0, read, outdir, inputs, settings, roi, workers, scheduler, progress)
+            job.store.save(k, frame, inputs[k])
+    elif job.reference == "previous":
+        ordered = _incremental_frames(job, images, inputs)
     else:
-        raise InputError(f"--mode {mode}: choose dic, ptv or hybrid")
+        ordered = _dic_frames(job, images, inputs)
     _check_frames(rig, ordered, frames)
     series = _series_of(ordered)
-    write_outputs(series, ordered, rig, outdir)
-    _remove_stale_frames(outdir, len(frames))
-    write_json({"mode": mode, "reference": reference, "dic": dataclasses.asdict(settings),  # for the report
+    write_outputs(series, ordered, rig, job.outdir)
+    job.store.remove_beyond(len(frames))
+    write_json({"mode": job.mode, "reference": job.reference, "dic": dataclasses.asdict(job.settings),  # for the report
                 "cameras": rig.names, "cell": rig.cell is not None, "frames": len(frames),
-                "roi_bounds_px": None if roi is None else _bounds(roi),
+                "roi_bounds_px": None if job.roi is None else _bounds(job.roi),
                 "first_frame": [str(p) for p in frames[0]], "fingerprint": inputs_key(inputs[0])},
-               outdir / "settings.json")
+               job.outdir / "settings.json")
     return series
-
-
-def _remove_stale_frames(outdir: Path, n_frames: int) -> None:
-    """Frame files beyond this series (left by a longer earlier run) go, so the folder holds one run."""
-    for path in (outdir / "frames").glob("frame_*.*"):
-        stem = path.name.split(".")[0][len("frame_"):]
-        if stem.isdigit() and int(stem) >= n_frames and path.suffix in (".npz", ".vtp", ".ply"):
-            path.unlink(missing_ok=True)
 
 
 def _bounds(mask: np.ndarray) -> list[int]:
@@ -220,107 +286,97 @@ def _check_frames(rig: Rig, ordered: list[StereoFrame], frames: list[list[Path]]
                     ", ".join(map(str, poor[:10])) + (" ..." if len(poor) > 10 else ""), n0, frames[poor[0]][0])
 
 
-def _incremental_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray],
-                        read: Callable[[int, int], np.ndarray], outdir: Path, inputs: list[dict[str, str]],
-                        settings: DICSettings, roi: np.ndarray | None,
-                        progress: Callable[[int, int], None] | None) -> list[StereoFrame]:
+def _incremental_frames(job: RunSettings, images: _Images, inputs: list[dict[str, str]]) -> list[StereoFrame]:
     """Frame 0 by stereo DIC; then each camera's view of the points tracked frame to frame.
 
     Each frame is saved as it is done; a rerun resumes after the last unbroken finished
     frame, restarting every camera's track from the pixels saved there (a point is
     still tracked exactly where its pixels are finite), so it ends identical.
     """
-    recon = StereoReconstructor(rig, images0, settings, roi)
+    n, store = len(job.frames), job.store
+    recon = StereoReconstructor(job.rig, images.first, job.settings, job.roi)
     out = [recon.frame0]
-    _save_frame(outdir / "frames" / "frame_00000.npz", recon.frame0, inputs[0])
-    for k in range(1, len(frames)):
-        done, why = _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", inputs[k])
+    store.save(0, recon.frame0, inputs[0])
+    for k in range(1, n):
+        done, why = store.load(k, inputs[k])
         if done is None:
             # Every later frame is tracked from this one: all of them are redone.
-            _report_redone(outdir, {j: why for j in range(k, len(frames))} if why else {})
+            _report_redone(job.outdir, {j: why for j in range(k, n)} if why else {})
             break
         out.append(done)
     K = len(out) - 1
     if K:
-        log.warning("resuming: %d of %d frames already done", K, len(frames) - 1)
-    if K == len(frames) - 1:
+        log.warning("resuming: %d of %d frames already done", K, n - 1)
+    if K == n - 1:
         return out
     last = out[K]
-    tracked = [last.valid if K == 0 else np.all(np.isfinite(last.pixels[c]), axis=1) for c in range(len(images0))]
-
-    def camera_frames(c: int):
-        yield images0[c] if K == 0 else read(K, c)
-        for k in range(K + 1, len(frames)):
-            yield read(k, c)
-
-    tracks = [iter_track(camera_frames(c), settings, reference="previous",
-                         start=(last.pixels[c], tracked[c], recon.reference.grid)) for c in range(len(images0))]
+    cams = range(len(images.first))
+    tracked = [last.valid if K == 0 else np.all(np.isfinite(last.pixels[c]), axis=1) for c in cams]
+    tracks = [iter_track(images.camera(c, K), job.settings, reference="previous",
+                         start=(last.pixels[c], tracked[c], recon.reference.grid)) for c in cams]
     for tr in tracks:
         next(tr)  # frame K itself
-    for k in range(K + 1, len(frames)):
+    for k in range(K + 1, n):
         views = [next(tr) for tr in tracks]
         pixels = np.stack([v.positions for v in views])
         valid = np.all([v.valid for v in views], axis=0)
         zn = np.fmin.reduce(np.stack([v.zncc for v in views]), axis=0)
-        X, gap, reproj, ok = triangulate_pixels(rig, np.where(valid[None, :, None], pixels, np.nan))
+        X, gap, reproj, ok = triangulate_pixels(job.rig, np.where(valid[None, :, None], pixels, np.nan))
         frame = StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels)
-        _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, inputs[k])
+        store.save(k, frame, inputs[k])
         out.append(frame)
-        if progress:
-            progress(k, len(frames) - 1)
+        job.tick(k)
     return out
 
 
-def _dic_frames(rig: Rig, frames: list[list[Path]], images0: list[np.ndarray], read: Callable[[int, int], np.ndarray],
-                outdir: Path, inputs: list[dict[str, str]], settings: DICSettings, roi: np.ndarray | None, workers: int,
-                scheduler: str | None, progress: Callable[[int, int], None] | None) -> list[StereoFrame]:
+def _dic_frames(job: RunSettings, images: _Images, inputs: list[dict[str, str]]) -> Sequence[StereoFrame]:
     """Subset-DIC frames, each from frame 0's matches alone: skipped when already done, else run in any order."""
-    if scheduler:
-        check_address(scheduler)  # before frame 0's work, not after it
-    recon = StereoReconstructor(rig, images0, settings, roi)
-    _save_frame(outdir / "frames" / "frame_00000.npz", recon.frame0, inputs[0])
+    n, store = len(job.frames), job.store
+    if job.scheduler:
+        check_address(job.scheduler)  # before frame 0's work, not after it
+    recon = StereoReconstructor(job.rig, images.first, job.settings, job.roi)
+    store.save(0, recon.frame0, inputs[0])
     todo, redone = [], {}
-    for k in range(1, len(frames)):
-        done, why = _load_frame(outdir / "frames" / f"frame_{k:05d}.npz", inputs[k])
+    for k in range(1, n):
+        done, why = store.load(k, inputs[k])
         if done is None:
             todo.append(k)
             if why:
                 redone[k] = why
-    _report_redone(outdir, redone)
-    if len(todo) < len(frames) - 1:
-        log.warning("resuming: %d of %d frames already done", len(frames) - 1 - len(todo), len(frames) - 1)
+    _report_redone(job.outdir, redone)
+    if len(todo) < n - 1:
+        log.warning("resuming: %d of %d frames already done", n - 1 - len(todo), n - 1)
 
-    if workers > 1 or scheduler:
+    if job.workers > 1 or job.scheduler:
         if todo:
-            with cluster(workers, scheduler) as client:
-                _cluster_frames(client, recon, frames, todo, [img.shape for img in images0], outdir, inputs, progress)
+            with cluster(job.workers, job.scheduler) as client:
+                _cluster_frames(client, job, recon, todo, [img.shape for img in images.first], inputs)
     else:
         for k in todo:
-            frame, _ = recon.frame([read(k, c) for c in range(len(images0))])
-            _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, inputs[k])
+            frame, _ = recon.frame([images(k, c) for c in range(len(images.first))])
+            store.save(k, frame, inputs[k])
             # Not kept: memory stays flat over a long series; the files are read back at the end.
-            if progress:
-                progress(k, len(frames) - 1)
-    return _SavedFrames(outdir, inputs, recon.frame0, len(frames))
+            job.tick(k)
+    return _SavedFrames(store, inputs, recon.frame0)
 
 
 class _SavedFrames(Sequence):
     """The frames of a series as saved, each read back from its file when asked for, so that
     memory does not grow with the number of frames."""
 
-    def __init__(self, outdir: Path, inputs: list[dict[str, str]], first: StereoFrame, n: int) -> None:
-        self.outdir, self.inputs, self.first, self.n = outdir, inputs, first, n
+    def __init__(self, store: FrameStore, inputs: list[dict[str, str]], first: StereoFrame) -> None:
+        self.store, self.inputs, self.first = store, inputs, first
 
     def __len__(self) -> int:
-        return self.n
+        return len(self.inputs)
 
     def __getitem__(self, k):
         if isinstance(k, slice):
-            return [self[i] for i in range(*k.indices(self.n))]
-        k = range(self.n)[k]
-        frame = self.first if k == 0 else _load_frame(self.outdir / "frames" / f"frame_{k:05d}.npz", self.inputs[k])[0]
+            return [self[i] for i in range(*k.indices(len(self)))]
+        k = range(len(self))[k]
+        frame = self.first if k == 0 else self.store.load(k, self.inputs[k])[0]
         if frame is None:
-            raise InputError(f"{self.outdir / 'frames'}: frame {k}'s file vanished or changed during the run")
+            raise InputError(f"{self.store.folder}: frame {k}'s file vanished or changed during the run")
         return frame
 
 
@@ -333,9 +389,8 @@ def _series_of(frames: Sequence[StereoFrame]) -> PointSeries:
     return PointSeries.from_arrays(positions, ids=np.arange(n), valid=valid, quality=quality)
 
 
-def _cluster_frames(client, recon: StereoReconstructor, frames: list[list[Path]], todo: list[int],
-                    shapes: list[tuple[int, int]], outdir: Path, inputs: list[dict[str, str]],
-                    progress: Callable[[int, int], None] | None) -> None:
+def _cluster_frames(client, job: RunSettings, recon: StereoReconstructor, todo: list[int],
+                    shapes: list[tuple[int, int]], inputs: list[dict[str, str]]) -> None:
     """Frames ``todo`` on a dask cluster, each saved here as it arrives.
 
     The reconstructor goes to every worker once; a worker that dies mid-run has its
@@ -345,6 +400,7 @@ def _cluster_frames(client, recon: StereoReconstructor, frames: list[list[Path]]
     """
     from distributed import KilledWorker, as_completed
 
+    frames = job.frames
     shared = client.scatter(recon, broadcast=True, hash=False)
     totals = host_threads(client)
     futures = {client.submit(_frame_task, shared, [Path(p).absolute() for p in frames[k]], shapes, k, totals,
@@ -357,9 +413,8 @@ def _cluster_frames(client, recon: StereoReconstructor, frames: list[list[Path]]
                 raise InputError(f"{frames[futures[fut]][0]}: this frame's task ended {exc.allowed_failures + 1} dask "
                                  "workers in turn (out of memory?)") from None
             fut.release()  # the worker may drop it: memory stays flat over a long series
-            _save_frame(outdir / "frames" / f"frame_{k:05d}.npz", frame, inputs[k])
-            if progress:
-                progress(k, len(frames) - 1)
+            job.store.save(k, frame, inputs[k])
+            job.tick(k)
     finally:
         client.cancel(list(futures) + [shared])
 
