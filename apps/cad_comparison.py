@@ -19,12 +19,10 @@ import numpy as np
 import trimesh
 
 import pcstrain
-from pcstrain.dic.roi import roi_mask
-from pcstrain.io.jsonio import write_json
-from pcstrain.render.plots import histogram_plot
-from pcstrain.synth.render import render
-from pcstrain.synth.rigs import look_at
-from pcstrain.synth.scenes import CylinderSpecimen, ThroughCell, specimen_speckle
+from pcstrain.dic import roi_mask
+from pcstrain.io import write_json
+from pcstrain.render import histogram_plot
+from pcstrain.synth import CylinderSpecimen, ThroughCell, look_at, render_surface, specimen_speckle
 
 RIGS_DEG = {"narrow (10 deg)": 10.0, "wide (50 deg)": 50.0}
 
@@ -50,7 +48,7 @@ def run(outdir: Path, step: int = 12) -> dict:
     reports, hist = {}, {}
     for label, angle in RIGS_DEG.items():
         r = rig(angle)
-        images = [render(c, ThroughCell(specimen, None), speckle.evaluate, rng=rng, supersample=2, dark=30.0,
+        images = [render_surface(c, ThroughCell(specimen, None), speckle.evaluate, rng=rng, supersample=2, dark=30.0,
                          bright=220.0, background=15.0).astype(float) for c in r.cameras.values()]
         cv2.imwrite(str(outdir / f"{label.split()[0]}_left.png"), images[0].astype(np.uint8))
         recon = pcstrain.StereoReconstructor(r, images, pcstrain.DICSettings(step=step), roi_mask((1024, 1280), rect=(420, 60, 860, 960)))

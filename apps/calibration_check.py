@@ -13,7 +13,7 @@ import sys
 import numpy as np
 
 import pcstrain
-from pcstrain.io.images import expand_glob, read_grey_u8
+from pcstrain.io import expand_glob, read_grey_u8
 
 
 def check(calibration: str, left_glob: str, right_glob: str, board: str) -> list[dict]:

@@ -20,11 +20,10 @@ import cv2
 import numpy as np
 
 import pcstrain
-from pcstrain.dic.roi import roi_mask
-from pcstrain.mesh.surfaces import unroll
-from pcstrain.render.plots import modulus_plot, unrolled_map
-from pcstrain.synth.rigs import triaxial_rig
-from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_speckle
+from pcstrain.dic import roi_mask
+from pcstrain.mesh import unroll
+from pcstrain.render import modulus_plot, unrolled_map
+from pcstrain.synth import CylinderSpecimen, render_specimen, specimen_speckle, triaxial_rig
 
 CELL = pcstrain.Cell(r_inner=70.0, r_outer=80.0, n_wall=1.49, n_inside=1.33)
 E0_KPA, E_REF, POISSON = 80_000.0, 0.002, 0.3

@@ -27,10 +27,9 @@ import numpy as np
 import pandas as pd
 
 import pcstrain
-from pcstrain.io.calibration import save_rig
-from pcstrain.render.plots import load_plot
-from pcstrain.synth.speckle import Speckle
-from pcstrain.synth.tyre import DeflectedLiner, liner_images, liner_roi, paper_rig
+from pcstrain.io import save_rig
+from pcstrain.render import load_plot
+from pcstrain.synth import DeflectedLiner, Speckle, liner_images, liner_roi, paper_rig
 
 LOADS_KN = (0.0, 1.0, 2.0, 3.0, 4.0)
 K_PER_KN = -0.003  # centre strain per kN

@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import pcstrain  # noqa: E402
-from pcstrain.synth.rigs import board_views, look_at  # noqa: E402  (synthetic ground truth)
+from pcstrain.synth import board_views, look_at  # noqa: E402  (synthetic ground truth)
 
 K = [[520.0, 0.0, 160.0], [0.0, 520.0, 120.0], [0.0, 0.0, 1.0]]
 cameras = {}

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import pcstrain  # noqa: E402
-from pcstrain.synth.speckle import Speckle, render_speckle  # noqa: E402  (synthetic ground truth)
+from pcstrain.synth import Speckle, render_speckle  # noqa: E402  (synthetic ground truth)
 
 N, STRETCH, DOWN = 256, 0.02, 0.4
 speckle = Speckle.random(N, N, seed=0)

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import pcstrain  # noqa: E402
-from pcstrain.optics.cell import trace_into_cell  # noqa: E402  (not in the public API yet)
+from pcstrain.optics import trace_into_cell  # noqa: E402
 
 cell = pcstrain.Cell(r_inner=45.0, r_outer=50.0, n_wall=1.49, n_inside=1.33)
 camera = np.array([0.0, -300.0, 0.0])

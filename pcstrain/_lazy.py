@@ -20,7 +20,9 @@ def attach(package: str, exports: dict[str, str]) -> tuple[Callable[[str], objec
     package : str
         The package's ``__name__``.
     exports : dict
-        Public name -> the module (relative to ``package``) that defines it.
+        Public name -> the module (relative to ``package``) that defines it, or
+        ``"module:attr"`` where the public name differs from the one in the module (a
+        function named like its own module would be hidden by the submodule once imported).
 
     Returns
     -------
@@ -32,7 +34,8 @@ def attach(package: str, exports: dict[str, str]) -> tuple[Callable[[str], objec
 
     def __getattr__(name: str) -> object:
         if name in exports:
-            value = getattr(importlib.import_module(f"{package}.{exports[name]}"), name)
+            module, _, attr = exports[name].partition(":")
+            value = getattr(importlib.import_module(f"{package}.{module}"), attr or name)
         elif not name.startswith("_") and importlib.util.find_spec(f"{package}.{name}") is not None:
             value = importlib.import_module(f"{package}.{name}")
         else:

@@ -4,5 +4,5 @@ from pcstrain._lazy import attach
 # Lazy (its public names and submodules load on first use): importing the package costs nothing.
 __getattr__, __dir__, __all__ = attach(__name__, {
     "DICSettings": "engine", "Reference": "engine", "correlate": "engine", "find_targets": "ptv",
-    "track_targets": "ptv", "track_series": "tracking",
+    "track_targets": "ptv", "track_series": "tracking", "roi_mask": "roi",
 })
