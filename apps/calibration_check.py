@@ -26,7 +26,7 @@ def check(calibration: str, left_glob: str, right_glob: str, board: str) -> list
         if a is None or b is None:
             rows.append({"view": lf.name, "found": False})
             continue
-        X, reproj = pcstrain.triangulate([left, right], [a.image_points, b.image_points])
+        X, reproj = pcstrain.triangulate(pcstrain.Rig({"left": left, "right": right}), [a.image_points, b.image_points])
         grid = X.reshape(spec.rows, spec.cols, 3)
         steps = np.concatenate([np.linalg.norm(np.diff(grid, axis=0), axis=2).ravel(),
                                 np.linalg.norm(np.diff(grid, axis=1), axis=2).ravel()])

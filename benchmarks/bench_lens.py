@@ -40,7 +40,7 @@ def main(lenses: list[str]) -> None:
             X = o + d * (Z / d[:, 2:3])
             uv = [c.project(X) for c in rig.cameras.values()]
             seen = np.all([np.all((q >= 0) & (q <= [w - 1, h - 1]), axis=1) for q in uv], axis=0)
-            Xe, _ = triangulate(list(est.cameras.values()), [q[seen] for q in uv])
+            Xe, _ = triangulate(est, [q[seen] for q in uv])
             err = np.linalg.norm(Xe - X[seen], axis=1)
             print(f"  Z {Z:.0f} mm: {seen.sum()} points, error rms {np.sqrt(np.mean(err ** 2)):.4f} mm, "
                   f"max {err.max():.4f} mm")

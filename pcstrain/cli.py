@@ -39,6 +39,23 @@ def _options(quiet: bool = typer.Option(False, "--quiet", "-q", help="no summary
     _QUIET["on"] = quiet
 
 
+def _camera_values(items: List[str], value: str = "GLOB", cameras=None, source: Path | None = None) -> dict[str, str]:
+    """``--image CAMERA=VALUE`` options to {camera: value}, every one checked before any work.
+
+    With ``cameras``, each must be one of them (``source`` names the calibration they come from).
+    """
+    out: dict[str, str] = {}
+    for item in items:
+        name, sep, v = item.partition("=")
+        if not sep or not name or not v or (cameras is not None and name not in cameras):
+            where = f" with a camera of {source}" if cameras is not None else ""
+            raise InputError(f"--image {item!r}: expected CAMERA={value}{where}")
+        if name in out:
+            raise InputError(f"--image {item!r}: camera {name!r} given twice")
+        out[name] = v
+    return out
+
+
 def _given(ctx: typer.Context, *names: str) -> list[str]:
     """The flags among ``names`` (parameter names) that were set on the command line."""
     return ["--" + n.replace("_", "-") for n in names
@@ -119,14 +136,7 @@ def calibrate_rig_cmd(
     """Calibrate N cameras jointly from board views not every camera sees (one bundle adjustment)."""
     from pcstrain.io.images import expand_glob
 
-    globs: dict[str, str] = {}
-    for item in image:
-        name, sep, pattern = item.partition("=")
-        if not sep or not name or not pattern:
-            raise InputError(f"--image {item!r}: expected CAMERA=GLOB")
-        if name in globs:
-            raise InputError(f"--image {item!r}: camera {name!r} given twice")
-        globs[name] = pattern
+    globs = _camera_values(image)
     if len(globs) < 2:
         raise InputError("calibrate rig needs at least two cameras (--image CAMERA=GLOB twice or more)")
     files = {n: expand_glob(g, f"images for camera {n}") for n, g in globs.items()}
@@ -189,14 +199,7 @@ def calibrate_sheet_cmd(
         except ValueError:
             raise InputError(f"--cell {cell!r}: expected R_INNER,R_OUTER,N_WALL,N_INSIDE") from None
         cell_block = Cell(r_inner=r_in, r_outer=r_out, n_wall=n_wall, n_inside=n_in)
-    views = {}
-    for item in image:  # every --image checked before any work
-        name, sep, path = item.partition("=")
-        if not sep or not name or not path:
-            raise InputError(f"--image {item!r}: expected CAMERA=IMAGE")
-        if name in views:
-            raise InputError(f"--image {item!r}: camera {name!r} given twice")
-        views[name] = path
+    views = _camera_values(image, "IMAGE")  # every --image checked before any work
     cameras, worst = {}, 0.0
     for name, path in views.items():
         fit, det = calibrate_sheet_image(spec, read_grey(path), name=path)
@@ -330,11 +333,7 @@ def reconstruct_cmd(
                                          ctx=ctx)  # a missing option, as before --pairs made them optional
     pair_list = parse_pairs(pairs, rig) if pairs is not None else None
     globs = {rig.names[0]: left, rig.names[1]: right} if pair_list is None else {}
-    for item in image:
-        name, sep, pattern = item.partition("=")
-        if not sep or name not in rig.cameras:
-            raise InputError(f"--image {item!r}: expected CAMERA=GLOB with a camera of {calibration}")
-        globs[name] = pattern
+    globs.update(_camera_values(image, cameras=rig.cameras, source=calibration))
     if pair_list is not None:  # only the pairs' cameras, in calibration order
         rig = Rig({n: c for n, c in rig.cameras.items() if any(n in p for p in pair_list)},
                   rms_px=rig.rms_px, cell=rig.cell)

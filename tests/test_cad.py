@@ -11,6 +11,7 @@ from scipy.stats import norm
 from pcstrain.cad.compare import compare, compare_many, error_statistics
 from pcstrain.cad.meshes import CadMesh, load_mesh
 from pcstrain.camera.model import Camera
+from pcstrain.camera.rig import Rig
 from pcstrain.cad.registration import register
 from pcstrain.errors import InputError
 from pcstrain.stereo.triangulate import triangulate
@@ -129,7 +130,7 @@ def test_two_clouds_side_by_side(mesh):
     clouds, predicted = {}, {}
     for name, baseline in (("narrow", 40.0), ("wide", 300.0)):
         cams = _stereo_pair(baseline)
-        P, _ = triangulate(cams, [c.project(X) + n for c, n in zip(cams, noise)])
+        P, _ = triangulate(Rig({"a": cams[0], "b": cams[1]}), [c.project(X) + n for c, n in zip(cams, noise)])
         clouds[name] = _move(P, 0.5, (0.2, 0, 0))[0]
         predicted[name] = _predicted_p99(cams, X, mesh.face_normals[idx], 0.1)
     rep = compare_many(clouds, mesh, init=np.eye(4))

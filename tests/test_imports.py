@@ -6,6 +6,7 @@ import scipy.io
 
 from pcstrain.errors import InputError
 from pcstrain.io.imports import cardan_to_matrix, import_calibration
+from pcstrain.camera.rig import Rig
 from pcstrain.stereo.triangulate import triangulate
 from pcstrain.synth.rigs import stereo_board_rig
 
@@ -95,7 +96,7 @@ def test_dice_xml_with_relative_extrinsics_fits_the_rendered_images():
     assert len(pairs) > 60
     uv_a = np.array([p[0] for p in pairs])
     uv_b = np.array([p[1] for p in pairs])
-    _, reproj = triangulate([left, right], [uv_a, uv_b])
+    _, reproj = triangulate(Rig({"a": left, "b": right}), [uv_a, uv_b])
     assert np.median(reproj) < 0.1
 
 
@@ -110,7 +111,7 @@ def test_vic3d_project_file_agrees_with_dice_reading():
     uv_l = np.column_stack([field("SUBSET_COORDINATES_X"), field("SUBSET_COORDINATES_Y")])
     uv_r = np.column_stack([field("STEREO_COORDINATES_X"), field("STEREO_COORDINATES_Y")])
     nc.close()
-    X, _ = triangulate(list(rig.cameras.values()), [uv_l, uv_r])
+    X, _ = triangulate(rig, [uv_l, uv_r])
     # DICe triangulates the same pixel pairs to the same place in VIC-3D's world frame.
     assert np.median(np.linalg.norm(X - model, axis=1)) < 0.15
     assert rig.baseline() == pytest.approx(131.87, abs=0.01)

@@ -162,7 +162,7 @@ def test_stereo_calibration_through_a_90_degree_lens(lens):
     X = np.vstack([(np.column_stack([a.ravel(), b.ravel(), np.full(a.size, z)])) @ R0.T + t0 for z in (0.0, 20.0)])
     uv = [c.project(X) for c in cams]
     both = np.all([np.all((q >= 0) & (q <= [w - 1, h - 1]), axis=1) for q in uv], axis=0)
-    Xe, _ = triangulate(est, [q[both] for q in uv])
+    Xe, _ = triangulate(Rig({"left": est[0], "right": est[1]}), [q[both] for q in uv])
     err = np.linalg.norm(Xe - X[both], axis=1)
     print(f"{lens}: RMS {rms:.4f} px, {both.sum()} points, triangulation error rms "
           f"{np.sqrt(np.mean(err ** 2)):.4f} mm, max {err.max():.4f} mm")

@@ -15,8 +15,7 @@ from pcstrain.io.calibration import load_rig, rig_from_dict, rig_to_dict
 from pcstrain.optics.cell import project_through_cell, refract
 from pcstrain.points import PointSeries
 from pcstrain.io.points_files import read_points_csv, write_points_csv
-from pcstrain.stereo.reconstruct import triangulate_pixels
-from pcstrain.stereo.triangulate import intersect_rays
+from pcstrain.stereo.triangulate import intersect_rays, triangulate_pixels
 from pcstrain.synth.rigs import look_at
 
 # Derandomised: the same examples on every run, so CI is reproducible.

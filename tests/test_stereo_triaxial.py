@@ -11,7 +11,8 @@ from pcstrain.dic.engine import DICSettings
 from pcstrain.dic.roi import roi_mask
 from pcstrain.optics.cell import (RAY_MISSES_CELL, RAY_OK, camera_fluid_rays, project_through_cell, refract,
                                   trace_into_cell)
-from pcstrain.stereo.reconstruct import StereoReconstructor, triangulate_pixels
+from pcstrain.stereo.reconstruct import StereoReconstructor
+from pcstrain.stereo.triangulate import triangulate_pixels
 from pcstrain.synth.rigs import triaxial_rig
 from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_speckle
 

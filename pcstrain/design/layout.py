@@ -15,6 +15,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from pcstrain.camera.model import Camera
+from pcstrain.camera.rig import Rig
 from pcstrain.errors import InputError
 from pcstrain.stereo.triangulate import triangulate
 
@@ -50,8 +51,9 @@ def depth_resolution_measured(t: float, Z: float, phi: float, f_px: float, size=
     left, right = rig_cameras(t, Z, phi, f_px, size)
     P = np.asarray(point, float)[None]
     uvl, uvr = left.project(P), right.project(P)
-    X0, _ = triangulate([left, right], [uvl, uvr])
-    X1, _ = triangulate([left, right], [uvl, uvr + [disparity, 0.0]])
+    rig = Rig({"left": left, "right": right})
+    X0, _ = triangulate(rig, [uvl, uvr])
+    X1, _ = triangulate(rig, [uvl, uvr + [disparity, 0.0]])
     return float(abs(X1[0, 2] - X0[0, 2]))
 
 

@@ -18,9 +18,8 @@ from pcstrain.dic.engine import DICResult, DICSettings, NoSeedError, Reference
 from pcstrain.dic.roi import Grid
 from pcstrain.dic.tracking import displacement_at_offset, reference_at
 from pcstrain.errors import InputError
-from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.stereo.matching import feature_seeds
-from pcstrain.stereo.triangulate import intersect_rays
+from pcstrain.stereo.triangulate import triangulate_pixels
 
 #: A match whose ZNCC deficit (1 - ZNCC) exceeds this many times the field's median deficit
 #: is a shape-function misfit (grazing views, occlusion edges), not a measurement.
@@ -63,57 +62,6 @@ class StereoFrame:
 
 def _pixels(res: DICResult) -> np.ndarray:
     return res.centres + np.column_stack([res.u, res.v])
-
-
-def _footprint(X: np.ndarray, main, neighbour) -> np.ndarray:
-    """(M, 3): where the neighbouring pixel's ray passes X's depth, relative to the main ray, across it."""
-    def at_depth(o, d):
-        return o + np.sum((X - o) * d, axis=-1, keepdims=True) * d
-
-    v = at_depth(neighbour.origins, neighbour.directions) - at_depth(main.origins, main.directions)
-    return v - np.sum(v * main.directions, axis=-1, keepdims=True) * main.directions
-
-
-def triangulate_pixels(rig: Rig, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Intersection of every camera's (refracted) ray, refined to the least reprojection error.
-
-    The rays are first intersected by least squares (the triaxial paper's Eq. 2). Then
-    each camera's pixel footprint at the point, B (3 x 2, mm per px across the ray,
-    from the rays through the neighbouring pixels, so the cell wall's cylindrical-lens
-    magnification is included), turns a point's offset w from the ray into a pixel
-    error |B+ w|; the point minimising the sum of those squares is found in closed form
-    (the first-order reprojection minimiser). Returns points, RMS ray gap (mm), RMS
-    reprojection residual (px) and an ok mask.
-    """
-    rays = [camera_fluid_rays(cam, rig.cell, uv) for cam, uv in zip(rig.cameras.values(), pixels)]
-    ok = np.all([r.status == RAY_OK for r in rays], axis=0)
-    o = np.stack([r.origins for r in rays])
-    d = np.stack([r.directions for r in rays])
-    X, _ = intersect_rays(o, d)
-    metrics = []
-    for cam, uv, r in zip(rig.cameras.values(), pixels, rays):
-        B = np.stack([_footprint(X, r, camera_fluid_rays(cam, rig.cell, uv + step))
-                      for step in ((1.0, 0.0), (0.0, 1.0))], axis=2)  # (M, 3, 2)
-        with np.errstate(invalid="ignore"):
-            G = np.transpose(B, (0, 2, 1)) @ B
-            det = G[:, 0, 0] * G[:, 1, 1] - G[:, 0, 1] ** 2
-            fine = np.isfinite(det) & (det > 0)
-            Ginv = np.full_like(G, np.nan)
-            Ginv[fine] = np.linalg.inv(G[fine])
-        P = B @ Ginv  # (M, 3, 2): w -> pixel error is P^T w
-        metrics.append(P @ np.transpose(P, (0, 2, 1)))
-    M = np.stack(metrics)  # (K, M, 3, 3)
-    A = M.sum(axis=0)
-    b = np.einsum("kmij,kmj->mi", M, o)
-    good = ok & np.all(np.isfinite(A), axis=(1, 2)) & np.all(np.isfinite(b), axis=1)
-    good[good] = np.abs(np.linalg.det(A[good])) > 1e-12 * np.abs(A[good]).max(axis=(1, 2)) ** 3
-    X = np.full_like(X, np.nan)
-    X[good] = np.linalg.solve(A[good], b[good][:, :, None])[:, :, 0]
-    w = X[None] - o
-    reproj = np.sqrt(np.maximum(np.mean(np.einsum("kmi,kmij,kmj->km", w, M, w), axis=0), 0.0))
-    perp = w - np.sum(w * d, axis=-1, keepdims=True) * d
-    gap = np.sqrt(np.mean(np.sum(perp ** 2, axis=-1), axis=0))
-    return X, gap, reproj, good
 
 
 @dataclass

@@ -16,7 +16,8 @@ import numpy as np
 from pcstrain.camera.rig import Rig
 from pcstrain.dic.ptv import LOST, Targets, find_targets, track_targets
 from pcstrain.errors import InputError
-from pcstrain.stereo.reconstruct import StereoFrame, triangulate_pixels
+from pcstrain.stereo.reconstruct import StereoFrame
+from pcstrain.stereo.triangulate import triangulate_pixels
 
 #: The four rotations of a square lattice that keep it right-handed.
 _ROTATIONS = [np.array(m) for m in (((1, 0), (0, 1)), ((0, -1), (1, 0)), ((-1, 0), (0, -1)), ((0, 1), (-1, 0)))]
