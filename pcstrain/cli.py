@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import signal
 import sys
 from pathlib import Path
@@ -21,6 +22,19 @@ app.add_typer(calibrate_app, name="calibrate")
 
 
 _QUIET = {"on": False}
+
+#: Library parameters whose flag is not simply ``--name`` (library errors name parameters in backticks).
+_FLAGS = {"rect": "--roi", "k": "--spacing", "n": "--smooth"}
+
+
+def _as_flags(message: str) -> str:
+    """A library error or warning as the command line says it: each `parameter` becomes its flag."""
+    return re.sub(r"`([a-z_][a-z0-9_]*)`", lambda m: _FLAGS.get(m[1], "--" + m[1].replace("_", "-")), message)
+
+
+def _flag_warnings(record: logging.LogRecord) -> bool:
+    record.msg, record.args = _as_flags(record.getMessage()), ()
+    return True
 
 
 def _version(value: bool) -> None:
@@ -749,6 +763,8 @@ def main(argv: Optional[list[str]] = None) -> None:
     command that does not finish leaves none of its outputs (see ``output_transaction``).
     """
     logging.basicConfig(level=logging.WARNING, format="pcstrain: warning: %(message)s")
+    for handler in logging.getLogger().handlers:
+        handler.addFilter(_flag_warnings)  # the same function object: added once
     clicks = _click_module()
     handlers = {}
     for sig, default in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, signal.SIG_DFL)):
@@ -762,7 +778,7 @@ def main(argv: Optional[list[str]] = None) -> None:
             if isinstance(code, int) and code:
                 raise typer.Exit(code)  # typer's own Ctrl-C and ctx.exit(n): the outputs go too
     except InputError as exc:
-        typer.echo(f"pcstrain: error: {exc}", err=True)
+        typer.echo(f"pcstrain: error: {_as_flags(str(exc))}", err=True)
         sys.exit(2)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)

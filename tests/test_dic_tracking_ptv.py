@@ -55,7 +55,7 @@ def test_series_bad_input(stretched_frames):
     _, frames = stretched_frames
     with pytest.raises(InputError, match="frame 2: image is"):
         track_series([frames[0], frames[1], frames[2][:-8]], DICSettings(step=32))
-    with pytest.raises(InputError, match="--reference"):
+    with pytest.raises(InputError, match="`reference`"):
         track_series(frames, reference="last")
 
 

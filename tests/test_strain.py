@@ -169,5 +169,5 @@ def test_bad_geometry_is_refused():
     valid[1, 2:] = False
     with pytest.raises(InputError, match="frame 1: 2 valid points"):
         surface_strain(PointSeries.from_arrays(np.stack([ref, ref]), valid=valid), "plane")
-    with pytest.raises(InputError, match="--measure"):
+    with pytest.raises(InputError, match="`measure`"):
         surface_strain(PointSeries.from_arrays(np.stack([ref, ref])), "plane", "engineering")

@@ -62,14 +62,14 @@ def test_hoop_radial_strain_ignores_a_rigid_shift_that_the_reference_axis_reads_
     assert np.abs(hoop.radial + 0.3 * AXIAL).max() < 1e-9
     fixed = zone_strains(surface_strain(series, "cylinder", radial="axis", axis="reference"))["H/3"]
     assert np.abs(fixed.radial + 0.3 * AXIAL)[1:].min() > 0.005
-    with pytest.raises(InputError, match="applies to --radial axis"):
+    with pytest.raises(InputError, match="applies to `radial` axis"):
         surface_strain(series, "cylinder", axis="reference")
 
 
 def test_zone_parsing_and_refusals():
     assert parse_zones("H=0:1,mid=1/3:2/3") == {"H": (0.0, 1.0), "mid": (1 / 3, 2 / 3)}
     for bad in ("H=0:1,H=0:0.5", "x=0.5:0.2", "x=0:1.5", "x", "x=a:b", "x=0:1/0"):
-        with pytest.raises(InputError, match="--zones"):
+        with pytest.raises(InputError, match="`zones`"):
             parse_zones(bad)
     pos, _ = _compressed()
     e = np.zeros(pos.shape[:2])

@@ -73,11 +73,11 @@ def parse_zones(text: str) -> dict[str, tuple[float, float]]:
         except (ValueError, ZeroDivisionError):
             a = b = None
         if not sep or not colon or not name or a is None:
-            raise InputError(f"--zones {item!r}: expected NAME=A:B with height fractions, e.g. mid=1/3:2/3")
+            raise InputError(f"`zones` {item!r}: expected NAME=A:B with height fractions, e.g. mid=1/3:2/3")
         if name in zones:
-            raise InputError(f"--zones: zone {name!r} given twice")
+            raise InputError(f"`zones`: zone {name!r} given twice")
         if not 0 <= a < b <= 1:
-            raise InputError(f"--zones {item!r}: need 0 <= A < B <= 1")
+            raise InputError(f"`zones` {item!r}: need 0 <= A < B <= 1")
         zones[name] = (a, b)
     return zones
 

@@ -80,7 +80,7 @@ def static_precision(positions: np.ndarray, zones: dict[str, ZoneStrains], n: in
     """
     F = len(positions)
     if n < 1 or n % 2 == 0:
-        raise InputError(f"--smooth {n}: the window must be an odd number of frames (a centred average)")
+        raise InputError(f"`n` {n}: the window must be an odd number of frames (a centred average)")
     if F < n + 2:
         raise InputError(f"precision: {F} frames, need at least {n + 2} for an average over {n}")
     raw, avg = point_precision(positions, n)

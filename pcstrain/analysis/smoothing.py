@@ -58,7 +58,7 @@ def smooth_frames(values: np.ndarray, n: int) -> np.ndarray:
         If ``n`` is not a positive odd number.
     """
     if n < 1 or n % 2 == 0:
-        raise InputError(f"--smooth {n}: the window must be an odd number of frames (a centred average)")
+        raise InputError(f"`n` {n}: the window must be an odd number of frames (a centred average)")
     v = np.asarray(values, float)
     finite = np.isfinite(v)
     zero = np.zeros((1,) + v.shape[1:])

@@ -104,15 +104,15 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
         On an unknown option or a frame with too few valid points.
     """
     if surface not in ("plane", "cylinder"):
-        raise InputError(f"--surface {surface!r}: choose plane or cylinder")
+        raise InputError(f"`surface` {surface!r}: choose plane or cylinder")
     if measure not in MEASURES:
-        raise InputError(f"--measure {measure!r}: choose one of {', '.join(MEASURES)}")
+        raise InputError(f"`measure` {measure!r}: choose one of {', '.join(MEASURES)}")
     if axis not in ("frame", "reference"):
-        raise InputError(f"--axis {axis!r}: choose frame or reference")
+        raise InputError(f"`axis` {axis!r}: choose frame or reference")
     if radial not in ("hoop", "axis"):
-        raise InputError(f"--radial {radial!r}: choose hoop or axis")
+        raise InputError(f"`radial` {radial!r}: choose hoop or axis")
     if radial == "hoop" and axis != "frame":
-        raise InputError(f"--axis {axis}: applies to --radial axis (the hoop estimator uses no axis)")
+        raise InputError(f"`axis` {axis}: applies to `radial` axis (the hoop estimator uses no axis)")
     if weighting not in ("plain", "area"):
         raise InputError(f"weighting {weighting!r}: choose plain or area")
     ref = series.reference
@@ -186,7 +186,7 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
         peak = float(np.nanmax(np.abs(values[..., :3]), initial=0.0))
         if peak > SMALL_STRAIN_LIMIT:
             log.warning("small (linear) strain reaches %.1f %%: beyond about %.0f %% it misstates rotation and "
-                        "stretch; use --measure stretch, green or log", 100 * peak, 100 * SMALL_STRAIN_LIMIT)
+                        "stretch; use `measure` stretch, green or log", 100 * peak, 100 * SMALL_STRAIN_LIMIT)
     return StrainField(surface, measure, names, values, series.positions.copy(), series.ids.copy(), mesh, frames0,
                        weights, rigid, cylinders)
 

@@ -63,7 +63,7 @@ class DICSettings:
 
     def __post_init__(self) -> None:
         if self.order not in (1, 2):
-            raise InputError(f"--order {self.order}: choose 1 or 2")
+            raise InputError(f"`order` {self.order}: choose 1 or 2")
         if self.interpolation not in MARGIN:
             raise InputError(f"interpolation {self.interpolation}: choose 3 (cubic) or 5 (quintic)")
         if not -1 <= self.zncc_min < 1:

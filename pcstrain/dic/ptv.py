@@ -52,7 +52,7 @@ def find_targets(image: np.ndarray, seed: tuple[float, float] | None = None, min
     labels, reached = label_grid(blobs.centroids, k)
     if reached.mean() < MIN_LATTICE_FRACTION:
         raise InputError(f"PTV: only {int(reached.sum())} of {len(reached)} dots form a regular grid; the image does not "
-                         f"look like a target-dot membrane (use --mode dic for speckle)")
+                         f"look like a target-dot membrane (use `mode` dic for speckle)")
     d, _ = cKDTree(blobs.centroids).query(blobs.centroids, k=2)
     return Targets(blobs.centroids[reached], labels[reached], float(np.median(d[:, 1])))
 

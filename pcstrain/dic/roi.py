@@ -16,10 +16,10 @@ def roi_mask(shape: tuple[int, int], rect: tuple[int, int, int, int] | None = No
     if rect is not None:
         x0, y0, x1, y1 = (int(v) for v in rect)
         if x1 <= x0 or y1 <= y0:
-            raise InputError(f"--roi {x0},{y0},{x1},{y1} is reversed or empty: x0,y0 is the top-left corner, "
+            raise InputError(f"`rect` {x0},{y0},{x1},{y1} is reversed or empty: x0,y0 is the top-left corner, "
                              "x1,y1 the bottom-right (x1 > x0, y1 > y0)")
         if not (0 <= x0 < x1 < w and 0 <= y0 < y1 < h):
-            raise InputError(f"--roi {x0},{y0},{x1},{y1} is not inside the {w}x{h} image")
+            raise InputError(f"`rect` {x0},{y0},{x1},{y1} is not inside the {w}x{h} image")
         out = np.zeros((h, w), bool)
         out[y0:y1 + 1, x0:x1 + 1] = True
     else:
@@ -58,26 +58,26 @@ class Grid:
 def subset_grid(mask: np.ndarray, subset: int, step: int, margin: int = 3) -> Grid:
     """Grid points whose whole subset lies inside ``mask`` and ``margin`` px inside the image."""
     if subset < 5 or subset % 2 == 0:
-        raise InputError(f"--subset {subset}: must be an odd number >= 5")
+        raise InputError(f"`subset` {subset}: must be an odd number >= 5")
     if step < 1:
-        raise InputError(f"--step {step}: must be >= 1")
+        raise InputError(f"`step` {step}: must be >= 1")
     h, w = mask.shape
     half = subset // 2
     lo = half + margin
     if w - 1 - lo < lo or h - 1 - lo < lo:
-        raise InputError(f"--subset {subset} does not fit in the {w}x{h} image")
+        raise InputError(f"`subset` {subset} does not fit in the {w}x{h} image")
     cols, rows = np.flatnonzero(mask.any(axis=0)), np.flatnonzero(mask.any(axis=1))
     if len(cols) and step > max(cols[-1] - cols[0] + 1, rows[-1] - rows[0] + 1):
         span = (cols[-1] - cols[0] + 1, rows[-1] - rows[0] + 1)
         where = f"the {w}x{h} image" if span == (w, h) else f"the {span[0]}x{span[1]} px region of interest"
-        raise InputError(f"--step {step} is larger than {where}: the grid would hold a single subset")
+        raise InputError(f"`step` {step} is larger than {where}: the grid would hold a single subset")
     xs = np.arange(lo, w - lo, step)
     ys = np.arange(lo, h - lo, step)
     # A subset is usable when no pixel of it is outside the mask: erode the mask by the subset,
     # within the mask's bounding box only (a small ROI in a big image stays small).
     cols, rows = np.flatnonzero(mask.any(axis=0)), np.flatnonzero(mask.any(axis=1))
     if len(cols) == 0:
-        raise InputError(f"--subset {subset} is larger than the region of interest: no subset fits inside it")
+        raise InputError(f"`subset` {subset} is larger than the region of interest: no subset fits inside it")
     x0, x1, y0, y1 = cols[0], cols[-1] + 1, rows[0], rows[-1] + 1
     inside = cv2.erode(mask[y0:y1, x0:x1].astype(np.uint8), np.ones((subset, subset), np.uint8),
                        borderValue=0).astype(bool)
@@ -86,6 +86,6 @@ def subset_grid(mask: np.ndarray, subset: int, step: int, margin: int = 3) -> Gr
     ok = (px >= x0) & (px < x1) & (py >= y0) & (py < y1)
     ok[ok] = inside[py[ok] - y0, px[ok] - x0]
     if not ok.any():
-        raise InputError(f"--subset {subset} is larger than the region of interest: no subset fits inside it")
+        raise InputError(f"`subset` {subset} is larger than the region of interest: no subset fits inside it")
     rows, cols = gy[ok], gx[ok]
     return Grid(np.column_stack([xs[cols], ys[rows]]).astype(np.int64), rows, cols, (len(ys), len(xs)))

@@ -94,7 +94,7 @@ def iter_track(frames: Iterable[np.ndarray], settings: DICSettings = DICSettings
                start: tuple[np.ndarray, np.ndarray, Grid] | None = None) -> Iterator[FrameResult]:
     """:func:`track_series` one frame at a time (frame 0 first), holding only the last frame."""
     if reference not in ("first", "previous", "auto"):
-        raise InputError(f"--reference {reference!r}: choose first, previous or auto")
+        raise InputError(f"`reference` {reference!r}: choose first, previous or auto")
     it = iter(frames)
     try:
         img0 = np.asarray(next(it), float)

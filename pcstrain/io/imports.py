@@ -65,7 +65,7 @@ def _vic3d(path: Path, text: str, image_size) -> Rig:
     if image_size is None:
         mask = re.search(r"<polygonmask[^>]*width=\"(\d+)\"[^>]*height=\"(\d+)\"", text, re.IGNORECASE)
         if not mask:
-            raise InputError(f"{path}: image size not in the file; give it with --image-size WIDTHxHEIGHT")
+            raise InputError(f"{path}: image size not in the file; give it with `image_size` WIDTHxHEIGHT")
         image_size = (int(mask.group(1)), int(mask.group(2)))
     return Rig({name: Camera(K=K, dist=d, R=R, t=t, image_size=image_size) for name, (K, d, R, t) in cams.items()},
                extra={"imported_from": f"VIC-3D {path.name}"})
@@ -140,7 +140,7 @@ def _opencv(path: Path, image_size) -> Rig:
             raise InputError(f"{path}: missing key {key} (stereoCalibrate's camera matrices, distortions, R and T)")
     if image_size is None:
         if size is None:
-            raise InputError(f"{path}: image size not in the file; give it with --image-size WIDTHxHEIGHT")
+            raise InputError(f"{path}: image size not in the file; give it with `image_size` WIDTHxHEIGHT")
         image_size = tuple(int(v) for v in np.ravel(size)[:2])
     d1, d2 = np.ravel(D1), np.ravel(D2)
     cams = {"left": Camera(K=K1, image_size=image_size, **_opencv_lens(path, d1)),

@@ -101,7 +101,7 @@ def strain_tensor(ref: TriangleFrames, points: np.ndarray, triangles: np.ndarray
     ``cur`` (the current configuration's frames) is needed only by ``small``.
     """
     if measure not in MEASURES:
-        raise InputError(f"--measure {measure!r}: choose one of {', '.join(MEASURES)}")
+        raise InputError(f"`measure` {measure!r}: choose one of {', '.join(MEASURES)}")
     ok = ref.ok & np.all(np.isfinite(points[triangles]), axis=(1, 2))
     eye = np.eye(2)
     if measure == "small":

@@ -103,7 +103,7 @@ def star_mesh(uv: np.ndarray, k: int, valid: np.ndarray | None = None, tolerance
     within ``tolerance * k * h`` of their targets.
     """
     if k < 1:
-        raise InputError(f"--spacing must be a whole number >= 1, got {k}")
+        raise InputError(f"`k` must be a whole number >= 1, got {k}")
     uv = np.asarray(uv, float)
     valid = np.all(np.isfinite(uv), axis=1) if valid is None else (np.asarray(valid, bool) & np.all(np.isfinite(uv), axis=1))
     idx = np.flatnonzero(valid)

@@ -226,12 +226,12 @@ def check_cylinder(points: np.ndarray, cyl: CylinderFit) -> None:
     what = (f"cylinder fit: residual RMS {cyl.rms:.3g} mm (radius {cyl.radius:.4g} mm) against the points' own noise "
             f"{noise:.3g} mm")
     if cyl.rms > limit:
-        raise InputError(f"{what}: the points are not a cylinder (limit {limit:.3g} mm); use --surface plane or check "
+        raise InputError(f"{what}: the points are not a cylinder (limit {limit:.3g} mm); use `surface` plane or check "
                          "the points")
     flat = fit_plane(P)
     if flat.rms <= FIT_FACTOR * noise:
         raise InputError(f"cylinder fit: a plane fits the points within their noise (plane residual RMS {flat.rms:.3g} "
-                         f"mm, noise {noise:.3g} mm), so no cylinder axis or radius is determined; use --surface plane")
+                         f"mm, noise {noise:.3g} mm), so no cylinder axis or radius is determined; use `surface` plane")
     if cyl.rms > 0.5 * limit:
         log.warning("%s: near the limit %.3g mm of a cylinder that suits them", what, limit)
 
@@ -264,7 +264,7 @@ def check_plane(points: np.ndarray, plane: PlaneFit) -> None:
     edge_on = float(np.mean(tilt > MAX_PLANE_TILT_DEG))
     if edge_on > 0.01:
         raise InputError(f"{what}, and {100 * edge_on:.0f} % of the surface turns more than {MAX_PLANE_TILT_DEG:.0f} "
-                         "degrees from the plane: it folds in the plane's coordinates; use --surface cylinder")
+                         "degrees from the plane: it folds in the plane's coordinates; use `surface` cylinder")
     if plane.rms > limit:
         log.warning("%s (limit %.3g mm): the surface is curved; strains are still measured in each triangle's plane, "
-                    "but check whether --surface cylinder suits it", what, limit)
+                    "but check whether `surface` cylinder suits it", what, limit)

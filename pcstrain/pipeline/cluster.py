@@ -25,7 +25,7 @@ def check_address(address: str) -> None:
     Raises
     ------
     InputError
-        Naming ``--scheduler`` and the address, within :data:`CONNECT_TIMEOUT_S`.
+        Naming ``scheduler`` and the address, within :data:`CONNECT_TIMEOUT_S`.
     """
     from distributed.comm.addressing import parse_address, parse_host_port
 
@@ -33,14 +33,14 @@ def check_address(address: str) -> None:
         scheme, location = parse_address(address, strict=True)
         host, port = parse_host_port(location)
     except (ValueError, TypeError):
-        raise InputError(f"--scheduler {address!r}: not a scheduler address (expected tcp://HOST:PORT)") from None
+        raise InputError(f"`scheduler` {address!r}: not a scheduler address (expected tcp://HOST:PORT)") from None
     if scheme not in ("tcp", "tls"):
         return  # other transports (inproc, ucx) are left to dask
     try:
         socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
     except OSError as exc:
         reason = exc.strerror or type(exc).__name__.replace("Error", " error").lower()
-        raise InputError(f"--scheduler {address}: no dask scheduler answers there ({reason}); start one with "
+        raise InputError(f"`scheduler` {address}: no dask scheduler answers there ({reason}); start one with "
                          f"`dask scheduler` or check the address") from None
 
 
@@ -79,7 +79,7 @@ def _client(workers: int, scheduler: str | None) -> Iterator[object]:
         try:
             client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
         except OSError as exc:
-            raise InputError(f"--scheduler {scheduler}: {exc}") from None
+            raise InputError(f"`scheduler` {scheduler}: {exc}") from None
         with client:
             yield client
         return

@@ -38,14 +38,14 @@ def parse_pairs(text: str, rig: Rig) -> list[tuple[str, str]]:
     for item in text.split(","):
         a, sep, b = item.strip().partition(":")
         if not sep or not a or not b:
-            raise InputError(f"--pairs {text!r}: expected CAMERA:CAMERA[,CAMERA:CAMERA ...], got {item!r}")
+            raise InputError(f"`pairs` {text!r}: expected CAMERA:CAMERA[,CAMERA:CAMERA ...], got {item!r}")
         for name in (a, b):
             if name not in rig.cameras:
-                raise InputError(f"--pairs: camera {name!r} is not in the calibration (it has {', '.join(rig.names)})")
+                raise InputError(f"`pairs`: camera {name!r} is not in the calibration (it has {', '.join(rig.names)})")
         if a == b:
-            raise InputError(f"--pairs: {item!r} pairs camera {a} with itself")
+            raise InputError(f"`pairs`: {item!r} pairs camera {a} with itself")
         if {a, b} in [set(p) for p in pairs]:
-            raise InputError(f"--pairs: {a}:{b} is listed twice (its points would be counted twice)")
+            raise InputError(f"`pairs`: {a}:{b} is listed twice (its points would be counted twice)")
         pairs.append((a, b))
     return pairs
 
@@ -89,7 +89,7 @@ def reconstruct_pairs(rig: Rig, pairs: list[tuple[str, str]], frames: list[list[
         On bad input to any pair's reconstruction, or a pair that matches no point.
     """
     if not pairs:
-        raise InputError("pairs: give at least one pair of cameras")
+        raise InputError("`pairs`: give at least one pair of cameras")
     rois = rois if rois is not None else [None] * len(pairs)
     col = {name: c for c, name in enumerate(rig.names)}
     n_steps = (len(frames) - 1) * len(pairs)

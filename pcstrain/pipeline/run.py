@@ -131,13 +131,13 @@ class RunSettings:
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
-            raise InputError(f"mode {self.mode!r}: choose dic, ptv or hybrid")
+            raise InputError(f"`mode` {self.mode}: choose dic, ptv or hybrid")
         if self.reference not in REFERENCES:
-            raise InputError(f"reference {self.reference!r}: choose first or previous")
+            raise InputError(f"`reference` {self.reference}: choose first or previous")
         if self.reference == "previous" and self.mode != "dic":
-            raise InputError("reference 'previous' applies to mode 'dic' (target dots are tracked frame to frame anyway)")
+            raise InputError("`reference` previous applies to `mode` dic (target dots are tracked frame to frame anyway)")
         if self.workers < 1:
-            raise InputError(f"workers {self.workers}: must be at least 1")
+            raise InputError(f"`workers` {self.workers}: must be at least 1")
         self.outdir = Path(self.outdir)
         self.store = FrameStore(self.outdir)
 
