@@ -55,7 +55,8 @@ def run(outdir: Path, step: int = 12) -> dict:
         cloud = recon.frame0.points[recon.frame0.valid]
         # The cloud is already in the CAD's frame: ICP only refines (a cylinder leaves its own
         # rotation and sliding free, so no global search is wanted).
-        report, d, _ = pcstrain.compare(cloud, mesh, init=np.eye(4))
+        result = pcstrain.compare(cloud, mesh, init=np.eye(4))
+        report, d = result.report, result.distances
         reports[label] = report
         hist[label] = (report["histogram"]["edges_mm"], report["histogram"]["counts"])
     histogram_plot(hist, outdir / "cad_error_histograms.png",

@@ -46,7 +46,8 @@ def main() -> None:
     trimesh.proximity.closest_point(trimesh.Trimesh(V, F, process=False), sample)
     t_tm = (time.perf_counter() - t0) * args.points / len(sample)
     t0 = time.perf_counter()
-    report, _, reg = compare(cloud, mesh)
+    result = compare(cloud, mesh)
+    report, reg = result.report, result.registration
     t_all = time.perf_counter() - t0
     print(f"mesh {len(F)} faces (scene built in {t_build:.2f} s), cloud {args.points} points")
     print(f"distances only : {t_dist:6.2f} s   (trimesh closest_point, extrapolated: {t_tm:6.1f} s)")

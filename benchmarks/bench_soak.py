@@ -62,7 +62,7 @@ def main() -> None:
         series = reconstruct_series(rig, frames, tmp / "out", DICSettings(step=12), progress=progress)
         after_outputs = peak_rss_mb()
         field = surface_strain(series, "plane")
-        write_strain_csv(field, series.valid, tmp / "out" / "strain.csv")
+        write_strain_csv(field, tmp / "out" / "strain.csv")
         dt = time.perf_counter() - t
         last = args.frames - 1
         print(f"{args.frames} frames x {series.n_points} points end to end in {dt:.0f} s "

@@ -29,7 +29,8 @@ points = part.sample(5000, seed=0) + rng.normal(0, 0.05, (5000, 3))
 angle = np.radians(3.0)
 R = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
 cloud = points @ R.T + [2.0, 0.0, 0.0]
-report, distances, fit = pcstrain.compare(cloud, mesh, init=np.eye(4))  # init=None: global search first
+result = pcstrain.compare(cloud, mesh, init=np.eye(4))  # init=None: global search first
+report, distances = result.report, result.distances
 print(f"RMSE {report['rmse_mm']:.4f} mm, p99 {report['p99_mm']:.4f} mm over {report['n_points']} points")
 
 fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)

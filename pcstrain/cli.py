@@ -437,12 +437,11 @@ def strain_cmd(
     radial = radial or ("axis" if axis is not None else "hoop")
     field = surface_strain(series, surface, measure, spacing=spacing, normal=n, axis=axis or "frame",
                            weighting=weighting, radial=radial)
-    write_strain_csv(field, series.valid, output)
-    pvd = write_strain_vtk(np.where(series.valid[..., None], field.positions, np.nan), field.mesh.triangles,
-                           {n: field[n] for n in field.names}, output.parent, output.stem, ids=field.ids)
+    write_strain_csv(field, output)
+    pvd = write_strain_vtk(field.positions, field.mesh.triangles, {n: field[n] for n in field.names}, output.parent,
+                           output.stem, ids=field.ids)
     last = field.values[-1]
-    names = ("e_xx", "e_yy", "e_xy") if surface == "plane" else ("e_axial", "e_circ", "e_radial")
-    means = ", ".join(f"{c} {np.nanmean(field[c][-1]):+.6f}" for c in names)
+    means = ", ".join(f"{c} {np.nanmean(field[c][-1]):+.6f}" for c in field.columns)
     lost = int(np.sum(~np.isfinite(last[:, 0])))
     _say(f"{output}: {series.n_frames} frames x {series.n_points} points, {len(field.mesh.triangles)} triangles; "
          f"last frame mean {means}; {lost} points without strain there; ParaView series {pvd}")
@@ -663,8 +662,6 @@ def cad_compare_cmd(
     robust: bool = typer.Option(True, help="Tukey-weighted ICP (outliers do not pull the fit)"),
 ) -> None:
     """Register a measured cloud to a CAD mesh (ICP) and report point-to-mesh distances."""
-    import numpy as np
-
     from pcstrain.cad.compare import compare
     from pcstrain.io.cad_files import read_transform, write_cad_report
     from pcstrain.cad.meshes import load_mesh
@@ -676,13 +673,12 @@ def cad_compare_cmd(
     if _given(ctx, "frame") and not is_points_series(points):
         raise InputError(f"--frame does not apply to {points} (only a points.csv holds frames)")
     cloud = read_cloud(points, frame)
-    if not np.all(np.isfinite(cloud), axis=1).any():
-        raise InputError(f"{points}: the cloud has no finite points (every coordinate NaN or Inf)")
     cad = load_mesh(mesh)
     T0 = read_transform(init) if init is not None else None
-    report, d, reg = compare(cloud, cad, T0, robust)
+    result = compare(cloud, cad, T0, robust, name=str(points))
+    report = result.report
     write_cad_report(report, output)
-    write_scalar_cloud(reg.apply(cloud[np.all(np.isfinite(cloud), axis=1)]), {"distance_mm": d}, vtp)
+    write_scalar_cloud(result.aligned, {"distance_mm": result.distances}, vtp)
     for w in report["warnings"]:
         typer.echo(f"pcstrain: warning: {w}", err=True)
     _say(f"{output}: {report['n_points']} points, RMSE {report['rmse_mm']:.4f} mm, p99 {report['p99_mm']:.4f} mm, "

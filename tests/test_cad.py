@@ -54,7 +54,8 @@ def test_recovers_3_degrees_and_2_mm(mesh):
     rng = np.random.default_rng(0)
     P = _sample(mesh, 20000, 0.05, rng)
     cloud, R, t = _move(P)
-    report, d, reg = compare(cloud, mesh)
+    result = compare(cloud, mesh)
+    report, d, reg = result.report, result.distances, result.registration
     dR = reg.transform[:3, :3] @ R.T
     angle = np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
     assert angle < 0.004  # 0.0017 measured

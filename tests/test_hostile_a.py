@@ -75,7 +75,7 @@ def sphere():
 
 def test_sphere_cap_warns_of_three_free_rotations(sphere):
     rng = np.random.default_rng(3)
-    report, _, _ = compare(_sphere_cap(rng), CadMesh(*sphere), np.eye(4))
+    report = compare(_sphere_cap(rng), CadMesh(*sphere), np.eye(4)).report
     assert any("3 of 6 degrees of freedom unconstrained (3 rotations" in w for w in report["warnings"])
 
 
@@ -83,7 +83,7 @@ def test_a_shape_that_fixes_the_pose_gets_no_freedom_warning():
     from test_cad import _bumpy, _sample
 
     mesh = CadMesh(*_bumpy(80))
-    report, _, _ = compare(_sample(mesh, 3000, 0.02, np.random.default_rng(4)), mesh, np.eye(4))
+    report = compare(_sample(mesh, 3000, 0.02, np.random.default_rng(4)), mesh, np.eye(4)).report
     assert not any("unconstrained" in w for w in report["warnings"])
 
 

@@ -84,7 +84,7 @@ def _strain_csv(tmp_path, pos, valid=None, name="strain.csv"):
 
     series = PointSeries.from_arrays(pos, valid=valid)
     path = tmp_path / name
-    write_strain_csv(surface_strain(series, "cylinder"), series.valid, path)
+    write_strain_csv(surface_strain(series, "cylinder"), path)
     return path
 
 

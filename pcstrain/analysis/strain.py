@@ -39,13 +39,20 @@ log = logging.getLogger(__name__)
 SMALL_STRAIN_LIMIT = 0.05
 #: Fewest valid points in a frame before its strain is refused rather than computed.
 MIN_POINTS = 3
+#: Every component :func:`surface_strain` computes, per surface, in the order of ``StrainField.values``.
+COMPONENTS = {"plane": ("e_xx", "e_yy", "e_xy", "e_1", "e_2"),
+              "cylinder": ("e_circ", "e_axial", "e_shear", "e_1", "e_2", "e_radial")}
+#: The components a strain table (strain.csv) carries, per surface.
+COLUMNS = {"plane": ("e_xx", "e_yy", "e_xy"), "cylinder": ("e_axial", "e_circ", "e_radial")}
 
 
 @dataclass
 class StrainField:
     """Per-point strain over a series: arrays (F, N), NaN where a point has no strain.
 
-    ``names`` are the component names in the order of ``values`` (F, N, K).
+    ``names`` are the component names in the order of ``values`` (F, N, K) (see
+    :data:`COMPONENTS`); ``valid`` (F, N) marks the points with a position, which
+    ``positions`` (F, N, 3, mm) holds (NaN elsewhere).
     """
 
     surface: str
@@ -53,6 +60,7 @@ class StrainField:
     names: tuple[str, ...]
     values: np.ndarray
     positions: np.ndarray
+    valid: np.ndarray
     ids: np.ndarray
     mesh: Mesh
     frames0: TriangleFrames
@@ -62,6 +70,11 @@ class StrainField:
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.values[..., self.names.index(name)]
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The components a strain table carries for this surface (:data:`COLUMNS`)."""
+        return COLUMNS[self.surface]
 
 
 def _radial_stretch(r: np.ndarray, r0: np.ndarray, measure: str) -> np.ndarray:
@@ -128,7 +141,6 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
 
         def axes_for(points):  # noqa: ANN001 - local helper
             return n_ref, _world_x(n_ref)
-        names = ("e_xx", "e_yy", "e_xy", "e_1", "e_2")
         cyl0 = None
     else:
         cyl0 = fit_cylinder(ref[ref_valid])
@@ -140,7 +152,6 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
             out = d - np.outer(d @ cyl.axis, cyl.axis)
             out /= np.linalg.norm(out, axis=1, keepdims=True)
             return out, np.cross(cyl.axis, out)
-        names = ("e_circ", "e_axial", "e_shear", "e_1", "e_2", "e_radial")
 
     mesh = star_mesh(uv, spacing, ref_valid) if spacing is not None else delaunay_mesh(uv, ref_valid)
     tri = mesh.triangles
@@ -149,6 +160,7 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
     frames0 = triangle_frames(ref, tri, orient0, xdir0)
     weights = frames0.area if weighting == "area" else None
 
+    names = COMPONENTS[surface]
     F, N = series.valid.shape
     values = np.full((F, N, len(names)), np.nan)
     rigid: list[RigidMotion] = []
@@ -187,8 +199,9 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
         if peak > SMALL_STRAIN_LIMIT:
             log.warning("small (linear) strain reaches %.1f %%: beyond about %.0f %% it misstates rotation and "
                         "stretch; use `measure` stretch, green or log", 100 * peak, 100 * SMALL_STRAIN_LIMIT)
-    return StrainField(surface, measure, names, values, series.positions.copy(), series.ids.copy(), mesh, frames0,
-                       weights, rigid, cylinders)
+    valid = series.valid.copy()
+    return StrainField(surface, measure, names, values, np.where(valid[..., None], series.positions, np.nan), valid,
+                       series.ids.copy(), mesh, frames0, weights, rigid, cylinders)
 
 
 def _radius(points: np.ndarray, cyl: CylinderFit) -> np.ndarray:

@@ -5,23 +5,27 @@ import os
 
 import numpy as np
 
-from pcstrain.analysis.strain import StrainField
+from pcstrain.analysis.strain import COLUMNS, StrainField
 from pcstrain.errors import InputError
 from pcstrain._atomic import atomic_open
 from pcstrain.io.tables import long_form, numeric, read_table, require
 
-COLUMNS = {"plane": ("e_xx", "e_yy", "e_xy"), "cylinder": ("e_axial", "e_circ", "e_radial")}
+def write_strain_csv(field: StrainField, path: str | os.PathLike) -> None:
+    """Write ``frame,id,X,Y,Z,<strains>`` for every point and frame, atomically; lost points have empty values.
 
-
-def write_strain_csv(field: StrainField, valid: np.ndarray, path: str | os.PathLike) -> None:
-    """Write ``frame,id,X,Y,Z,<strains>`` for every point and frame, atomically."""
+    Parameters
+    ----------
+    field : StrainField
+        Its :attr:`~pcstrain.analysis.strain.StrainField.columns` are the strain columns.
+    path : path-like
+    """
     import pandas as pd
 
-    F, N = valid.shape
-    pos = np.where(valid[..., None], field.positions, np.nan).reshape(-1, 3)
+    F, N = field.valid.shape
+    pos = field.positions.reshape(-1, 3)
     data = {"frame": np.repeat(np.arange(F), N), "id": np.tile(field.ids, F),
             "X": pos[:, 0], "Y": pos[:, 1], "Z": pos[:, 2]}
-    for name in COLUMNS[field.surface]:
+    for name in field.columns:
         data[name] = field[name].ravel()
     with atomic_open(path, "w", newline="") as fh:
         pd.DataFrame(data).to_csv(fh, index=False, float_format="%.9g", na_rep="")

@@ -98,7 +98,7 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
 
     say("4/4 strains: CST on the cylinder, zones H and H/3, secant modulus ...")
     field = surface_strain(series, "cylinder")
-    write_strain_csv(field, series.valid, outdir / "strain.csv")
+    write_strain_csv(field, outdir / "strain.csv")
     zones = zone_strains(field)
     stress = -MODULUS_KPA * np.array(AXIAL_STEPS)  # a linear material, compression positive
     with atomic_open(outdir / "stress.csv") as fh:
@@ -129,7 +129,7 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
     cyl = field.cylinders[0]
     ar = unroll(series.reference, cyl)
     last = len(AXIAL_STEPS) - 1
-    for comp in ("e_axial", "e_circ", "e_radial"):
+    for comp in field.columns:
         unrolled_map(ar[:, 0], ar[:, 1], field[comp][last], outdir / f"map_{comp}.png", comp,
                      title=f"frame {last}: axial {100 * AXIAL_STEPS[last]:.1f} % applied")
     modulus_plot(axials, moduli, outdir / "modulus.png", {k: modulus_scatter(z) for k, z in zones.items()})
