@@ -36,7 +36,30 @@ class Peak:
 
 def section(coords: np.ndarray, values: np.ndarray, band: tuple[float, float], smooth: int = 5,
             lateral_axis: int = 1) -> Section:
-    """Values of the points with ``band[0] <= coords[:, lateral_axis] <= band[1]``, ordered along the other axis."""
+    """Values of the points in a band across the patch, ordered along it.
+
+    Parameters
+    ----------
+    coords : (N, 2) ndarray
+        The points' in-plane coordinates, mm.
+    values : (N,) ndarray
+        The values to section (e.g. a strain component); NaN points are left out.
+    band : (float, float)
+        Points with ``band[0] <= coords[:, lateral_axis] <= band[1]`` are taken.
+    smooth : int
+        Moving-average window (points) of the smoothed values.
+    lateral_axis : int
+        The coordinate across the band; the section runs along the other.
+
+    Returns
+    -------
+    Section
+
+    Raises
+    ------
+    InputError
+        When no point lies in the band.
+    """
     coords = np.asarray(coords, float)
     lat = coords[:, lateral_axis]
     lon = coords[:, 1 - lateral_axis]
@@ -49,7 +72,19 @@ def section(coords: np.ndarray, values: np.ndarray, band: tuple[float, float], s
 
 
 def find_section_peaks(sec: Section, prominence: float) -> list[Peak]:
-    """Maxima and minima of the smoothed section standing out by at least ``prominence``."""
+    """Maxima and minima of the smoothed section standing out by at least ``prominence``.
+
+    Parameters
+    ----------
+    sec : Section
+    prominence : float
+        In the section's value units (strain).
+
+    Returns
+    -------
+    list of Peak
+        In order along the section.
+    """
     y = sec.smooth
     ok = np.isfinite(y)
     idx = np.flatnonzero(ok)
@@ -70,7 +105,25 @@ class Correlation:
 
 
 def force_correlation(strain: np.ndarray, strain_samples: np.ndarray, force: np.ndarray, force_samples: np.ndarray) -> Correlation:
-    """Linear fit of force against strain, matching the two series by sample number."""
+    """Linear fit of force against strain, matching the two series by sample number.
+
+    Parameters
+    ----------
+    strain, strain_samples : (n,) ndarray
+        Strain and the sample number of each value.
+    force, force_samples : (m,) ndarray
+        Force (any unit) and the sample number of each value.
+
+    Returns
+    -------
+    Correlation
+        Slope, intercept, R² and the number of samples in both series.
+
+    Raises
+    ------
+    InputError
+        When fewer than three samples are common to both series.
+    """
     common, i, j = np.intersect1d(np.asarray(strain_samples, int), np.asarray(force_samples, int), return_indices=True)
     x, y = np.asarray(strain, float)[i], np.asarray(force, float)[j]
     ok = np.isfinite(x) & np.isfinite(y)

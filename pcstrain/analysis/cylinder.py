@@ -211,7 +211,17 @@ def _from_stretch(lam: np.ndarray, measure: str) -> np.ndarray:
 def secant_modulus(stress: np.ndarray, axial: np.ndarray, radial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """E_sec = (q - q0) / e_a (compression positive in both) and nu = -e_r / e_a, per frame.
 
-    Frame 0 (no strain) has NaN for both.
+    Parameters
+    ----------
+    stress : (F,) ndarray
+        Deviator stress q per frame (kPa gives E_sec in kPa).
+    axial, radial : (F,) ndarray
+        Axial and radial strain per frame.
+
+    Returns
+    -------
+    E_sec, nu : (F,) ndarray
+        NaN at frame 0 (no strain).
     """
     q = np.asarray(stress, float) - stress[0]
     ea = np.asarray(axial, float)

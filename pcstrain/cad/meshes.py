@@ -69,7 +69,22 @@ class CadMesh:
 
 
 def load_mesh(path: str | os.PathLike) -> CadMesh:
-    """Read STL, OBJ or PLY; empty or unreadable meshes are errors, defects are warnings."""
+    """Read a CAD mesh (STL, OBJ or PLY); empty or unreadable meshes are errors, defects are warnings.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    CadMesh
+        Vertices in mm, triangles, and the warnings (holes, duplicate faces) to report.
+
+    Raises
+    ------
+    InputError
+        On a missing, empty or unreadable file.
+    """
     import trimesh
 
     path = Path(path)

@@ -68,9 +68,24 @@ class BoardSpec:
 
 
 def parse_board(text: str) -> BoardSpec:
-    """Parse ``chessboard:COLS:ROWS:SQUARE_MM``, ``circles:COLS:ROWS:PITCH_MM``,
-    ``acircles:COLS:ROWS:PITCH_MM``, ``charuco:COLS:ROWS:SQUARE_MM:MARKER_MM[:DICT]``
-    or ``markerdots:PITCH_MM:NX:NY[:DOT_MM]``."""
+    """Parse a board description.
+
+    Parameters
+    ----------
+    text : str
+        ``chessboard:COLS:ROWS:SQUARE_MM``, ``circles:COLS:ROWS:PITCH_MM``,
+        ``acircles:COLS:ROWS:PITCH_MM``, ``charuco:COLS:ROWS:SQUARE_MM:MARKER_MM[:DICT]``
+        or ``markerdots:PITCH_MM:NX:NY[:DOT_MM]``.
+
+    Returns
+    -------
+    BoardSpec
+
+    Raises
+    ------
+    InputError
+        On an unknown kind or a malformed field.
+    """
     parts = text.split(":")
     kind = parts[0].lower()
     if kind == "markerdots":
@@ -148,7 +163,18 @@ class BoardNotFound(Exception):
 
 
 def detect(spec: BoardSpec, image: np.ndarray) -> Detection | None:
-    """Find the board in an 8-bit grey image; ``None`` when it is not found."""
+    """Find the board in an 8-bit grey image.
+
+    Parameters
+    ----------
+    spec : BoardSpec
+    image : (H, W) uint8 ndarray
+
+    Returns
+    -------
+    Detection or None
+        None when the board is not found.
+    """
     try:
         return find_board(spec, image)
     except BoardNotFound:
@@ -381,8 +407,27 @@ def calibrate_camera(spec: BoardSpec, images: list[np.ndarray], names: list[str]
                      flags: int = 0, lens: str = "standard") -> tuple[Camera, CalibrationReport]:
     """Calibrate one camera from views of a board (8-bit grey images).
 
-    The camera's extrinsics are those of the first accepted view (board frame to
-    camera frame). ``lens`` is the lens model to fit (standard, rational or fisheye).
+    Parameters
+    ----------
+    spec : BoardSpec
+    images : list of (H, W) uint8 ndarray
+    names : list of str, optional
+        A name per view, for the report.
+    flags : int
+        OpenCV calibration flags.
+    lens : str
+        Lens model: standard, rational or fisheye.
+
+    Returns
+    -------
+    camera : Camera
+        Its extrinsics are the first accepted view's (board frame to camera frame).
+    report : CalibrationReport
+
+    Raises
+    ------
+    InputError
+        When too few views show the board.
     """
     _check_lens(lens)
     names = names or [f"view {i}" for i in range(len(images))]
@@ -449,8 +494,30 @@ def calibrate_stereo(spec: BoardSpec, left: list[np.ndarray], right: list[np.nda
     adjustment); the rational and fisheye models are fitted by OpenCV's stereo
     calibration for that model: each camera alone first (views where only that camera
     found the board included, its intrinsics then held fixed), then both together on
-    the views both see. ``names`` name the views (and the left images),
-    ``right_names`` the right images.
+    the views both see.
+
+    Parameters
+    ----------
+    spec : BoardSpec
+    left, right : list of (H, W) uint8 ndarray
+    names, right_names : list of str, optional
+        Names of the views (and the left images) and of the right images.
+    flags : int
+        OpenCV calibration flags.
+    lens : str
+        standard, rational or fisheye.
+    debug_dir : path-like, optional
+        Where to write detection overlays.
+
+    Returns
+    -------
+    rig : Rig
+    report : CalibrationReport
+
+    Raises
+    ------
+    InputError
+        When too few views show the board in both cameras.
     """
     _check_lens(lens)
     if len(left) != len(right):

@@ -129,7 +129,28 @@ def refine_camera(X: np.ndarray, uv: np.ndarray, camera: Camera, dist_terms=DEFA
 
 def calibrate_from_targets(X: np.ndarray, uv: np.ndarray, image_size: tuple[int, int],
                            dist_terms=DEFAULT_DIST_TERMS) -> TargetFit:
-    """DLT, RQ decomposition, then LM refinement: one camera from >= 6 non-coplanar targets."""
+    """One camera from >= 6 non-coplanar targets: DLT, RQ decomposition, then LM refinement.
+
+    Parameters
+    ----------
+    X : (N, 3) ndarray
+        Target positions, mm.
+    uv : (N, 2) ndarray
+        Their pixels.
+    image_size : (int, int)
+        Width, height.
+    dist_terms : tuple of bool
+        Which of k1, k2, p1, p2, k3 to fit.
+
+    Returns
+    -------
+    TargetFit
+
+    Raises
+    ------
+    InputError
+        On too few or coplanar targets.
+    """
     P = dlt_projection(X, uv)
     K, R, t = decompose_projection(P)
     # The linear model has skew and no distortion; start the non-linear fit square-pixelled.

@@ -11,7 +11,22 @@ from pcstrain.errors import InputError
 
 @dataclass(frozen=True)
 class Cell:
-    """Coaxial circular cylinders of a triaxial cell wall, with refractive indices."""
+    """Coaxial circular cylinders of a triaxial cell wall, with refractive indices.
+
+    Parameters
+    ----------
+    axis_point, axis_dir : (float, float, float)
+        A point on the axis and its direction, in the rig's world frame (mm).
+    r_inner, r_outer : float
+        The wall's inner and outer radius, mm.
+    n_outside, n_wall, n_inside : float
+        Refractive indices of the air, the wall and the fluid.
+
+    Raises
+    ------
+    InputError
+        Unless 0 < r_inner < r_outer.
+    """
 
     axis_point: tuple[float, float, float] = (0.0, 0.0, 0.0)
     axis_dir: tuple[float, float, float] = (0.0, 0.0, 1.0)
@@ -33,7 +48,18 @@ class Cell:
 
 @dataclass
 class Rig:
-    """Cameras in calibration order (the first listed is the reference camera)."""
+    """Cameras in calibration order (the first listed is the reference camera).
+
+    Parameters
+    ----------
+    cameras : dict of str to Camera
+    rms_px : float, optional
+        The calibration's RMS reprojection error, px.
+    cell : Cell, optional
+        The triaxial cell the cameras look through (None: open air).
+    extra : dict
+        Further calibration.json keys, kept as read.
+    """
 
     cameras: dict[str, Camera]
     rms_px: float | None = None

@@ -83,7 +83,21 @@ class SheetSpec:
 
 
 def load_sheet(path: str | os.PathLike) -> SheetSpec:
-    """Read sheet.json; a missing or malformed key is a one-line error naming it."""
+    """Read sheet.json (the dot sheet on the cell wall).
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    SheetSpec
+
+    Raises
+    ------
+    InputError
+        On a missing or malformed key, named.
+    """
     path = Path(path)
     try:
         d = json.loads(path.read_text())
@@ -236,7 +250,29 @@ def projected_disc_bias(camera: Camera, position, ab: np.ndarray, diameters: np.
 
 def calibrate_sheet_image(spec: SheetSpec, image: np.ndarray, name: str = "image",
                           dist_terms=DEFAULT_DIST_TERMS, bias_iterations: int = 2) -> tuple[TargetFit, SheetDetection]:
-    """Calibrate one camera from one image of the wrapped sheet."""
+    """Calibrate one camera from one image of the dot sheet wrapped on the cell wall.
+
+    Parameters
+    ----------
+    spec : SheetSpec
+    image : (H, W) ndarray
+    name : str
+        For messages.
+    dist_terms : tuple of bool
+        Which of k1, k2, p1, p2, k3 to fit.
+    bias_iterations : int
+        Rounds of correcting the projected-disc centre bias.
+
+    Returns
+    -------
+    fit : TargetFit
+    detection : SheetDetection
+
+    Raises
+    ------
+    InputError
+        When the sheet's dots are not found or labelled.
+    """
     det = detect_sheet(spec, image, name)
     if det.n < MIN_TARGETS:
         raise InputError(f"{name}: only {det.n} sheet targets labelled, need at least {MIN_TARGETS}")

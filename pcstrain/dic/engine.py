@@ -40,13 +40,39 @@ class NoSeedError(InputError):
 class DICSettings:
     """Correlation settings.
 
-    ``zncc_min``: a point with lower ZNCC is invalid and does not propagate.
-    ``tolerance``: convergence when the warp's update moves the subset by less than
-    this (px, at its edge). IC-GN converges linearly at about 1 % per iteration, so the
-    default leaves a subset within ~1e-4 px of full convergence (measured on speckle
-    under shift, 8 % stretch and 2 deg rotation: RMS 1e-5 px, at most 6e-5 px for
-    first order, 1.5e-4 px for second), in about one iteration from a neighbour's warp. ``search``: seed search radius in px (None: whole image).
-    ``seeds``: how many candidate seeds to try per connected region before giving up.
+    Parameters
+    ----------
+    subset : int
+        Subset size, px (odd).
+    step : int
+        Grid step, px.
+    order : int
+        Shape function order: 1 (affine) or 2 (quadratic).
+    interpolation : int
+        B-spline order of the image interpolation: 3 or 5.
+    max_iterations : int
+        IC-GN iterations per subset.
+    tolerance : float
+        Convergence when the warp's update moves the subset by less than this (px, at its
+        edge). IC-GN converges linearly at about 1 % per iteration, so the default leaves a
+        subset within ~1e-4 px of full convergence (measured on speckle under shift, 8 %
+        stretch and 2 deg rotation: RMS 1e-5 px, at most 6e-5 px for first order, 1.5e-4 px
+        for second), in about one iteration from a neighbour's warp.
+    zncc_min : float
+        A point with lower ZNCC is invalid and does not propagate.
+    prefilter_sigma : float
+        Gaussian prefilter of both images, px (0: none).
+    contrast_window : int, optional
+        Local contrast rescaling over windows of this many px.
+    search : int, optional
+        Seed search radius, px (None: the whole image).
+    seeds : int
+        Candidate seeds to try per connected region before giving up.
+
+    Raises
+    ------
+    InputError
+        On an ``order`` or ``interpolation`` not offered.
     """
 
     subset: int = 31
@@ -189,8 +215,20 @@ def _intensity_scale(img: np.ndarray) -> float:
 class Reference:
     """A reference image prepared for matching: intensities, gradients, grid of subsets.
 
-    ``image``, ``gx``, ``gy`` cover the part of the image the subsets need, its pixel
-    [0, 0] at image position ``origin`` (x, y); ``shape`` is the whole image's.
+    Prepare once with :meth:`prepare`, then :meth:`match` any number of current images.
+
+    Attributes
+    ----------
+    image, gx, gy : ndarray
+        Intensities and gradients of the part of the image the subsets need, its pixel
+        [0, 0] at image position ``origin`` (x, y).
+    grid : Grid
+        The subsets' centres.
+    settings : DICSettings
+    texture : ndarray
+        Each subset's intensity spread (too little cannot be matched).
+    shape : (int, int)
+        The whole image's (H, W).
     """
 
     image: np.ndarray
@@ -529,7 +567,26 @@ class _Solver:
 
 def correlate(reference: np.ndarray, current: np.ndarray, settings: DICSettings = DICSettings(),
               roi: np.ndarray | None = None) -> DICResult:
-    """2-D DIC between two grey images on a grid of subsets (see :class:`DICSettings`)."""
+    """2-D DIC between two grey images on a grid of subsets.
+
+    Parameters
+    ----------
+    reference, current : (H, W) ndarray
+        Grey images of the same size.
+    settings : DICSettings
+    roi : (H, W) bool ndarray, optional
+        Where subsets may lie in ``reference``.
+
+    Returns
+    -------
+    DICResult
+        Per grid point: position in both images (px), displacement, ZNCC and validity.
+
+    Raises
+    ------
+    InputError
+        On images of different sizes, a bad setting or a grid that does not fit.
+    """
     ref, cur = _grey(reference), _grey(current)
     if ref.shape[:2] != cur.shape[:2]:
         raise InputError(f"reference is {ref.shape[1]}x{ref.shape[0]} but current is {cur.shape[1]}x{cur.shape[0]}")

@@ -42,7 +42,25 @@ class Targets:
 
 
 def find_targets(image: np.ndarray, seed: tuple[float, float] | None = None, min_area: float = 6.0) -> Targets:
-    """Dots of frame 0 with (column, row) labels relative to the dot nearest ``seed`` (default: image centre)."""
+    """The target dots of frame 0, with (column, row) grid labels.
+
+    Parameters
+    ----------
+    image : (H, W) ndarray
+    seed : (float, float), optional
+        Labels count from the dot nearest this pixel (default: the image centre).
+    min_area : float
+        Smallest blob area, px².
+
+    Returns
+    -------
+    Targets
+
+    Raises
+    ------
+    InputError
+        When too few dots are found or they form no grid.
+    """
     blobs = detect_dots(image, min_area=min_area)
     if len(blobs.areas) < 5:
         raise InputError(f"PTV: found {len(blobs.areas)} target dots, need at least 5")
@@ -68,8 +86,22 @@ def track_targets(frames: Iterable[np.ndarray], targets: Targets, settings: DICS
                   capture: float = 0.3, refine: bool = True) -> list[PTVFrame]:
     """Track ``targets`` (found in the first frame) through the frames, the first as the DIC reference.
 
-    ``refine=False`` is plain PTV: a target is where its blob's centroid is, and lost
-    where no blob is found.
+    Parameters
+    ----------
+    frames : iterable of (H, W) ndarray
+    targets : Targets
+        From :func:`find_targets` on the first frame.
+    settings : DICSettings, optional
+    capture : float
+        How far a blob may lie from a target's predicted position, in dot spacings.
+    refine : bool
+        True: blob-guided DIC (hybrid); False: plain PTV, a target is its blob's centroid
+        and lost where no blob is found.
+
+    Returns
+    -------
+    list of PTVFrame
+        One per frame.
     """
     settings = settings or DICSettings(subset=max(11, int(2 * targets.pitch_px) | 1))
     frames = iter(frames)

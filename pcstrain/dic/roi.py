@@ -11,7 +11,29 @@ from pcstrain.errors import InputError
 
 def roi_mask(shape: tuple[int, int], rect: tuple[int, int, int, int] | None = None,
              polygon: np.ndarray | None = None, mask: np.ndarray | None = None) -> np.ndarray:
-    """Boolean mask (H, W) from a rectangle x0,y0,x1,y1 (inclusive), a polygon (K, 2) or a mask image."""
+    """Region of interest as a boolean mask.
+
+    Parameters
+    ----------
+    shape : (int, int)
+        (H, W).
+    rect : (int, int, int, int), optional
+        x0, y0, x1, y1, inclusive.
+    polygon : (K, 2) ndarray, optional
+        Vertices, px.
+    mask : (H, W) ndarray, optional
+        A mask image (nonzero inside).
+
+    Returns
+    -------
+    (H, W) bool ndarray
+        The whole image when none is given.
+
+    Raises
+    ------
+    InputError
+        On a reversed, empty or out-of-image ``rect`` or a polygon of fewer than 3 vertices.
+    """
     h, w = shape
     if rect is not None:
         x0, y0, x1, y1 = (int(v) for v in rect)

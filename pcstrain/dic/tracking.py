@@ -82,9 +82,31 @@ def track_series(frames: Iterable[np.ndarray], settings: DICSettings = DICSettin
                  start: tuple[np.ndarray, np.ndarray, Grid] | None = None) -> list[FrameResult]:
     """Track the grid of frame 0's subsets through every frame; a lost point stays lost.
 
-    ``start`` = (positions (n, 2), valid (n,), grid): track these material points instead,
-    at sub-pixel positions in frame 0 (e.g. where a stereo match put another camera's
-    view of a grid), keeping ``grid``'s topology for propagation.
+    Parameters
+    ----------
+    frames : iterable of (H, W) ndarray
+        Frame 0 first.
+    settings : DICSettings
+    roi : (H, W) bool ndarray, optional
+    reference : str
+        ``first`` (every frame against frame 0), ``previous`` (frame to frame) or ``auto``
+        (frame 0 until the ZNCC falls below ``auto_zncc``).
+    auto_zncc : float
+    progress : callable, optional
+        Called with each frame index done.
+    start : (positions (n, 2), valid (n,), grid), optional
+        Track these material points instead, at sub-pixel positions in frame 0 (e.g. where
+        a stereo match put another camera's view of a grid), keeping ``grid``'s topology.
+
+    Returns
+    -------
+    list of FrameResult
+        One per frame.
+
+    Raises
+    ------
+    InputError
+        On an unknown ``reference`` or images of different sizes.
     """
     return list(iter_track(frames, settings, roi, reference, auto_zncc, progress, start))
 

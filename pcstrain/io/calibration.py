@@ -137,7 +137,21 @@ HIGH_RMS_PX = 1.0
 
 
 def load_rig(path: str | os.PathLike) -> Rig:
-    """Read and validate calibration.json; errors name the file and the key."""
+    """Read and validate calibration.json.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    Rig
+
+    Raises
+    ------
+    InputError
+        Naming the file and the key that is missing or wrong.
+    """
     path = Path(path)
     try:
         text = path.read_text()
@@ -179,7 +193,18 @@ def validate_rig(rig: Rig, src: str) -> Rig:
 
 
 def save_rig(rig: Rig, path: str | os.PathLike) -> None:
-    """Write calibration.json atomically, after the checks every reader applies (nothing unreadable is written)."""
+    """Write calibration.json atomically, after the checks every reader applies.
+
+    Parameters
+    ----------
+    rig : Rig
+    path : path-like
+
+    Raises
+    ------
+    InputError
+        When the rig would not read back (nothing unreadable is written).
+    """
     data = rig_to_dict(rig)
     rig_from_dict(data, f"{path}: not written")
     write_json(data, path)

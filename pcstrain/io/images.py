@@ -16,12 +16,25 @@ log = logging.getLogger(__name__)
 
 
 def read_grey(path: str | os.PathLike, native: bool = False) -> np.ndarray:
-    """Read an image as float64 grey levels in the file's own scale (8- or 16-bit).
+    """Read an image as grey levels in the file's own scale (8- or 16-bit).
 
-    Colour is converted with OpenCV's luminance weights. ``native``: keep the file's
-    own type (uint8, uint16, float32) instead of float64, an eighth of the memory for
-    8-bit images. Raises :class:`InputError` naming the file when it is missing, empty
-    or does not decode.
+    Colour is converted with OpenCV's luminance weights.
+
+    Parameters
+    ----------
+    path : path-like
+    native : bool
+        Keep the file's own type (uint8, uint16, float32) instead of float64: an eighth
+        of the memory for 8-bit images.
+
+    Returns
+    -------
+    (H, W) ndarray
+
+    Raises
+    ------
+    InputError
+        Naming the file when it is missing, empty or does not decode.
     """
     path = Path(path)
     if not path.is_file():
@@ -39,7 +52,21 @@ def read_grey(path: str | os.PathLike, native: bool = False) -> np.ndarray:
 
 
 def read_grey_u8(path: str | os.PathLike) -> np.ndarray:
-    """Read an image as 8-bit grey (for OpenCV detectors), rescaling 16-bit input."""
+    """Read an image as 8-bit grey (for OpenCV detectors), rescaling 16-bit input.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    (H, W) uint8 ndarray
+
+    Raises
+    ------
+    InputError
+        As :func:`read_grey`.
+    """
     img = read_grey(path)
     top = 255.0 if img.max(initial=0) <= 255 else 65535.0
     return np.clip(np.round(img * (255.0 / top)), 0, 255).astype(np.uint8)
@@ -56,7 +83,23 @@ def natural_key(path: str | os.PathLike) -> tuple:
 
 
 def expand_glob(pattern: str, what: str = "images") -> list[Path]:
-    """Files matching ``pattern`` in natural order; an empty match is an error naming the pattern."""
+    """Files matching ``pattern`` in natural order (frame_2 before frame_10).
+
+    Parameters
+    ----------
+    pattern : str
+    what : str
+        What the files are, for the message.
+
+    Returns
+    -------
+    list of Path
+
+    Raises
+    ------
+    InputError
+        When nothing matches, naming the pattern.
+    """
     files = sorted((Path(p) for p in _glob.glob(pattern) if Path(p).is_file()), key=natural_key)
     if not files:
         raise InputError(f"{pattern}: no {what} match this pattern")

@@ -30,10 +30,25 @@ def cardan_to_matrix(alpha_deg: float, beta_deg: float, gamma_deg: float) -> np.
 
 
 def import_calibration(path: str | os.PathLike, image_size: tuple[int, int] | None = None) -> Rig:
-    """Read a calibration written by another tool; the format is recognised from the content.
+    """Read a calibration written by another tool (OpenCV YAML/XML, VIC-3D, DICe); the format is
+    recognised from the content.
 
-    The result passes the checks calibration.json is read with (finite K, proper
-    rotations, whole image sizes, distinct camera centres), or the file is refused.
+    Parameters
+    ----------
+    path : path-like
+    image_size : (int, int), optional
+        Width, height, for formats that do not record it.
+
+    Returns
+    -------
+    Rig
+        Passing the checks calibration.json is read with (finite K, proper rotations,
+        whole image sizes, distinct camera centres).
+
+    Raises
+    ------
+    InputError
+        On an unknown format, a missing key or a rig that fails the checks.
     """
     path = Path(path)
     if not path.is_file():

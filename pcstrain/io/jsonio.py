@@ -39,7 +39,18 @@ def strict(obj: Any) -> Any:
 
 
 def write_json(obj: Any, path: str | os.PathLike) -> Path:
-    """Write ``obj`` as strict, indented JSON (see :func:`strict`), atomically; returns ``path``."""
+    """Write ``obj`` as strict, indented JSON (see :func:`strict`), atomically.
+
+    Parameters
+    ----------
+    obj : nested dicts, lists, numpy arrays and scalars, paths, numbers, strings
+    path : path-like
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     with atomic_open(path, "w") as fh:
         json.dump(strict(obj), fh, indent=2, allow_nan=False)
         fh.write("\n")

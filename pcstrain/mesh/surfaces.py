@@ -47,7 +47,18 @@ def _finite(points: np.ndarray, need: int, what: str) -> np.ndarray:
 
 
 def fit_plane(points: np.ndarray, towards: np.ndarray | None = None) -> PlaneFit:
-    """Least-squares plane; the normal faces ``towards`` (default: the world origin)."""
+    """Least-squares plane.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray
+    towards : (3,) ndarray, optional
+        The normal faces this point (default: the world origin).
+
+    Returns
+    -------
+    PlaneFit
+    """
     P = _finite(points, 3, "plane fit")
     c = P.mean(axis=0)
     _, s, vt = np.linalg.svd(P - c, full_matrices=False)
@@ -89,6 +100,17 @@ def fit_cylinder(points: np.ndarray, axis_guess: np.ndarray | None = None) -> Cy
     The starting axis is ``axis_guess`` or, if none, the cloud's best direction from
     point-pair geometry: surface normals of a cylinder are all perpendicular to its
     axis, so the axis is the direction least represented in local plane normals.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray
+        mm; at least 6 finite points.
+    axis_guess : (3,) ndarray, optional
+
+    Returns
+    -------
+    CylinderFit
+        Axis point and direction, radius (mm) and RMS residual.
     """
     P = _finite(points, 6, "cylinder fit")
     c = P.mean(axis=0)
@@ -130,7 +152,18 @@ def _axis_from_normals(P: np.ndarray, k: int = 12) -> np.ndarray:
 
 
 def unroll(points: np.ndarray, cyl: CylinderFit) -> np.ndarray:
-    """Cylinder parameter domain (N, 2): arc length r*theta (counter-clockwise about the axis) and axial z."""
+    """Cylinder parameter domain: arc length r*theta (counter-clockwise about the axis) and axial z.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray
+    cyl : CylinderFit
+
+    Returns
+    -------
+    (N, 2) ndarray
+        mm.
+    """
     e1, e2 = _basis(cyl.axis)
     d = np.asarray(points, float) - cyl.point
     theta = np.arctan2(d @ e2, d @ e1)
@@ -141,7 +174,18 @@ def unroll(points: np.ndarray, cyl: CylinderFit) -> np.ndarray:
 
 
 def plane_coords(points: np.ndarray, plane: PlaneFit) -> np.ndarray:
-    """Plane parameter domain (N, 2): coordinates along world X and n x X projected into the plane."""
+    """Plane parameter domain: coordinates along world X and n x X projected into the plane.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray
+    plane : PlaneFit
+
+    Returns
+    -------
+    (N, 2) ndarray
+        mm.
+    """
     x, y = plane_axes(plane.normal)
     d = np.asarray(points, float) - plane.centroid
     return np.column_stack([d @ x, d @ y])

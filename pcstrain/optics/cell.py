@@ -70,7 +70,20 @@ def refract(d: np.ndarray, n: np.ndarray, n1: float, n2: float) -> tuple[np.ndar
 
 
 def trace_into_cell(cell: Cell, origin: np.ndarray, directions: np.ndarray) -> FluidRays:
-    """Trace camera rays (shared origin or one per ray) through the wall into the fluid."""
+    """Trace camera rays through the wall into the fluid (Snell's law at both surfaces).
+
+    Parameters
+    ----------
+    cell : Cell
+    origin : (3,) or (N, 3) ndarray
+        One shared origin or one per ray.
+    directions : (N, 3) ndarray
+        Unit directions.
+
+    Returns
+    -------
+    FluidRays
+    """
     d = np.asarray(directions, float)
     o = np.broadcast_to(np.asarray(origin, float), d.shape)
     p0 = np.asarray(cell.axis_point, float)
@@ -94,7 +107,20 @@ def trace_into_cell(cell: Cell, origin: np.ndarray, directions: np.ndarray) -> F
 
 
 def camera_fluid_rays(camera: Camera, cell: Cell | None, uv: np.ndarray) -> FluidRays:
-    """Rays from pixels, refracted into the fluid (straight camera rays when there is no cell)."""
+    """Rays from pixels, refracted into the fluid (straight camera rays when there is no cell).
+
+    Parameters
+    ----------
+    camera : Camera
+    cell : Cell or None
+    uv : (N, 2) ndarray
+        Pixels.
+
+    Returns
+    -------
+    FluidRays
+        Origins on the wall's inner surface, unit directions and a status per ray.
+    """
     o, d = camera.rays(uv)
     if cell is None:
         return FluidRays(np.broadcast_to(o, d.shape).copy(), d, np.where(np.all(np.isfinite(d), 1), RAY_OK, RAY_MISSES_CELL))
@@ -103,7 +129,23 @@ def camera_fluid_rays(camera: Camera, cell: Cell | None, uv: np.ndarray) -> Flui
 
 def project_through_cell(camera: Camera, cell: Cell | None, X: np.ndarray, iterations: int = 20,
                          tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (N, 2) of points inside the cell seen through its wall, and a converged mask."""
+    """Pixels of points inside the cell seen through its wall (the inverse of the ray trace).
+
+    Parameters
+    ----------
+    camera : Camera
+    cell : Cell or None
+    X : (N, 3) ndarray
+        mm.
+    iterations : int
+    tol : float
+        Convergence, mm of ray miss.
+
+    Returns
+    -------
+    uv : (N, 2) ndarray
+    converged : (N,) bool ndarray
+    """
     X = np.asarray(X, float).reshape(-1, 3)
     uv = camera.project(X)
     if cell is None:

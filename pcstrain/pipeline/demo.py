@@ -57,6 +57,21 @@ def _write_png(path: Path, img: np.ndarray) -> None:
 
 
 def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
+    """Run the main job on embedded synthetic data: calibrate from the cell-wall sheet, reconstruct
+    a loaded specimen through the cell, compute strain and zone strains, and write every output.
+
+    Parameters
+    ----------
+    outdir : Path
+        Gets the images, calibration, series, strain tables, figures and report.html.
+    say : callable
+        Receives a progress line per stage.
+
+    Returns
+    -------
+    dict
+        The measured errors against the known truth (strain, modulus, radius).
+    """
     outdir = Path(outdir)
     make_folder(outdir / "images")
     truth = triaxial_rig()

@@ -11,7 +11,25 @@ from pcstrain._atomic import atomic_path
 
 
 def animate(frames: list[str | os.PathLike], path: str | os.PathLike, seconds_per_frame: float = 0.5) -> Path:
-    """Write the PNGs ``frames`` as a looping GIF at ``path`` (atomically)."""
+    """Write PNG frames as a looping GIF, atomically.
+
+    Parameters
+    ----------
+    frames : list of path-like
+        The PNGs, in order.
+    path : path-like
+    seconds_per_frame : float
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    InputError
+        When there are no frames.
+    """
     if not frames:
         raise InputError(f"{path}: no frames to animate")
     images = [Image.open(f).convert("RGB") for f in frames]

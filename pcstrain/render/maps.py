@@ -77,9 +77,27 @@ VIEWS = {"front": ((0, 1, 0), (0, 0, 1)), "rear": ((0, -1, 0), (0, 0, 1)), "insi
 def strain_map(points: np.ndarray, triangles: np.ndarray, values: np.ndarray, path: str | os.PathLike, label: str,
                limits: tuple[float, float] | None = None, view: str | tuple = "cameras",
                size: tuple[int, int] = (900, 700), title: str = "") -> None:
-    """PNG of a triangulated surface coloured by ``values`` (per point; NaN shown grey), with a scalar bar.
+    """PNG of a triangulated surface coloured by ``values`` (NaN shown grey), with a scalar bar.
 
-    Pass the same ``limits`` for every frame of a series so colours compare.
+    Parameters
+    ----------
+    points : (N, 3) ndarray
+    triangles : (T, 3) int ndarray
+    values : (N,) ndarray
+    path : path-like
+    label : str
+    limits : (float, float), optional
+        Colour range; pass the same for every frame of a series so colours compare.
+    view : str or (direction, up)
+        A preset of :data:`VIEWS` or a view direction and up vector.
+    size : (int, int)
+        Pixels.
+    title : str
+
+    Raises
+    ------
+    InputError
+        When off-screen OpenGL is not available here.
     """
     import pyvista as pv
 

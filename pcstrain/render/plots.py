@@ -45,14 +45,35 @@ def field_map(x: np.ndarray, y: np.ndarray, values: np.ndarray, path: str | os.P
 
 def unrolled_map(a: np.ndarray, z: np.ndarray, values: np.ndarray, path: str | os.PathLike, label: str,
                  limits: tuple[float, float] | None = None, title: str = "") -> None:
-    """A cylinder strain map unrolled to (arc length, height), like the triaxial paper's Fig. 7."""
+    """A cylinder strain map unrolled to (arc length, height), like the triaxial paper's Fig. 7.
+
+    Parameters
+    ----------
+    a, z : (N,) ndarray
+        Arc length and height, mm (:func:`pcstrain.mesh.unroll`).
+    values : (N,) ndarray
+    path : path-like
+        The PNG.
+    label : str
+    limits : (float, float), optional
+    title : str
+    """
     field_map(a, z, values, path, label, limits, title, "arc length r*theta (mm)", "height z (mm)")
 
 
 def modulus_plot(axial: dict[str, np.ndarray], modulus: dict[str, np.ndarray], path: str | os.PathLike,
                  scatter: dict[str, np.ndarray] | None = None) -> None:
-    """Secant modulus against axial strain (log axis) for several gauge zones; ``scatter`` (relative
-    standard deviation per frame) draws a band of +-1 standard deviation around each curve."""
+    """Secant modulus against axial strain (log axis) for several gauge zones.
+
+    Parameters
+    ----------
+    axial, modulus : dict of str to (F,) ndarray
+        Per zone.
+    path : path-like
+        The PNG.
+    scatter : dict of str to (F,) ndarray, optional
+        Relative standard deviation per frame: a band of +-1 standard deviation round each curve.
+    """
     fig, ax = plt.subplots(figsize=(6, 4))
     for name in axial:
         ea, E = np.abs(axial[name]), modulus[name]
@@ -91,7 +112,17 @@ def section_plot(sections: dict[str, "Section"], path: str | os.PathLike, label:
 
 def load_plot(strain: np.ndarray, load: np.ndarray, slope: float, intercept: float, r2: float,
               path: str | os.PathLike, xlabel: str, ylabel: str) -> None:
-    """Load against strain with its linear fit."""
+    """Load against strain with its linear fit.
+
+    Parameters
+    ----------
+    strain, load : (n,) ndarray
+    slope, intercept, r2 : float
+        The fit (e.g. :func:`pcstrain.analysis.force_correlation`).
+    path : path-like
+        The PNG.
+    xlabel, ylabel : str
+    """
     fig, ax = plt.subplots(figsize=(5.5, 4))
     ax.plot(strain, load, "o", label="measured")
     xs = np.linspace(np.nanmin(strain), np.nanmax(strain), 50)
@@ -106,7 +137,17 @@ def load_plot(strain: np.ndarray, load: np.ndarray, slope: float, intercept: flo
 
 def histogram_plot(histograms: dict[str, tuple[np.ndarray, np.ndarray]], path: str | os.PathLike,
                    marks: dict[str, float] | None = None, xlabel: str = "signed distance to CAD (mm)") -> None:
-    """Error histograms (edges, counts) as densities, with vertical marks (e.g. p99)."""
+    """Error histograms as densities, with vertical marks (e.g. p99).
+
+    Parameters
+    ----------
+    histograms : dict of str to (edges, counts)
+    path : path-like
+        The PNG.
+    marks : dict of str to float, optional
+        Label -> x position.
+    xlabel : str
+    """
     fig, ax = plt.subplots(figsize=(6, 4))
     for name, (edges, counts) in histograms.items():
         edges, counts = np.asarray(edges, float), np.asarray(counts, float)

@@ -104,6 +104,20 @@ class StereoReconstructor:
     every frame and cancels from displacements; matching the reference image into the
     other cameras' current images instead measured 1.4x the displacement noise on
     DICe's static real rig.
+
+    Parameters
+    ----------
+    rig : Rig
+    images0 : list of (H, W) ndarray
+        Frame 0, one image per camera of ``rig``.
+    settings : DICSettings
+    roi : (H, W) bool ndarray, optional
+        In the reference camera's image.
+
+    Raises
+    ------
+    InputError
+        When frame 0 has no stereo match.
     """
 
     def __init__(self, rig: Rig, images0: list[np.ndarray], settings: DICSettings = DICSettings(),

@@ -73,21 +73,28 @@ def render(camera: Camera, surface: Surface, pattern: Pattern, *, supersample: i
            dark: float = 30.0, bright: float = 220.0, background: float = 90.0, noise: float = 0.5,
            bits: int = 8, rng: np.random.Generator | None = None, rows_per_chunk: int = 64,
            box: tuple[int, int, int, int] | None = None) -> np.ndarray:
-    """Image of ``surface`` with ``pattern`` seen by ``camera``.
+    """Ray-trace a camera's image of a surface carrying a pattern.
 
     Parameters
     ----------
+    camera : Camera
+    surface : Surface
+        Anything that intersects rays (a plane, a cylinder, a surface through the cell).
+    pattern : callable
+        Material coordinates to grey level.
     supersample : int
-        n, for n*n samples per pixel (a box filter over the pixel).
-    dark, bright : float
-        Grey levels of reflectance 0 and 1; ``background`` where the ray misses the sheet.
-    noise : float
-        Standard deviation of additive Gaussian noise in grey levels.
+    dark, bright, background, noise : float
+        Grey levels and noise.
     bits : int
-        8 or 16; the result is rounded and clipped to that range (uint8 or uint16).
-    box : (x0, y0, x1, y1), optional
-        Trace only the pixels with x0 <= x < x1 and y0 <= y < y1 (the caller knows the
-        surface lies within); the rest of the image is ``background``.
+    rng : numpy.random.Generator, optional
+    rows_per_chunk : int
+        Image rows traced at once (memory).
+    box : (int, int, int, int), optional
+        x0, y0, x1, y1: trace only these pixels (the rest is background).
+
+    Returns
+    -------
+    (H, W) ndarray
     """
     rng = np.random.default_rng() if rng is None else rng
     w, h = camera.image_size

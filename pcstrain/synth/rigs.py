@@ -14,7 +14,20 @@ from pcstrain.synth.render import CylinderSheet, Plane, render
 
 
 def look_at(center: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
-    """World-to-camera (R, t) of a camera at ``center`` looking at ``target`` (image y down, ``up`` up)."""
+    """World-to-camera pose of a camera at ``center`` looking at ``target`` (image y down).
+
+    Parameters
+    ----------
+    center, target : (3,) ndarray
+        mm.
+    up : (3,) array-like
+        The world direction that appears up in the image.
+
+    Returns
+    -------
+    R : (3, 3) ndarray
+    t : (3,) ndarray
+    """
     center = np.asarray(center, float)
     z = np.asarray(target, float) - center
     z /= np.linalg.norm(z)
@@ -47,6 +60,23 @@ def board_views(rig: Rig, spec: BoardSpec, n: int, seed: int = 1, distance: floa
 
     Boards are placed around the point where the cameras' optical axes meet (or
     ``distance`` ahead of the first camera when they do not).
+
+    Parameters
+    ----------
+    rig : Rig
+    spec : BoardSpec
+    n : int
+    seed : int
+    distance : float
+        mm.
+    noise : float
+        Grey-level noise (standard deviation).
+    supersample : int
+
+    Returns
+    -------
+    tuple of list of (H, W) ndarray
+        One list of views per camera.
     """
     rng = np.random.default_rng(seed)
     pattern = board_pattern(spec)
@@ -95,7 +125,19 @@ def tyre_rig() -> tuple[Rig, np.ndarray, np.ndarray]:
 
 
 def triaxial_rig(width: int = 1280, height: int = 1024, distance: float = 400.0) -> Rig:
-    """Two cameras 400 mm from a cell axis, 60 degrees apart, looking at mid-height (cell frame)."""
+    """Two cameras ``distance`` from a cell axis, 60 degrees apart, looking at mid-height (cell frame).
+
+    Parameters
+    ----------
+    width, height : int
+        Image size, px.
+    distance : float
+        mm.
+
+    Returns
+    -------
+    Rig
+    """
     cams = {}
     for name, az, k1 in (("left", 25.0, -0.08), ("right", 85.0, -0.06)):
         a = np.radians(az)

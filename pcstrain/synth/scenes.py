@@ -22,7 +22,19 @@ from pcstrain.synth.speckle import Speckle
 
 @dataclass
 class CylinderSpecimen:
-    """A speckled circular cylinder (axis Z through the origin), uniformly strained and shifted."""
+    """A speckled circular cylinder (axis Z through the origin), uniformly strained and shifted.
+
+    Parameters
+    ----------
+    radius, height, z0 : float
+        mm; the specimen spans z0 .. z0 + height.
+    axial, radial : float
+        Uniform strains (stretch) applied.
+    shift : (3,) ndarray
+        Rigid shift, mm.
+    barrel : float
+        Extra radial strain at mid-height (parabolic).
+    """
 
     radius: float = 37.5
     height: float = 150.0
@@ -71,7 +83,14 @@ class CylinderSpecimen:
 
 @dataclass
 class ThroughCell:
-    """A surface seen through the cell wall: camera rays are refracted before they meet it."""
+    """A surface seen through the cell wall: camera rays are refracted before they meet it.
+
+    Parameters
+    ----------
+    surface : CylinderSpecimen
+    cell : Cell or None
+        None: straight rays.
+    """
 
     surface: CylinderSpecimen
     cell: Cell | None
@@ -85,7 +104,24 @@ class ThroughCell:
 
 def render_specimen(camera: Camera, specimen: CylinderSpecimen, speckle: Speckle, cell: Cell | None, *,
                     supersample: int = 2, noise: float = 1.0, rng: np.random.Generator | None = None) -> np.ndarray:
-    """One camera's image of the specimen through the cell (8-bit)."""
+    """One camera's image of the specimen through the cell.
+
+    Parameters
+    ----------
+    camera : Camera
+    specimen : CylinderSpecimen
+    speckle : Speckle
+    cell : Cell or None
+    supersample : int
+    noise : float
+        Grey-level noise (standard deviation).
+    rng : numpy.random.Generator, optional
+
+    Returns
+    -------
+    (H, W) ndarray
+        8-bit grey levels.
+    """
     return render(camera, ThroughCell(specimen, cell), speckle.evaluate, supersample=supersample, noise=noise,
                   dark=30.0, bright=220.0, background=15.0, rng=rng)
 
@@ -100,7 +136,19 @@ def specimen_dots(specimen: CylinderSpecimen, pitch_mm: float = 4.0, diameter_mm
 
 
 def specimen_speckle(specimen: CylinderSpecimen, size_mm: float = 0.25, seed: int = 0) -> Speckle:
-    """Speckle over the specimen's unrolled surface (a, Z), blobs ``size_mm`` across."""
+    """Speckle over the specimen's unrolled surface (a, Z).
+
+    Parameters
+    ----------
+    specimen : CylinderSpecimen
+    size_mm : float
+        Blob size.
+    seed : int
+
+    Returns
+    -------
+    Speckle
+    """
     circumference = 2 * np.pi * specimen.radius
     sp = Speckle.random(circumference, specimen.height + 2 * specimen.z0, radius=size_mm / 2, density=0.5, seed=seed)
     sp.centres[:, 0] -= circumference / 2  # a in [-pi R, pi R]

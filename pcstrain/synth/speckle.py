@@ -20,7 +20,15 @@ Mapping = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 @dataclass
 class Speckle:
-    """Blob centres (N, 2) and radius in material units; cell lists for fast evaluation."""
+    """Blob centres and radius in material units, with cell lists for fast evaluation.
+
+    Attributes
+    ----------
+    centres : (N, 2) ndarray
+    radius : float
+    cell, origin, starts, order, ncx, ncy
+        The cell list (built by :meth:`random` and the other constructors, not by hand).
+    """
 
     centres: np.ndarray
     radius: float
@@ -85,7 +93,25 @@ def _blob_sum(X, Y, centres, sigma, cell, ox, oy, starts, ncx, ncy, out):
 def render_speckle(speckle: Speckle, width: int, height: int, inverse_map: Mapping | None = None, *,
                    supersample: int = 3, dark: float = 30.0, bright: float = 220.0, noise: float = 1.0,
                    bits: int = 8, rng: np.random.Generator | None = None) -> np.ndarray:
-    """Image (height, width) of the speckle under ``inverse_map`` (identity when None)."""
+    """Image of the speckle under ``inverse_map`` (identity when None).
+
+    Parameters
+    ----------
+    speckle : Speckle
+    width, height : int
+    inverse_map : callable, optional
+        Image (x, y) to material coordinates: the warp to apply.
+    supersample : int
+    dark, bright : float
+        Grey levels of the blobs and the background.
+    noise : float
+    bits : int
+    rng : numpy.random.Generator, optional
+
+    Returns
+    -------
+    (height, width) ndarray
+    """
     rng = np.random.default_rng() if rng is None else rng
     ox, oy = supersample_offsets(supersample)
     out = np.empty((height, width))

@@ -35,7 +35,19 @@ PAPER_F_PX = 3.5e-3 / 4.8e-6
 
 
 def paper_rig(lens: str = "rational") -> tuple[Rig, np.ndarray, np.ndarray]:
-    """The paper's rig with wide-angle lenses, in the first camera's frame, and the layout-to-camera (R0, t0)."""
+    """The tyre paper's rig with wide-angle lenses, in the first camera's frame.
+
+    Parameters
+    ----------
+    lens : str
+        Lens model of both cameras.
+
+    Returns
+    -------
+    rig : Rig
+    R0, t0 : ndarray
+        The layout-to-camera transform.
+    """
     rig, R0, t0 = layout_rig(PAPER_BASELINE_MM, PAPER_DEPTH_MM, np.radians(PAPER_PAN_DEG), PAPER_F_PX, (1280, 1024))
     for name, cam in rig.cameras.items():
         rig.cameras[name] = wide_angle_camera(lens, PAPER_F_PX, cam.image_size, cam.R, cam.t)
@@ -153,6 +165,22 @@ def liner_images(rig: Rig, liner: DeflectedLiner, speckle: Speckle, half: tuple[
 
     Only the pixels around that part are traced (the rest is background): its outline,
     widened by 2 mm, is projected into each camera to bound them.
+
+    Parameters
+    ----------
+    rig : Rig
+    liner : DeflectedLiner
+    speckle : Speckle
+    half : (float, float)
+        Half extents of the speckled part, mm.
+    supersample : int
+    noise : float
+    rng : numpy.random.Generator, optional
+
+    Returns
+    -------
+    list of (H, W) ndarray
+        One per camera.
     """
     ha, hb = half
 
@@ -173,7 +201,21 @@ def liner_images(rig: Rig, liner: DeflectedLiner, speckle: Speckle, half: tuple[
 
 
 def liner_roi(camera: Camera, liner: DeflectedLiner, half: tuple[float, float], inset: float) -> np.ndarray:
-    """Mask of ``camera``'s pixels that see the speckled part shrunk by ``inset`` mm on every side."""
+    """Mask of ``camera``'s pixels that see the speckled part shrunk by ``inset`` mm on every side.
+
+    Parameters
+    ----------
+    camera : Camera
+    liner : DeflectedLiner
+    half : (float, float)
+        Half extents of the speckled part, mm.
+    inset : float
+        mm.
+
+    Returns
+    -------
+    (H, W) bool ndarray
+    """
     ha, hb = half[0] - inset, half[1] - inset
     edge = np.linspace(-1, 1, 50)
     A = np.concatenate([edge * ha, np.full(50, ha), -edge * ha, np.full(50, -ha)])
