@@ -105,7 +105,7 @@ def reconstruct_pairs(rig: Rig, pairs: list[tuple[str, str]], frames: list[list[
         FrameStore(outdir).folder.mkdir(exist_ok=True)
         for job in jobs:
             run(job)
-            inputs = frame_inputs(job.rig, job.frames, settings, job.roi, mode, reference)
+            inputs = frame_inputs(job)
             parts.append((job.store, inputs))
             keys.append(inputs_key(inputs[0]))
         merged = _MergedFrames(parts)

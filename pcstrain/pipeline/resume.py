@@ -22,11 +22,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pcstrain._atomic import atomic_path
-from pcstrain.camera.rig import Rig
-from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
 
 if TYPE_CHECKING:
+    from pcstrain.pipeline.run import RunSettings
     from pcstrain.stereo.reconstruct import StereoFrame
 
 
@@ -52,19 +51,13 @@ def _digest(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
 
 
-def frame_inputs(rig: Rig, frames: list[list[Path]], settings: DICSettings, roi: np.ndarray | None, mode: str,
-                 reference: str) -> list[dict[str, str]]:
-    """Digests of every input of each frame (a dict of named digests per frame).
+def frame_inputs(job: "RunSettings") -> list[dict[str, str]]:
+    """Digests of every input of each frame of a run (a dict of named digests per frame).
 
     Parameters
     ----------
-    rig : Rig
-    frames : list of list of Path
-        ``frames[k][c]``: camera ``c``'s image of frame ``k``.
-    settings : DICSettings
-    roi : (H, W) bool array or None
-    mode, reference : str
-        As in :func:`pcstrain.pipeline.run.reconstruct_series`.
+    job : RunSettings
+        Its rig, frames, DIC settings, region of interest, mode and reference shape each frame.
 
     Returns
     -------
@@ -74,20 +67,19 @@ def frame_inputs(rig: Rig, frames: list[list[Path]], settings: DICSettings, roi:
     from pcstrain import __version__
     from pcstrain.io.calibration import rig_to_dict
 
-    cal = rig_to_dict(rig)
+    cal, roi, previous = rig_to_dict(job.rig), job.roi, job.reference == "previous"
     shared = {
         "pcstrain": __version__,
         "calibration": _digest({k: cal.get(k) for k in ("cameras", "cell")}),
-        "settings": _digest({"dic": dataclasses.asdict(settings), "mode": mode, "reference": reference}),
+        "settings": _digest({"dic": dataclasses.asdict(job.settings), "mode": job.mode, "reference": job.reference}),
         "roi": "none" if roi is None else _digest([list(roi.shape), hashlib.sha256(np.packbits(roi)).hexdigest()]),
     }
-    images = [_digest([file_digest(p) for p in cams]) for cams in frames]
+    images = [_digest([file_digest(p) for p in cams]) for cams in job.frames]
     out = []
     chain = images[0]
     for k, own in enumerate(images):
-        chain = _digest([chain, own]) if reference == "previous" and k else chain
-        out.append({**shared, "reference images": images[0],
-                    "images": chain if reference == "previous" else own})
+        chain = _digest([chain, own]) if previous and k else chain
+        out.append({**shared, "reference images": images[0], "images": chain if previous else own})
     return out
 
 

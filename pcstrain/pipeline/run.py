@@ -216,7 +216,7 @@ def _reconstruct_locked(job: RunSettings) -> PointSeries:
     rig, frames = job.rig, job.frames
     _check_cell(rig)
     images = _Images(frames)
-    inputs = frame_inputs(rig, frames, job.settings, job.roi, job.mode, job.reference)
+    inputs = frame_inputs(job)
     if job.mode in ("ptv", "hybrid"):
         # Dots are tracked frame to frame with their velocities; deterministic, so a rerun
         # simply repeats the (quick) tracking.
