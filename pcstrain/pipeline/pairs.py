@@ -22,8 +22,8 @@ from pcstrain._atomic import make_folder
 from pcstrain.io.jsonio import write_json
 from pcstrain.points import PointSeries
 from pcstrain.stereo.reconstruct import StereoFrame
-from pcstrain.pipeline.resume import FrameStore, OutdirLock, frame_inputs, inputs_key
-from pcstrain.pipeline.run import RunSettings, run, write_outputs
+from pcstrain.pipeline.resume import FrameStore, OutdirLock, RunSettings, frame_inputs, inputs_key
+from pcstrain.pipeline.run import run, write_outputs
 
 
 def parse_pairs(text: str, rig: Rig) -> list[tuple[str, str]]:

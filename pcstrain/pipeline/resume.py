@@ -1,5 +1,5 @@
-"""Saved frames of a reconstruction (:class:`FrameStore`), what each was made from, and the lock that
-keeps one run per folder.
+"""A reconstruction run's state: its settings (:class:`RunSettings`), its saved frames
+(:class:`FrameStore`), what each was made from, and the lock that keeps one run per folder.
 
 A frame file records the digests of everything that shapes it: the whole calibration
 (every camera's K, distortion, pose and image size, and the cell block), the DIC
@@ -16,8 +16,9 @@ import json
 import os
 import socket
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -25,8 +26,79 @@ from pcstrain._atomic import atomic_path
 from pcstrain.errors import InputError
 
 if TYPE_CHECKING:
-    from pcstrain.pipeline.run import RunSettings
+    from pcstrain.camera.rig import Rig
+    from pcstrain.dic.engine import DICSettings
     from pcstrain.stereo.reconstruct import StereoFrame
+
+
+#: Matching modes: subset DIC, target dots by blob centroid, target dots by blob-guided DIC.
+MODES = ("dic", "ptv", "hybrid")
+#: What each frame is matched against: frame 0, or the previous frame (tracked).
+REFERENCES = ("first", "previous")
+
+
+@dataclass
+class RunSettings:
+    """One reconstruction run: its inputs, where it writes and how it runs; checked once, on creation.
+
+    Parameters
+    ----------
+    rig : Rig
+    frames : list of list of Path
+        ``frames[k][c]``: camera ``c``'s image of frame ``k``.
+    outdir : Path
+        The output folder (its frame files make a rerun resume).
+    settings : DICSettings, optional
+        The defaults when None.
+    roi : (H, W) bool ndarray or None
+        In the reference camera's image.
+    workers : int
+        Parallel frames (dask processes); 1 runs in this process.
+    scheduler : str or None
+        Address of a dask distributed scheduler.
+    progress : callable (done, total) or None
+    mode : str
+        One of :data:`MODES`.
+    reference : str
+        One of :data:`REFERENCES`; ``previous`` applies to mode ``dic``.
+
+    Raises
+    ------
+    InputError
+        On an unknown ``mode`` or ``reference``, ``reference`` previous with target dots, or ``workers`` < 1.
+    """
+
+    rig: Rig
+    frames: list[list[Path]]
+    outdir: Path
+    settings: DICSettings | None = None
+    roi: np.ndarray | None = None
+    workers: int = 1
+    scheduler: str | None = None
+    progress: Callable[[int, int], None] | None = None
+    mode: str = "dic"
+    reference: str = "first"
+
+    def __post_init__(self) -> None:
+        if self.settings is None:
+            from pcstrain.dic.engine import DICSettings  # OpenCV loads only when a run needs it
+
+            self.settings = DICSettings()
+        if self.mode not in MODES:
+            raise InputError(f"`mode` {self.mode}: choose dic, ptv or hybrid")
+        if self.reference not in REFERENCES:
+            raise InputError(f"`reference` {self.reference}: choose first or previous")
+        if self.reference == "previous" and self.mode != "dic":
+            raise InputError("`reference` previous applies to `mode` dic (target dots are tracked frame to frame anyway)")
+        if self.workers < 1:
+            raise InputError(f"`workers` {self.workers}: must be at least 1")
+        self.outdir = Path(self.outdir)
+        self.store = FrameStore(self.outdir)
+
+    def tick(self, k: int) -> None:
+        """Frame ``k`` is done."""
+        if self.progress:
+            self.progress(k, len(self.frames) - 1)
 
 
 def file_digest(path: str | os.PathLike) -> str:
@@ -51,7 +123,7 @@ def _digest(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
 
 
-def frame_inputs(job: "RunSettings") -> list[dict[str, str]]:
+def frame_inputs(job: RunSettings) -> list[dict[str, str]]:
     """Digests of every input of each frame of a run (a dict of named digests per frame).
 
     Parameters

@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -34,7 +33,7 @@ from pcstrain.points import PointSeries
 from pcstrain.io.points_files import fill_series_h5, write_points_csv
 from pcstrain.dic.tracking import iter_track
 from pcstrain.render.maps import surface_polydata
-from pcstrain.pipeline.resume import FrameStore, OutdirLock, frame_inputs, inputs_key
+from pcstrain.pipeline.resume import OutdirLock, RunSettings, frame_inputs, inputs_key
 from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor
 from pcstrain.stereo.triangulate import triangulate_pixels
 from pcstrain.stereo.targets import reconstruct_targets
@@ -80,71 +79,6 @@ def _frame_task(recon: StereoReconstructor, paths: list[Path], shapes: list[tupl
                              f"same path as this machine (a shared filesystem)")
     frame, _ = recon.frame([_read_checked(p, shape) for p, shape in zip(paths, shapes)])
     return k, frame
-
-
-#: Matching modes: subset DIC, target dots by blob centroid, target dots by blob-guided DIC.
-MODES = ("dic", "ptv", "hybrid")
-#: What each frame is matched against: frame 0, or the previous frame (tracked).
-REFERENCES = ("first", "previous")
-
-
-@dataclass
-class RunSettings:
-    """One reconstruction run: its inputs, where it writes and how it runs; checked once, on creation.
-
-    Parameters
-    ----------
-    rig : Rig
-    frames : list of list of Path
-        ``frames[k][c]``: camera ``c``'s image of frame ``k``.
-    outdir : Path
-        The output folder (its frame files make a rerun resume).
-    settings : DICSettings
-    roi : (H, W) bool ndarray or None
-        In the reference camera's image.
-    workers : int
-        Parallel frames (dask processes); 1 runs in this process.
-    scheduler : str or None
-        Address of a dask distributed scheduler.
-    progress : callable (done, total) or None
-    mode : str
-        One of :data:`MODES`.
-    reference : str
-        One of :data:`REFERENCES`; ``previous`` applies to mode ``dic``.
-
-    Raises
-    ------
-    InputError
-        On an unknown ``mode`` or ``reference``, ``reference`` previous with target dots, or ``workers`` < 1.
-    """
-
-    rig: Rig
-    frames: list[list[Path]]
-    outdir: Path
-    settings: DICSettings = field(default_factory=DICSettings)
-    roi: np.ndarray | None = None
-    workers: int = 1
-    scheduler: str | None = None
-    progress: Callable[[int, int], None] | None = None
-    mode: str = "dic"
-    reference: str = "first"
-
-    def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise InputError(f"`mode` {self.mode}: choose dic, ptv or hybrid")
-        if self.reference not in REFERENCES:
-            raise InputError(f"`reference` {self.reference}: choose first or previous")
-        if self.reference == "previous" and self.mode != "dic":
-            raise InputError("`reference` previous applies to `mode` dic (target dots are tracked frame to frame anyway)")
-        if self.workers < 1:
-            raise InputError(f"`workers` {self.workers}: must be at least 1")
-        self.outdir = Path(self.outdir)
-        self.store = FrameStore(self.outdir)
-
-    def tick(self, k: int) -> None:
-        """Frame ``k`` is done."""
-        if self.progress:
-            self.progress(k, len(self.frames) - 1)
 
 
 def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, settings: DICSettings = DICSettings(),
