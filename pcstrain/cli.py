@@ -493,11 +493,10 @@ def triaxial_cmd(
         raise InputError(f"--measure {measure!r}: choose one of {', '.join(MEASURES)}")
     if smooth < 1 or smooth % 2 == 0:
         raise InputError(f"--smooth {smooth}: the window must be an odd number of frames (a centred average)")
-    inputs = [p for p in (strain, stress, global_) if p is not None]
-    if any(output.resolve() == p.resolve() for p in inputs):
-        raise InputError(f"-o {output}: is one of the inputs")
-    if not output.parent.resolve().is_dir():
-        raise InputError(f"{output.parent}: output folder does not exist")
+    siblings = (["table1.csv", "modulus.png"] if stress is not None else []) + \
+        (["precision.csv", "point_precision.csv"] if static else [])
+    check_outputs({"-o": output}, {"--strain": strain, "--stress": stress, "--global": global_},
+                  files=[_sibling(output, s) for s in siblings])
     if global_ is not None and (height is None or not height > 0):
         raise InputError("--global needs --height (the specimen's initial height in mm, > 0)")
     table = parse_zones(zones) if zones is not None else None
@@ -570,8 +569,9 @@ def contact_patch_cmd(
     import numpy as np
 
     from pcstrain.analysis.contact_patch import analyse_sections, force_correlation, patch_coordinates, vertical_stiffness
-    from pcstrain._atomic import atomic_open
+    from pcstrain._atomic import make_folder
     from pcstrain.io.jsonio import write_json
+    from pcstrain.io.patch_tables import write_peaks_csv, write_sections_csv
     from pcstrain.io.strain_table import read_strain_csv
     from pcstrain.io.tables import read_columns
     from pcstrain.render.plots import field_map, load_plot, section_plot
@@ -583,8 +583,9 @@ def contact_patch_cmd(
         raise InputError(f"--band {band!r}: expected Y0:Y1 with Y0 < Y1 (mm)") from None
     if smooth < 1:
         raise InputError(f"--smooth {smooth}: must be at least 1")
-    if output.resolve() == strain.resolve() or (force is not None and output.resolve() == force.resolve()):
-        raise InputError(f"-o {output}: is one of the inputs")
+    check_outputs({}, {"--strain": strain, "--force": force}, folders={"-o": output},
+                  files=[output / n for n in ("sections.csv", "peaks.csv", "contact_patch.json")],
+                  owned=[output / "maps"])
     ids, positions, strains = read_strain_csv(strain)
     comps = [c for c in ("e_xx", "e_yy") if c in strains]
     if not comps:
@@ -612,20 +613,9 @@ def contact_patch_cmd(
         if "deflection_mm" in pd.read_csv(force, nrows=0).columns:
             dk, dv = read_columns(force, "frame", "deflection_mm")
             stiffness = vertical_stiffness(fv, dv, float(np.min(dv)), float(np.max(dv)))
-    output.mkdir(parents=True, exist_ok=True)
-    (output / "maps").mkdir(exist_ok=True)
-    with atomic_open(output / "sections.csv", "w") as fh:
-        fh.write("frame,component,s_mm,raw,smooth,id\n")
-        for c, res in results.items():
-            for k, sec in enumerate(res.sections):
-                for s_, r_, m_, i_ in zip(sec.s, sec.raw, sec.smooth, ids[sec.index]):
-                    fh.write(f"{k},{c},{s_:.6g},{r_:.9g},{m_:.9g},{i_}\n".replace("nan", ""))
-    with atomic_open(output / "peaks.csv", "w") as fh:
-        fh.write("frame,component,kind,s_mm,value,prominence\n")
-        for c, res in results.items():
-            for k, found in enumerate(res.peaks):
-                for p in found:
-                    fh.write(f"{k},{c},{p.kind},{p.s:.6g},{p.value:.9g},{p.prominence:.9g}\n")
+    make_folder(output / "maps")
+    write_sections_csv(output / "sections.csv", results, ids)
+    write_peaks_csv(output / "peaks.csv", results)
     for c, res in results.items():
         limits = tuple(np.nanpercentile(strains[c][1:], [1, 99])) if F > 1 else None
         for k in range(1, F):  # every load on the same colour scale, so the maps compare
