@@ -22,7 +22,8 @@ from pcstrain._atomic import make_folder
 from pcstrain.io.jsonio import write_json
 from pcstrain.points import PointSeries
 from pcstrain.stereo.reconstruct import StereoFrame
-from pcstrain.pipeline.resume import FrameStore, OutdirLock, RunSettings, frame_inputs, inputs_key
+from pcstrain.pipeline.frames import FrameStore, RunSettings, frame_inputs
+from pcstrain.pipeline.resume import OutdirLock, inputs_key
 from pcstrain.pipeline.run import run, write_outputs
 
 

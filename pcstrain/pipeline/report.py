@@ -20,7 +20,7 @@ import pandas as pd
 from markdown_it import MarkdownIt
 
 from pcstrain.errors import InputError
-from pcstrain.pipeline.resume import FrameStore
+from pcstrain.pipeline.frames import FrameStore
 from pcstrain._atomic import atomic_open
 
 #: Subfolders of a results folder whose figures belong to it (per-frame strain maps).

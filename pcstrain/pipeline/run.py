@@ -33,7 +33,8 @@ from pcstrain.points import PointSeries
 from pcstrain.io.points_files import fill_series_h5, write_points_csv
 from pcstrain.dic.tracking import iter_track
 from pcstrain.render.maps import surface_polydata
-from pcstrain.pipeline.resume import OutdirLock, RunSettings, frame_inputs, inputs_key
+from pcstrain.pipeline.frames import RunSettings, frame_inputs
+from pcstrain.pipeline.resume import OutdirLock, inputs_key
 from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor
 from pcstrain.stereo.triangulate import triangulate_pixels
 from pcstrain.stereo.targets import reconstruct_targets
