@@ -80,7 +80,7 @@ def check_outputs(outputs: Mapping[str, PathLike | None], inputs: Mapping[str, P
         seen[real] = flag
         for src_flag, src in srcs.items():
             if _same(out, src):
-                raise InputError(f"{flag} {out} is also the input {src_flag}: refusing to overwrite it")
+                raise InputError(f"{flag} {out} is also the input {src_flag}: refusing to overwrite one of the inputs")
         if not any(_inside(out, Path(f)) for f in folders.values()):
             parent = out.parent if str(out.parent) else Path(".")
             if not parent.is_dir():
