@@ -14,8 +14,8 @@ import pcstrain
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("numpy", "scipy", "cv2", "numba", "open3d", "pyvista", "vtk", "dask", "distributed", "matplotlib",
          "pandas", "h5py", "trimesh", "tqdm")
-SUBPACKAGES = ("analysis", "cad", "camera", "design", "dic", "imaging", "io", "mesh", "optics", "render", "stereo",
-               "synth")
+SUBPACKAGES = ("analysis", "cad", "camera", "design", "dic", "imaging", "io", "mesh", "optics", "pipeline", "render",
+               "stereo", "synth")
 
 
 def _run(code: str) -> str:
