@@ -11,7 +11,7 @@ import pcstrain
 
 EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples").glob("plot_*.py"))
 #: Inner modules the examples still need (ground truth and the cell's ray tracer have no public face yet).
-NOT_YET_PUBLIC = {"pcstrain.synth.speckle", "pcstrain.synth.rigs", "pcstrain.optics.cell"}
+FACES = {"pcstrain.synth", "pcstrain.optics"}  # subpackage faces the examples use (tests/test_layering.py checks their names)
 
 
 @pytest.mark.parametrize("script", EXAMPLES, ids=lambda p: p.stem)
@@ -31,7 +31,7 @@ def test_example_uses_the_public_api(script):
     assert ast.get_docstring(tree), "a gallery example starts with its title and what it shows"
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and node.module.startswith("pcstrain"):
-            assert node.module in NOT_YET_PUBLIC, node.module
+            assert node.module in FACES, node.module
         if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "pcstrain":
             assert node.attr in pcstrain.__all__, node.attr
 
