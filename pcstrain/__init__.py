@@ -43,11 +43,11 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "InputError": "errors", "read_grey": "io.images",
     # 2-D DIC
     "DICSettings": "dic.engine", "Reference": "dic.engine", "correlate": "dic.engine",
-    "find_targets": "dic.ptv", "track_targets": "dic.ptv", "track_series": "dic.series",
+    "find_targets": "dic.ptv", "track_targets": "dic.ptv", "track_series": "dic.tracking",
     # 3-D points
     "triangulate": "stereo.triangulate", "StereoReconstructor": "stereo.reconstruct",
-    "reconstruct_series": "stereo.series",
-    "PointSeries": "series", "read_series": "series", "write_points_csv": "series",
+    "reconstruct_series": "pipeline.run",
+    "PointSeries": "points", "read_series": "io.points_files", "write_points_csv": "io.points_files",
     # strain
     "surface_strain": "analysis.strain", "secant_modulus": "analysis.cylinder", "zone_strains": "analysis.cylinder",
     "find_section_peaks": "analysis.contact_patch", "force_correlation": "analysis.contact_patch",
@@ -55,6 +55,6 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "smooth_series": "analysis.smoothing", "static_precision": "analysis.precision",
     # CAD and reports
     "compare": "cad.compare", "load_mesh": "cad.meshes",
-    "animate": "render.animation", "strain_map": "render.maps", "write_strain_vtk": "render.maps",
-    "write_report": "report",
+    "animate": "render.animation", "strain_map": "render.maps", "write_strain_vtk": "io.vtk",
+    "write_report": "pipeline.report",
 })

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import signal
 import sys
 from pathlib import Path
@@ -11,7 +12,7 @@ from typing import List, Optional
 import typer
 
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import output_transaction
+from pcstrain._atomic import output_transaction
 from pcstrain.io.paths import check_outputs
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -21,6 +22,19 @@ app.add_typer(calibrate_app, name="calibrate")
 
 
 _QUIET = {"on": False}
+
+#: Library parameters whose flag is not simply ``--name`` (library errors name parameters in backticks).
+_FLAGS = {"rect": "--roi", "k": "--spacing", "n": "--smooth"}
+
+
+def _as_flags(message: str) -> str:
+    """A library error or warning as the command line says it: each `parameter` becomes its flag."""
+    return re.sub(r"`([a-z_][a-z0-9_]*)`", lambda m: _FLAGS.get(m[1], "--" + m[1].replace("_", "-")), message)
+
+
+def _flag_warnings(record: logging.LogRecord) -> bool:
+    record.msg, record.args = _as_flags(record.getMessage()), ()
+    return True
 
 
 def _version(value: bool) -> None:
@@ -37,6 +51,23 @@ def _options(quiet: bool = typer.Option(False, "--quiet", "-q", help="no summary
              version: bool = typer.Option(False, "--version", is_eager=True, callback=_version,
                                           help="print the version and exit")) -> None:
     _QUIET["on"] = quiet
+
+
+def _camera_values(items: List[str], value: str = "GLOB", cameras=None, source: Path | None = None) -> dict[str, str]:
+    """``--image CAMERA=VALUE`` options to {camera: value}, every one checked before any work.
+
+    With ``cameras``, each must be one of them (``source`` names the calibration they come from).
+    """
+    out: dict[str, str] = {}
+    for item in items:
+        name, sep, v = item.partition("=")
+        if not sep or not name or not v or (cameras is not None and name not in cameras):
+            where = f" with a camera of {source}" if cameras is not None else ""
+            raise InputError(f"--image {item!r}: expected CAMERA={value}{where}")
+        if name in out:
+            raise InputError(f"--image {item!r}: camera {name!r} given twice")
+        out[name] = v
+    return out
 
 
 def _given(ctx: typer.Context, *names: str) -> list[str]:
@@ -119,14 +150,7 @@ def calibrate_rig_cmd(
     """Calibrate N cameras jointly from board views not every camera sees (one bundle adjustment)."""
     from pcstrain.io.images import expand_glob
 
-    globs: dict[str, str] = {}
-    for item in image:
-        name, sep, pattern = item.partition("=")
-        if not sep or not name or not pattern:
-            raise InputError(f"--image {item!r}: expected CAMERA=GLOB")
-        if name in globs:
-            raise InputError(f"--image {item!r}: camera {name!r} given twice")
-        globs[name] = pattern
+    globs = _camera_values(image)
     if len(globs) < 2:
         raise InputError("calibrate rig needs at least two cameras (--image CAMERA=GLOB twice or more)")
     files = {n: expand_glob(g, f"images for camera {n}") for n, g in globs.items()}
@@ -189,14 +213,7 @@ def calibrate_sheet_cmd(
         except ValueError:
             raise InputError(f"--cell {cell!r}: expected R_INNER,R_OUTER,N_WALL,N_INSIDE") from None
         cell_block = Cell(r_inner=r_in, r_outer=r_out, n_wall=n_wall, n_inside=n_in)
-    views = {}
-    for item in image:  # every --image checked before any work
-        name, sep, path = item.partition("=")
-        if not sep or not name or not path:
-            raise InputError(f"--image {item!r}: expected CAMERA=IMAGE")
-        if name in views:
-            raise InputError(f"--image {item!r}: camera {name!r} given twice")
-        views[name] = path
+    views = _camera_values(image, "IMAGE")  # every --image checked before any work
     cameras, worst = {}, 0.0
     for name, path in views.items():
         fit, det = calibrate_sheet_image(spec, read_grey(path), name=path)
@@ -306,8 +323,8 @@ def reconstruct_cmd(
     from pcstrain.io.calibration import load_rig
     from pcstrain.io.images import expand_glob, pair_frames
     from pcstrain.camera.rig import Rig
-    from pcstrain.stereo.pairs import parse_pairs, reconstruct_pairs
-    from pcstrain.stereo.series import reconstruct_series
+    from pcstrain.pipeline.pairs import parse_pairs, reconstruct_pairs
+    from pcstrain.pipeline.run import reconstruct_series
 
     if mode not in ("dic", "ptv", "hybrid"):
         raise InputError(f"--mode {mode}: choose dic, ptv or hybrid")
@@ -330,11 +347,7 @@ def reconstruct_cmd(
                                          ctx=ctx)  # a missing option, as before --pairs made them optional
     pair_list = parse_pairs(pairs, rig) if pairs is not None else None
     globs = {rig.names[0]: left, rig.names[1]: right} if pair_list is None else {}
-    for item in image:
-        name, sep, pattern = item.partition("=")
-        if not sep or name not in rig.cameras:
-            raise InputError(f"--image {item!r}: expected CAMERA=GLOB with a camera of {calibration}")
-        globs[name] = pattern
+    globs.update(_camera_values(image, cameras=rig.cameras, source=calibration))
     if pair_list is not None:  # only the pairs' cameras, in calibration order
         rig = Rig({n: c for n, c in rig.cameras.items() if any(n in p for p in pair_list)},
                   rms_px=rig.rms_px, cell=rig.cell)
@@ -397,8 +410,8 @@ def strain_cmd(
 
     from pcstrain.analysis.strain import surface_strain
     from pcstrain.io.strain_table import write_strain_csv
-    from pcstrain.render.maps import write_strain_vtk
-    from pcstrain.series import read_series
+    from pcstrain.io.vtk import write_strain_vtk
+    from pcstrain.io.points_files import read_series
 
     if surface not in ("plane", "cylinder"):
         raise InputError(f"--surface {surface!r}: choose plane or cylinder")
@@ -424,12 +437,11 @@ def strain_cmd(
     radial = radial or ("axis" if axis is not None else "hoop")
     field = surface_strain(series, surface, measure, spacing=spacing, normal=n, axis=axis or "frame",
                            weighting=weighting, radial=radial)
-    write_strain_csv(field, series.valid, output)
-    pvd = write_strain_vtk(np.where(series.valid[..., None], field.positions, np.nan), field.mesh.triangles,
-                           {n: field[n] for n in field.names}, output.parent, output.stem, ids=field.ids)
+    write_strain_csv(field, output)
+    pvd = write_strain_vtk(field.positions, field.mesh.triangles, {n: field[n] for n in field.names}, output.parent,
+                           output.stem, ids=field.ids)
     last = field.values[-1]
-    names = ("e_xx", "e_yy", "e_xy") if surface == "plane" else ("e_axial", "e_circ", "e_radial")
-    means = ", ".join(f"{c} {np.nanmean(field[c][-1]):+.6f}" for c in names)
+    means = ", ".join(f"{c} {np.nanmean(field[c][-1]):+.6f}" for c in field.columns)
     lost = int(np.sum(~np.isfinite(last[:, 0])))
     _say(f"{output}: {series.n_frames} frames x {series.n_points} points, {len(field.mesh.triangles)} triangles; "
          f"last frame mean {means}; {lost} points without strain there; ParaView series {pvd}")
@@ -471,8 +483,9 @@ def triaxial_cmd(
     """
     import numpy as np
 
-    from pcstrain.analysis.cylinder import parse_zones, read_stress_csv, zone_strains_of
+    from pcstrain.analysis.cylinder import parse_zones, zone_strains_of
     from pcstrain.analysis.smoothing import smooth_frames
+    from pcstrain.io.frame_tables import read_stress_csv
     from pcstrain.io.strain_table import read_strain_csv
     from pcstrain.mesh.cst import MEASURES
 
@@ -480,11 +493,10 @@ def triaxial_cmd(
         raise InputError(f"--measure {measure!r}: choose one of {', '.join(MEASURES)}")
     if smooth < 1 or smooth % 2 == 0:
         raise InputError(f"--smooth {smooth}: the window must be an odd number of frames (a centred average)")
-    inputs = [p for p in (strain, stress, global_) if p is not None]
-    if any(output.resolve() == p.resolve() for p in inputs):
-        raise InputError(f"-o {output}: is one of the inputs")
-    if not output.parent.resolve().is_dir():
-        raise InputError(f"{output.parent}: output folder does not exist")
+    siblings = (["table1.csv", "modulus.png"] if stress is not None else []) + \
+        (["precision.csv", "point_precision.csv"] if static else [])
+    check_outputs({"-o": output}, {"--strain": strain, "--stress": stress, "--global": global_},
+                  files=[_sibling(output, s) for s in siblings])
     if global_ is not None and (height is None or not height > 0):
         raise InputError("--global needs --height (the specimen's initial height in mm, > 0)")
     table = parse_zones(zones) if zones is not None else None
@@ -496,11 +508,14 @@ def triaxial_cmd(
         e = {k: smooth_frames(v, smooth) for k, v in e.items()}
     result = zone_strains_of(pos, e["e_axial"], e["e_circ"], e["e_radial"], measure, table)
     if global_ is not None:
-        from pcstrain.analysis.triaxial import read_global_csv
+        from pcstrain.analysis.triaxial import global_strains
+        from pcstrain.io.frame_tables import read_global_csv
         from pcstrain.mesh.surfaces import fit_cylinder
 
         ok = np.all(np.isfinite(pos[0]), axis=1)
-        result["global"] = read_global_csv(global_, n_frames, height, fit_cylinder(pos[0][ok]).radius)
+        apparatus = read_global_csv(global_, n_frames)
+        result["global"] = global_strains(apparatus["ram_mm"], apparatus["dvol_mm3"], height,
+                                          fit_cylinder(pos[0][ok]).radius)
     precision = None
     if static:  # computed before anything is written, so a refused report leaves no zones.csv either
         from pcstrain.analysis.precision import point_precision, static_precision
@@ -554,8 +569,9 @@ def contact_patch_cmd(
     import numpy as np
 
     from pcstrain.analysis.contact_patch import analyse_sections, force_correlation, patch_coordinates, vertical_stiffness
-    from pcstrain.io.atomic import atomic_open
+    from pcstrain._atomic import make_folder
     from pcstrain.io.jsonio import write_json
+    from pcstrain.io.patch_tables import write_peaks_csv, write_sections_csv
     from pcstrain.io.strain_table import read_strain_csv
     from pcstrain.io.tables import read_columns
     from pcstrain.render.plots import field_map, load_plot, section_plot
@@ -567,8 +583,9 @@ def contact_patch_cmd(
         raise InputError(f"--band {band!r}: expected Y0:Y1 with Y0 < Y1 (mm)") from None
     if smooth < 1:
         raise InputError(f"--smooth {smooth}: must be at least 1")
-    if output.resolve() == strain.resolve() or (force is not None and output.resolve() == force.resolve()):
-        raise InputError(f"-o {output}: is one of the inputs")
+    check_outputs({}, {"--strain": strain, "--force": force}, folders={"-o": output},
+                  files=[output / n for n in ("sections.csv", "peaks.csv", "contact_patch.json")],
+                  owned=[output / "maps"])
     ids, positions, strains = read_strain_csv(strain)
     comps = [c for c in ("e_xx", "e_yy") if c in strains]
     if not comps:
@@ -596,20 +613,9 @@ def contact_patch_cmd(
         if "deflection_mm" in pd.read_csv(force, nrows=0).columns:
             dk, dv = read_columns(force, "frame", "deflection_mm")
             stiffness = vertical_stiffness(fv, dv, float(np.min(dv)), float(np.max(dv)))
-    output.mkdir(parents=True, exist_ok=True)
-    (output / "maps").mkdir(exist_ok=True)
-    with atomic_open(output / "sections.csv", "w") as fh:
-        fh.write("frame,component,s_mm,raw,smooth,id\n")
-        for c, res in results.items():
-            for k, sec in enumerate(res.sections):
-                for s_, r_, m_, i_ in zip(sec.s, sec.raw, sec.smooth, ids[sec.index]):
-                    fh.write(f"{k},{c},{s_:.6g},{r_:.9g},{m_:.9g},{i_}\n".replace("nan", ""))
-    with atomic_open(output / "peaks.csv", "w") as fh:
-        fh.write("frame,component,kind,s_mm,value,prominence\n")
-        for c, res in results.items():
-            for k, found in enumerate(res.peaks):
-                for p in found:
-                    fh.write(f"{k},{c},{p.kind},{p.s:.6g},{p.value:.9g},{p.prominence:.9g}\n")
+    make_folder(output / "maps")
+    write_sections_csv(output / "sections.csv", results, ids)
+    write_peaks_csv(output / "peaks.csv", results)
     for c, res in results.items():
         limits = tuple(np.nanpercentile(strains[c][1:], [1, 99])) if F > 1 else None
         for k in range(1, F):  # every load on the same colour scale, so the maps compare
@@ -646,24 +652,23 @@ def cad_compare_cmd(
     robust: bool = typer.Option(True, help="Tukey-weighted ICP (outliers do not pull the fit)"),
 ) -> None:
     """Register a measured cloud to a CAD mesh (ICP) and report point-to-mesh distances."""
-    import numpy as np
-
-    from pcstrain.cad.compare import compare, read_transform, write_report
+    from pcstrain.cad.compare import compare
+    from pcstrain.io.cad_files import read_transform, write_cad_report
     from pcstrain.cad.meshes import load_mesh
-    from pcstrain.io.clouds import is_points_series, read_cloud, write_scalar_cloud
+    from pcstrain.io.clouds import is_points_series, read_cloud
+    from pcstrain.io.vtk import write_scalar_cloud
 
     vtp = output.with_name(output.stem + "_distances.vtp")
     check_outputs({"-o": output}, {"--points": points, "--mesh": mesh, "--init": init}, files=[vtp])
     if _given(ctx, "frame") and not is_points_series(points):
         raise InputError(f"--frame does not apply to {points} (only a points.csv holds frames)")
     cloud = read_cloud(points, frame)
-    if not np.all(np.isfinite(cloud), axis=1).any():
-        raise InputError(f"{points}: the cloud has no finite points (every coordinate NaN or Inf)")
     cad = load_mesh(mesh)
     T0 = read_transform(init) if init is not None else None
-    report, d, reg = compare(cloud, cad, T0, robust)
-    write_report(report, output)
-    write_scalar_cloud(reg.apply(cloud[np.all(np.isfinite(cloud), axis=1)]), {"distance_mm": d}, vtp)
+    result = compare(cloud, cad, T0, robust, name=str(points))
+    report = result.report
+    write_cad_report(report, output)
+    write_scalar_cloud(result.aligned, {"distance_mm": result.distances}, vtp)
     for w in report["warnings"]:
         typer.echo(f"pcstrain: warning: {w}", err=True)
     _say(f"{output}: {report['n_points']} points, RMSE {report['rmse_mm']:.4f} mm, p99 {report['p99_mm']:.4f} mm, "
@@ -674,7 +679,7 @@ def cad_compare_cmd(
 def report_cmd(results: Path = typer.Argument(..., help="a results folder (reconstruct, strain, demo or app output)"),
                title: Optional[str] = typer.Option(None, help="page title")) -> None:
     """One self-contained HTML page indexing every figure, table and setting of a results folder."""
-    from pcstrain.report import write_report
+    from pcstrain.pipeline.report import write_report
 
     out = write_report(results, title)
     _say(f"{out}: report of {results}")
@@ -683,7 +688,7 @@ def report_cmd(results: Path = typer.Argument(..., help="a results folder (recon
 @app.command("demo")
 def demo_cmd(outdir: Path = typer.Argument(Path("demo_out"), help="folder for the demo's outputs")) -> None:
     """Run the main job on the embedded default data and say where the results are."""
-    from pcstrain.demo import run_demo
+    from pcstrain.pipeline.demo import run_demo
 
     check_outputs({}, {}, folders={"OUTDIR": outdir})
     run_demo(outdir, say=_say)
@@ -744,6 +749,8 @@ def main(argv: Optional[list[str]] = None) -> None:
     command that does not finish leaves none of its outputs (see ``output_transaction``).
     """
     logging.basicConfig(level=logging.WARNING, format="pcstrain: warning: %(message)s")
+    for handler in logging.getLogger().handlers:
+        handler.addFilter(_flag_warnings)  # the same function object: added once
     clicks = _click_module()
     handlers = {}
     for sig, default in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, signal.SIG_DFL)):
@@ -757,7 +764,7 @@ def main(argv: Optional[list[str]] = None) -> None:
             if isinstance(code, int) and code:
                 raise typer.Exit(code)  # typer's own Ctrl-C and ctx.exit(n): the outputs go too
     except InputError as exc:
-        typer.echo(f"pcstrain: error: {exc}", err=True)
+        typer.echo(f"pcstrain: error: {_as_flags(str(exc))}", err=True)
         sys.exit(2)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)

@@ -75,7 +75,7 @@ def sphere():
 
 def test_sphere_cap_warns_of_three_free_rotations(sphere):
     rng = np.random.default_rng(3)
-    report, _, _ = compare(_sphere_cap(rng), CadMesh(*sphere), np.eye(4))
+    report = compare(_sphere_cap(rng), CadMesh(*sphere), np.eye(4)).report
     assert any("3 of 6 degrees of freedom unconstrained (3 rotations" in w for w in report["warnings"])
 
 
@@ -83,7 +83,7 @@ def test_a_shape_that_fixes_the_pose_gets_no_freedom_warning():
     from test_cad import _bumpy, _sample
 
     mesh = CadMesh(*_bumpy(80))
-    report, _, _ = compare(_sample(mesh, 3000, 0.02, np.random.default_rng(4)), mesh, np.eye(4))
+    report = compare(_sample(mesh, 3000, 0.02, np.random.default_rng(4)), mesh, np.eye(4)).report
     assert not any("unconstrained" in w for w in report["warnings"])
 
 
@@ -162,7 +162,7 @@ def _reconstruct(folder, out, left="L_*.png", right="R_*.png", calibration="cali
 
 
 def _shifts(out):
-    from pcstrain.series import read_points_csv
+    from pcstrain.io.points_files import read_points_csv
 
     s = read_points_csv(out / "points.csv")
     d = s.positions - s.positions[0]
@@ -292,7 +292,8 @@ def test_pairing_by_natural_order_warns_when_the_numbers_disagree(tmp_path, capl
 # --- surface models judged against the points' own noise ------------------------------------------------------------
 
 def _points_csv(path, ref, stretch=0.002, sigma=0.01, seed=0):
-    from pcstrain.series import PointSeries, write_points_csv
+    from pcstrain.points import PointSeries
+    from pcstrain.io.points_files import write_points_csv
 
     rng = np.random.default_rng(seed)
     cur = ref * [1 + stretch, 1 + stretch, 1 - stretch]

@@ -14,8 +14,8 @@ import pcstrain
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("numpy", "scipy", "cv2", "numba", "open3d", "pyvista", "vtk", "dask", "distributed", "matplotlib",
          "pandas", "h5py", "trimesh", "tqdm")
-SUBPACKAGES = ("analysis", "cad", "camera", "design", "dic", "imaging", "io", "mesh", "optics", "render", "stereo",
-               "synth")
+SUBPACKAGES = ("analysis", "cad", "camera", "design", "dic", "imaging", "io", "mesh", "optics", "pipeline", "render",
+               "stereo", "synth")
 
 
 def _run(code: str) -> str:
@@ -72,7 +72,7 @@ def test_every_public_name_still_resolves():
         mod = importlib.import_module(f"pcstrain.{pkg}")
         for name in mod.__all__:
             assert getattr(mod, name) is not None, f"pcstrain.{pkg}.{name}"
-    assert pcstrain.render.maps.write_strain_vtk is pcstrain.write_strain_vtk  # submodules as attributes
+    assert pcstrain.io.vtk.write_strain_vtk is pcstrain.write_strain_vtk  # submodules as attributes
     with pytest.raises(AttributeError, match="no_such_name"):
         pcstrain.no_such_name  # noqa: B018
 

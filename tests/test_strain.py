@@ -7,7 +7,7 @@ from pcstrain.analysis.strain import surface_strain
 from pcstrain.errors import InputError
 from pcstrain.mesh.noise import strain_noise
 from pcstrain.mesh.rigid import fit_rigid
-from pcstrain.series import PointSeries
+from pcstrain.points import PointSeries
 
 
 def _grid(step=2.0, nx=21, ny=16, z=300.0):
@@ -169,5 +169,5 @@ def test_bad_geometry_is_refused():
     valid[1, 2:] = False
     with pytest.raises(InputError, match="frame 1: 2 valid points"):
         surface_strain(PointSeries.from_arrays(np.stack([ref, ref]), valid=valid), "plane")
-    with pytest.raises(InputError, match="--measure"):
+    with pytest.raises(InputError, match="`measure`"):
         surface_strain(PointSeries.from_arrays(np.stack([ref, ref])), "plane", "engineering")

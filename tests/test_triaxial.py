@@ -5,7 +5,7 @@ import pytest
 from pcstrain.analysis.cylinder import parse_zones, zone_strains, zone_strains_of
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.errors import InputError
-from pcstrain.series import PointSeries
+from pcstrain.points import PointSeries
 
 AXIAL = np.array([0.0, -0.002, -0.004, -0.006, -0.008])
 
@@ -62,14 +62,14 @@ def test_hoop_radial_strain_ignores_a_rigid_shift_that_the_reference_axis_reads_
     assert np.abs(hoop.radial + 0.3 * AXIAL).max() < 1e-9
     fixed = zone_strains(surface_strain(series, "cylinder", radial="axis", axis="reference"))["H/3"]
     assert np.abs(fixed.radial + 0.3 * AXIAL)[1:].min() > 0.005
-    with pytest.raises(InputError, match="applies to --radial axis"):
+    with pytest.raises(InputError, match="applies to `radial` axis"):
         surface_strain(series, "cylinder", axis="reference")
 
 
 def test_zone_parsing_and_refusals():
     assert parse_zones("H=0:1,mid=1/3:2/3") == {"H": (0.0, 1.0), "mid": (1 / 3, 2 / 3)}
     for bad in ("H=0:1,H=0:0.5", "x=0.5:0.2", "x=0:1.5", "x", "x=a:b", "x=0:1/0"):
-        with pytest.raises(InputError, match="--zones"):
+        with pytest.raises(InputError, match="`zones`"):
             parse_zones(bad)
     pos, _ = _compressed()
     e = np.zeros(pos.shape[:2])
@@ -84,7 +84,7 @@ def _strain_csv(tmp_path, pos, valid=None, name="strain.csv"):
 
     series = PointSeries.from_arrays(pos, valid=valid)
     path = tmp_path / name
-    write_strain_csv(surface_strain(series, "cylinder"), series.valid, path)
+    write_strain_csv(surface_strain(series, "cylinder"), path)
     return path
 
 
@@ -167,7 +167,7 @@ def test_static_series_precision_and_smoothing(tmp_path, capsys):
 def test_strain_command_radial_and_smooth_options(tmp_path, capsys):
     import pandas as pd
 
-    from pcstrain.series import write_points_csv
+    from pcstrain.io.points_files import write_points_csv
     from test_cli_calibrate import _assert_one_line_error, _run
 
     pos, _ = _compressed(coarse=True)

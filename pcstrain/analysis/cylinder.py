@@ -24,14 +24,12 @@ The zone gives, per frame:
 from __future__ import annotations
 
 import logging
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from pcstrain.analysis.strain import StrainField
 from pcstrain.errors import InputError
-from pcstrain.io.tables import read_columns
 from pcstrain.mesh.surfaces import fit_cylinder, unroll
 
 log = logging.getLogger(__name__)
@@ -75,11 +73,11 @@ def parse_zones(text: str) -> dict[str, tuple[float, float]]:
         except (ValueError, ZeroDivisionError):
             a = b = None
         if not sep or not colon or not name or a is None:
-            raise InputError(f"--zones {item!r}: expected NAME=A:B with height fractions, e.g. mid=1/3:2/3")
+            raise InputError(f"`zones` {item!r}: expected NAME=A:B with height fractions, e.g. mid=1/3:2/3")
         if name in zones:
-            raise InputError(f"--zones: zone {name!r} given twice")
+            raise InputError(f"`zones`: zone {name!r} given twice")
         if not 0 <= a < b <= 1:
-            raise InputError(f"--zones {item!r}: need 0 <= A < B <= 1")
+            raise InputError(f"`zones` {item!r}: need 0 <= A < B <= 1")
         zones[name] = (a, b)
     return zones
 
@@ -210,25 +208,20 @@ def _from_stretch(lam: np.ndarray, measure: str) -> np.ndarray:
     return {"stretch": lam - 1, "small": lam - 1, "green": 0.5 * (lam ** 2 - 1), "log": np.log(lam)}[measure]
 
 
-def read_stress_csv(path: str | os.PathLike, n_frames: int, column: str | None = None) -> np.ndarray:
-    """Deviator stress by frame from a CSV with a ``frame`` column (kPa or any unit).
-
-    Every frame of the strain series must have a stress value.
-    """
-    frames, stress = read_columns(path, "frame", column)
-    out = np.full(n_frames, np.nan)
-    f = frames.astype(int)
-    ok = (f >= 0) & (f < n_frames)
-    out[f[ok]] = stress[ok]
-    if np.isnan(out).any():
-        raise InputError(f"{path}: no stress for frame {int(np.flatnonzero(np.isnan(out))[0])}")
-    return out
-
-
 def secant_modulus(stress: np.ndarray, axial: np.ndarray, radial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """E_sec = (q - q0) / e_a (compression positive in both) and nu = -e_r / e_a, per frame.
 
-    Frame 0 (no strain) has NaN for both.
+    Parameters
+    ----------
+    stress : (F,) ndarray
+        Deviator stress q per frame (kPa gives E_sec in kPa).
+    axial, radial : (F,) ndarray
+        Axial and radial strain per frame.
+
+    Returns
+    -------
+    E_sec, nu : (F,) ndarray
+        NaN at frame 0 (no strain).
     """
     q = np.asarray(stress, float) - stress[0]
     ea = np.asarray(axial, float)

@@ -9,7 +9,7 @@ from scipy.ndimage import uniform_filter1d
 from pcstrain.errors import InputError
 
 if TYPE_CHECKING:
-    from pcstrain.series import PointSeries
+    from pcstrain.points import PointSeries
 
 
 def moving_average(values: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
@@ -58,7 +58,7 @@ def smooth_frames(values: np.ndarray, n: int) -> np.ndarray:
         If ``n`` is not a positive odd number.
     """
     if n < 1 or n % 2 == 0:
-        raise InputError(f"--smooth {n}: the window must be an odd number of frames (a centred average)")
+        raise InputError(f"`n` {n}: the window must be an odd number of frames (a centred average)")
     v = np.asarray(values, float)
     finite = np.isfinite(v)
     zero = np.zeros((1,) + v.shape[1:])
@@ -92,6 +92,6 @@ def smooth_series(series: "PointSeries", n: int) -> "PointSeries":
     InputError
         If ``n`` is not a positive odd number.
     """
-    from pcstrain.series import PointSeries
+    from pcstrain.points import PointSeries
 
     return PointSeries.from_arrays(smooth_frames(series.positions, n), series.ids, series.valid, series.quality)

@@ -1,15 +1,13 @@
-"""Point-to-mesh error distributions and the comparison report (report.json)."""
+"""Point-to-mesh error distributions and the comparison report (written by :mod:`pcstrain.io.cad_files`)."""
 from __future__ import annotations
 
-import os
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
 from pcstrain.cad.meshes import CadMesh
 from pcstrain.cad.registration import Registration, register
 from pcstrain.errors import InputError
-from pcstrain.io.jsonio import write_json
 
 TOLERANCES_MM = (0.05, 0.1, 0.25, 0.5, 1.0)
 
@@ -34,8 +32,56 @@ def error_statistics(d: np.ndarray, bins: int = 50, tolerances=TOLERANCES_MM) ->
     }
 
 
-def compare(cloud: np.ndarray, mesh: CadMesh, init: np.ndarray | None = None, robust: bool = True) -> tuple[dict, np.ndarray, Registration]:
-    """Register and measure; returns the report, signed distances (per finite point) and the fit."""
+@dataclass
+class Comparison:
+    """A measured cloud against its CAD mesh.
+
+    Attributes
+    ----------
+    report : dict
+        report.json's content: the transform, :func:`error_statistics`, the fit's figures and warnings.
+    distances : (M,) ndarray
+        Signed point-to-mesh distance (mm) of each measured point, after registration.
+    registration : Registration
+        The rigid fit, cloud to CAD.
+    measured : (N,) bool ndarray
+        Which of the cloud's points were measured (those with finite coordinates).
+    aligned : (M, 3) ndarray
+        The measured points in the CAD's frame, mm.
+    """
+
+    report: dict
+    distances: np.ndarray
+    registration: Registration
+    measured: np.ndarray
+    aligned: np.ndarray
+
+
+def compare(cloud: np.ndarray, mesh: CadMesh, init: np.ndarray | None = None, robust: bool = True,
+            name: str | None = None) -> Comparison:
+    """Register a cloud to a CAD mesh (ICP) and measure its point-to-mesh distances.
+
+    Parameters
+    ----------
+    cloud : (N, 3) ndarray
+        Measured points, mm; points with a NaN or Inf coordinate are left out (and warned about).
+    mesh : CadMesh
+    init : (4, 4) ndarray, optional
+        Initial cloud-to-CAD transform; None searches globally first.
+    robust : bool
+        Tukey-weighted ICP (outliers do not pull the fit).
+    name : str, optional
+        What the cloud is (its file), for the message.
+
+    Returns
+    -------
+    Comparison
+
+    Raises
+    ------
+    InputError
+        When no point of the cloud is finite, or the registration fails.
+    """
     P = np.asarray(cloud, float).reshape(-1, 3)
     finite = np.all(np.isfinite(P), axis=1)
     warnings = list(mesh.warnings)
@@ -43,71 +89,30 @@ def compare(cloud: np.ndarray, mesh: CadMesh, init: np.ndarray | None = None, ro
         warnings.append(f"{int((~finite).sum())} points with NaN or Inf coordinates were left out")
     P = P[finite]
     if len(P) == 0:
-        raise InputError("the cloud has no finite points (every coordinate NaN or Inf)")
+        raise InputError(f"{name + ': ' if name else ''}the cloud has no finite points (every coordinate NaN or Inf)")
     reg = register(P, mesh, init, robust)
-    d = mesh.signed_distance(reg.apply(P))
+    aligned = reg.apply(P)
+    d = mesh.signed_distance(aligned)
     report = {"transform": reg.transform.tolist(), **error_statistics(d), "n_inliers": reg.n_inliers,
               "fitness": reg.fitness, "icp_iterations": reg.iterations, "converged": reg.converged,
               "warnings": warnings + reg.warnings}
-    return report, d, reg
+    return Comparison(report, d, reg, finite, aligned)
 
 
 def compare_many(clouds: dict[str, np.ndarray], mesh: CadMesh, **kwargs) -> dict:
-    """Side-by-side reports of several clouds of the same part (e.g. narrow against wide baseline)."""
-    return {name: compare(c, mesh, **kwargs)[0] for name, c in clouds.items()}
-
-
-def write_report(report: dict, path: str | os.PathLike) -> None:
-    """report.json as strict JSON (a NaN statistic is null)."""
-    write_json(report, path)
-
-
-#: How far a --init matrix's rotation block may stray from a rotation (printed digits), and
-#: its last row from 0 0 0 1; within it the rotation is snapped to the nearest one.
-RIGID_TOL = 1e-4
-
-
-def read_transform(path: str | os.PathLike) -> np.ndarray:
-    """A rigid 4x4 matrix from a text file (whitespace or commas).
+    """Side-by-side reports of several clouds of the same part (e.g. narrow against wide baseline).
 
     Parameters
     ----------
-    path : path-like
+    clouds : dict of (N, 3) ndarray
+        By name.
+    mesh : CadMesh
+    **kwargs
+        As :func:`compare` takes them.
 
     Returns
     -------
-    (4, 4) ndarray
-        Rotation block snapped to the nearest rotation (within :data:`RIGID_TOL`).
-
-    Raises
-    ------
-    InputError
-        Not a 4x4 matrix of finite numbers, or not a rigid motion (scaled, sheared,
-        mirrored, or a last row other than 0 0 0 1).
+    dict
+        Name -> the :attr:`Comparison.report`.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such transform file")
-    try:
-        T = np.loadtxt(path, delimiter="," if "," in path.read_text() else None, ndmin=2)
-    except ValueError:
-        raise InputError(f"{path}: not a 4x4 matrix of numbers") from None
-    if T.shape != (4, 4):
-        raise InputError(f"{path}: not a 4x4 matrix of numbers (shape {T.shape[0]}x{T.shape[1]})")
-    if not np.all(np.isfinite(T)):
-        raise InputError(f"{path}: the 4x4 matrix holds {int(np.sum(~np.isfinite(T)))} NaN or Inf entries")
-    R = T[:3, :3]
-    if np.max(np.abs(T[3] - [0, 0, 0, 1])) > RIGID_TOL:
-        raise InputError(f"{path}: last row is {' '.join(f'{v:g}' for v in T[3])}, a rigid transform's is 0 0 0 1")
-    det = float(np.linalg.det(R))
-    if det < 0:
-        raise InputError(f"{path}: the 3x3 block is a mirror (det {det:.4g}), not a rotation")
-    off = float(np.max(np.abs(R @ R.T - np.eye(3))))
-    if off > RIGID_TOL:
-        raise InputError(f"{path}: the 3x3 block is not a rotation (|R R^T - I| = {off:.3g}, det {det:.4g}): "
-                         "cad-compare fits rigid motions only")
-    u, _, vt = np.linalg.svd(R)
-    T = T.copy()
-    T[:3, :3] = u @ vt
-    T[3] = [0, 0, 0, 1]
-    return T
+    return {name: compare(c, mesh, **kwargs).report for name, c in clouds.items()}

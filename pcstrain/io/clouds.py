@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import atomic_path
+from pcstrain._atomic import atomic_path
 
 
 def is_points_series(path: str | os.PathLike) -> bool:
@@ -42,7 +42,7 @@ def read_cloud(path: str | os.PathLike, frame: int = 0) -> np.ndarray:
         except (pd.errors.EmptyDataError, pd.errors.ParserError):
             raise InputError(f"{path}: not a CSV file") from None
         if "frame" in df.columns:
-            from pcstrain.series import read_points_csv
+            from pcstrain.io.points_files import read_points_csv
 
             series = read_points_csv(path)
             if not 0 <= frame < series.n_frames:
@@ -56,17 +56,6 @@ def read_cloud(path: str | os.PathLike, frame: int = 0) -> np.ndarray:
             raise InputError(f"{path}: no points in this file")
         return pts
     raise InputError(f"{path}: unknown point-cloud format {ext!r} (use PLY, PCD or CSV)")
-
-
-def write_scalar_cloud(points: np.ndarray, scalars: dict[str, np.ndarray], path: str | os.PathLike) -> None:
-    """A point cloud with named scalar fields as a VTK PolyData file (.vtp) for ParaView, atomically."""
-    import pyvista as pv
-
-    cloud = pv.PolyData(np.ascontiguousarray(points, float))
-    for name, values in scalars.items():
-        cloud.point_data[name] = np.asarray(values, float)
-    with atomic_path(path) as tmp:
-        cloud.save(str(tmp))
 
 
 def write_ply(points: np.ndarray, fields: dict[str, np.ndarray], path: str | os.PathLike) -> None:

@@ -30,10 +30,25 @@ def cardan_to_matrix(alpha_deg: float, beta_deg: float, gamma_deg: float) -> np.
 
 
 def import_calibration(path: str | os.PathLike, image_size: tuple[int, int] | None = None) -> Rig:
-    """Read a calibration written by another tool; the format is recognised from the content.
+    """Read a calibration written by another tool (OpenCV YAML/XML, VIC-3D, DICe); the format is
+    recognised from the content.
 
-    The result passes the checks calibration.json is read with (finite K, proper
-    rotations, whole image sizes, distinct camera centres), or the file is refused.
+    Parameters
+    ----------
+    path : path-like
+    image_size : (int, int), optional
+        Width, height, for formats that do not record it.
+
+    Returns
+    -------
+    Rig
+        Passing the checks calibration.json is read with (finite K, proper rotations,
+        whole image sizes, distinct camera centres).
+
+    Raises
+    ------
+    InputError
+        On an unknown format, a missing key or a rig that fails the checks.
     """
     path = Path(path)
     if not path.is_file():
@@ -65,7 +80,7 @@ def _vic3d(path: Path, text: str, image_size) -> Rig:
     if image_size is None:
         mask = re.search(r"<polygonmask[^>]*width=\"(\d+)\"[^>]*height=\"(\d+)\"", text, re.IGNORECASE)
         if not mask:
-            raise InputError(f"{path}: image size not in the file; give it with --image-size WIDTHxHEIGHT")
+            raise InputError(f"{path}: image size not in the file; give it with `image_size` WIDTHxHEIGHT")
         image_size = (int(mask.group(1)), int(mask.group(2)))
     return Rig({name: Camera(K=K, dist=d, R=R, t=t, image_size=image_size) for name, (K, d, R, t) in cams.items()},
                extra={"imported_from": f"VIC-3D {path.name}"})
@@ -140,7 +155,7 @@ def _opencv(path: Path, image_size) -> Rig:
             raise InputError(f"{path}: missing key {key} (stereoCalibrate's camera matrices, distortions, R and T)")
     if image_size is None:
         if size is None:
-            raise InputError(f"{path}: image size not in the file; give it with --image-size WIDTHxHEIGHT")
+            raise InputError(f"{path}: image size not in the file; give it with `image_size` WIDTHxHEIGHT")
         image_size = tuple(int(v) for v in np.ravel(size)[:2])
     d1, d2 = np.ravel(D1), np.ravel(D2)
     cams = {"left": Camera(K=K1, image_size=image_size, **_opencv_lens(path, d1)),

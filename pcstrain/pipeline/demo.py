@@ -26,18 +26,19 @@ from pcstrain.camera.sheet import calibrate_sheet_image, sheet_from_dict
 from pcstrain.dic.engine import DICSettings
 from pcstrain.dic.roi import roi_mask
 from pcstrain.errors import InputError
-from pcstrain.io.atomic import atomic_open, atomic_path, make_folder
+from pcstrain._atomic import atomic_open, atomic_path, make_folder
 from pcstrain.io.calibration import save_rig
 from pcstrain.io.images import read_grey
 from pcstrain.io.jsonio import write_json
 from pcstrain.io.strain_table import write_strain_csv
 from pcstrain.io.zone_table import write_table1_csv, write_zones_csv
 from pcstrain.mesh.surfaces import unroll
-from pcstrain.render.maps import rendering_available, strain_map, strain_map_series, write_strain_vtk
+from pcstrain.io.vtk import write_strain_vtk
+from pcstrain.render.maps import rendering_available, strain_map, strain_map_series
 from pcstrain.render.animation import animate
 from pcstrain.render.plots import modulus_plot, quality_map, reprojection_plot, unrolled_map
-from pcstrain.report import write_report
-from pcstrain.stereo.series import reconstruct_series
+from pcstrain.pipeline.report import write_report
+from pcstrain.pipeline.run import reconstruct_series
 from pcstrain.synth.rigs import CELL_SHEET, sheet_images, triaxial_rig
 from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_speckle
 
@@ -56,6 +57,21 @@ def _write_png(path: Path, img: np.ndarray) -> None:
 
 
 def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
+    """Run the main job on embedded synthetic data: calibrate from the cell-wall sheet, reconstruct
+    a loaded specimen through the cell, compute strain and zone strains, and write every output.
+
+    Parameters
+    ----------
+    outdir : Path
+        Gets the images, calibration, series, strain tables, figures and report.html.
+    say : callable
+        Receives a progress line per stage.
+
+    Returns
+    -------
+    dict
+        The measured errors against the known truth (strain, modulus, radius).
+    """
     outdir = Path(outdir)
     make_folder(outdir / "images")
     truth = triaxial_rig()
@@ -97,7 +113,7 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
 
     say("4/4 strains: CST on the cylinder, zones H and H/3, secant modulus ...")
     field = surface_strain(series, "cylinder")
-    write_strain_csv(field, series.valid, outdir / "strain.csv")
+    write_strain_csv(field, outdir / "strain.csv")
     zones = zone_strains(field)
     stress = -MODULUS_KPA * np.array(AXIAL_STEPS)  # a linear material, compression positive
     with atomic_open(outdir / "stress.csv") as fh:
@@ -128,7 +144,7 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
     cyl = field.cylinders[0]
     ar = unroll(series.reference, cyl)
     last = len(AXIAL_STEPS) - 1
-    for comp in ("e_axial", "e_circ", "e_radial"):
+    for comp in field.columns:
         unrolled_map(ar[:, 0], ar[:, 1], field[comp][last], outdir / f"map_{comp}.png", comp,
                      title=f"frame {last}: axial {100 * AXIAL_STEPS[last]:.1f} % applied")
     modulus_plot(axials, moduli, outdir / "modulus.png", {k: modulus_scatter(z) for k, z in zones.items()})

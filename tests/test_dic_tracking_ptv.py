@@ -6,7 +6,7 @@ from pcstrain.camera.model import Camera
 from pcstrain.dic.engine import DICSettings, correlate
 from pcstrain.dic.preprocess import local_contrast
 from pcstrain.dic.ptv import DIC_ONLY, LOST, PTV_DIC, find_targets, track_targets
-from pcstrain.dic.series import track_series
+from pcstrain.dic.tracking import track_series
 from pcstrain.dic.speckle_quality import assess_speckle
 from pcstrain.errors import InputError
 from pcstrain.synth.boards import dot_pattern
@@ -55,7 +55,7 @@ def test_series_bad_input(stretched_frames):
     _, frames = stretched_frames
     with pytest.raises(InputError, match="frame 2: image is"):
         track_series([frames[0], frames[1], frames[2][:-8]], DICSettings(step=32))
-    with pytest.raises(InputError, match="--reference"):
+    with pytest.raises(InputError, match="`reference`"):
         track_series(frames, reference="last")
 
 

@@ -1,4 +1,5 @@
-"""What each saved frame of a reconstruction was made from, and the lock that keeps one run per folder.
+"""Digests of what each saved frame of a reconstruction was made from, and the lock that keeps one
+run per folder (the digests themselves are taken by :func:`pcstrain.pipeline.frames.frame_inputs`).
 
 A frame file records the digests of everything that shapes it: the whole calibration
 (every camera's K, distortion, pose and image size, and the cell block), the DIC
@@ -9,7 +10,6 @@ match, and says which input changed for the frames it redoes.
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import os
@@ -17,10 +17,7 @@ import socket
 import time
 from pathlib import Path
 
-import numpy as np
 
-from pcstrain.camera.rig import Rig
-from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
 
 
@@ -42,52 +39,13 @@ def file_digest(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-def _digest(obj) -> str:
+def digest(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
-
-
-def frame_inputs(rig: Rig, frames: list[list[Path]], settings: DICSettings, roi: np.ndarray | None, mode: str,
-                 reference: str) -> list[dict[str, str]]:
-    """Digests of every input of each frame (a dict of named digests per frame).
-
-    Parameters
-    ----------
-    rig : Rig
-    frames : list of list of Path
-        ``frames[k][c]``: camera ``c``'s image of frame ``k``.
-    settings : DICSettings
-    roi : (H, W) bool array or None
-    mode, reference : str
-        As in :func:`pcstrain.stereo.series.reconstruct_series`.
-
-    Returns
-    -------
-    list of dict
-        One per frame; equal dicts mean the frame would come out the same.
-    """
-    from pcstrain import __version__
-    from pcstrain.io.calibration import rig_to_dict
-
-    cal = rig_to_dict(rig)
-    shared = {
-        "pcstrain": __version__,
-        "calibration": _digest({k: cal.get(k) for k in ("cameras", "cell")}),
-        "settings": _digest({"dic": dataclasses.asdict(settings), "mode": mode, "reference": reference}),
-        "roi": "none" if roi is None else _digest([list(roi.shape), hashlib.sha256(np.packbits(roi)).hexdigest()]),
-    }
-    images = [_digest([file_digest(p) for p in cams]) for cams in frames]
-    out = []
-    chain = images[0]
-    for k, own in enumerate(images):
-        chain = _digest([chain, own]) if reference == "previous" and k else chain
-        out.append({**shared, "reference images": images[0],
-                    "images": chain if reference == "previous" else own})
-    return out
 
 
 def inputs_key(inputs: dict[str, str]) -> str:
     """One digest of a frame's inputs, stored with the frame."""
-    return _digest(inputs)[:32]
+    return digest(inputs)[:32]
 
 
 def changed(saved: dict[str, str] | None, now: dict[str, str]) -> list[str]:
