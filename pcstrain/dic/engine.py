@@ -27,6 +27,7 @@ from pcstrain.dic.icgn import (MIN_TEXTURE, NOT_REACHED, OK, OUT_OF_IMAGE, STATU
 from pcstrain.dic.interpolation import MARGIN, BSplineImage
 from pcstrain.dic.preprocess import local_contrast, prefilter
 from pcstrain.dic.roi import Grid, roi_mask, subset_grid
+from pcstrain.dic.uncertainty import match_covariance
 from pcstrain.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -86,6 +87,8 @@ class DICResult:
     iterations: np.ndarray
     order: int
     grid: Grid
+    #: (n, 2, 2) covariance of (u, v) per point, px^2, from its residual and Hessian (NaN where invalid).
+    covariance: np.ndarray | None = None
 
     def _col(self, k: int) -> np.ndarray:
         return np.where(self.valid, self.params[:, k], np.nan)
@@ -97,6 +100,13 @@ class DICResult:
     @property
     def v(self) -> np.ndarray:
         return self._col(3 if self.order == 1 else 6)
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """(n, 2) standard deviations of u and v, px (NaN where unknown)."""
+        if self.covariance is None:
+            return np.full((len(self.valid), 2), np.nan)
+        return np.sqrt(np.diagonal(self.covariance, axis1=1, axis2=2))
 
     @property
     def exx(self) -> np.ndarray:
@@ -302,8 +312,11 @@ class Reference:
                 continue
             solver.propagate(state)
         valid = state.tried & (state.status == OK) & (state.zncc >= s.zncc_min)
+        cov = match_covariance(self.image, self.origin, solver.centres, solver.chol, solver.current.coef,
+                               solver.current.origin, s.interpolation, state.params, valid, s.half,
+                               s.order) if valid.any() else None
         return DICResult(self.grid.centres.copy(), state.params, state.zncc, valid, state.status, state.iters, s.order,
-                         self.grid)
+                         self.grid, cov)
 
     def _components(self) -> np.ndarray:
         """Connected part (4-neighbours) of the grid each point belongs to."""
