@@ -27,6 +27,7 @@ import numpy as np
 
 from pcstrain.errors import InputError
 from pcstrain.mesh.cst import MEASURES, TriangleFrames, components, strain_tensor, triangle_frames
+from pcstrain.mesh.noise import strain_sigma
 from pcstrain.mesh.rigid import RigidMotion, fit_rigid
 from pcstrain.mesh.surfaces import (CylinderFit, check_cylinder, check_plane, fit_cylinder, fit_plane, plane_coords,
                                     unroll)
@@ -189,6 +190,40 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
                         "stretch; use --measure stretch, green or log", 100 * peak, 100 * SMALL_STRAIN_LIMIT)
     return StrainField(surface, measure, names, values, series.positions.copy(), series.ids.copy(), mesh, frames0,
                        weights, rigid, cylinders)
+
+
+def strain_sigma_series(field: StrainField, covariance: np.ndarray) -> np.ndarray:
+    """Standard deviations (F, N, 3) of a field's first three components (e_xx, e_yy, e_xy for
+    ``plane``; e_circ, e_axial, e_shear for ``cylinder``), propagated through the CST from
+    each point's displacement covariance.
+
+    Parameters
+    ----------
+    field : StrainField
+    covariance : (F, N, 3, 3)
+        Covariance of each point's displacement from frame 0 in each frame, mm^2 (e.g. the
+        series file's ``displacement_covariance``).
+
+    Returns
+    -------
+    (F, N, 3) ndarray, NaN where the point has no strain.
+
+    Raises
+    ------
+    InputError
+        When ``covariance`` does not match the field's frames and points.
+    """
+    F, N = field.values.shape[:2]
+    covariance = np.asarray(covariance, float)
+    if covariance.shape != (F, N, 3, 3):
+        raise InputError(f"covariance has shape {covariance.shape}, the strain field needs ({F}, {N}, 3, 3)")
+    tri = field.mesh.triangles
+    out = np.full((F, N, 3), np.nan)
+    for f in range(F):
+        ok = np.all(np.isfinite(field.positions[f][tri]), axis=(1, 2))
+        sigma = strain_sigma(field.mesh, field.frames0, covariance[f], ok, field.weights)
+        out[f] = np.where(np.isfinite(field.values[f, :, :3]), sigma, np.nan)
+    return out
 
 
 def _radius(points: np.ndarray, cyl: CylinderFit) -> np.ndarray:

@@ -24,6 +24,31 @@ def strain_noise(mesh: Mesh, frames: TriangleFrames, sigma_displacement: float,
     ``sigma_displacement`` is the noise of one displacement coordinate; when the
     reference and current positions each carry noise sigma, it is sigma * sqrt(2).
     """
+    cov = np.broadcast_to(sigma_displacement ** 2 * np.eye(3), (mesh.n_points, 3, 3))
+    return strain_sigma(mesh, frames, cov, weights=weights)
+
+
+def strain_sigma(mesh: Mesh, frames: TriangleFrames, covariance: np.ndarray, ok: np.ndarray | None = None,
+                 weights: np.ndarray | None = None) -> np.ndarray:
+    """Standard deviation (N, 3) of e_xx, e_yy, e_xy at each point from each point's displacement covariance.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    frames : TriangleFrames
+        The reference triangles' local axes (the linearisation's geometry).
+    covariance : (N, 3, 3)
+        Covariance of each point's displacement, mm^2 (points independent of each other).
+    ok : (M,) bool, optional
+        Triangles that enter the points' averages in this frame (default: every
+        triangle the reference allows).
+    weights : (M,), optional
+        Triangle weights of the average (default equal).
+
+    Returns
+    -------
+    (N, 3) ndarray, NaN where a point has no triangle.
+    """
     tri = mesh.triangles
     M = len(tri)
     Einv = _inv2(frames.edges)  # rows: dN2, dN3 with respect to (x, y)
@@ -31,9 +56,11 @@ def strain_noise(mesh: Mesh, frames: TriangleFrames, sigma_displacement: float,
     grad[:, 1] = Einv[:, 0]
     grad[:, 2] = Einv[:, 1]
     grad[:, 0] = -grad[:, 1] - grad[:, 2]
-    ok = frames.ok & np.all(np.isfinite(grad), axis=(1, 2))
+    use = frames.ok & np.all(np.isfinite(grad), axis=(1, 2))
+    if ok is not None:
+        use &= ok
     w = np.ones(M) if weights is None else np.asarray(weights, float)
-    w = np.where(ok, w, 0.0)
+    w = np.where(use, w, 0.0)
     members = mesh.owner[:, None] if mesh.owner is not None else tri
     point = members.ravel()
     trin = np.repeat(np.arange(M), members.shape[1])
@@ -48,13 +75,16 @@ def strain_noise(mesh: Mesh, frames: TriangleFrames, sigma_displacement: float,
     }
     rows = np.repeat(point, 3)
     cols = tri[trin].ravel()
+    cov = np.nan_to_num(np.asarray(covariance, float))
     out = np.full((mesh.n_points, 3), np.nan)
     for k, comp in enumerate(("xx", "yy", "xy")):
         c = np.nan_to_num(coeff[comp][trin])  # (incidences, 3 vertices, 3 xyz)
+        G = [coo_matrix(((wn[:, None] * c[:, :, d]).ravel(), (rows, cols)), shape=(mesh.n_points, mesh.n_points)).tocsr()
+             for d in range(3)]
+        # var_k = sum over vertices v of g_v^T cov_v g_v, g_v the 3-vector of point k's coefficients of v.
         total = np.zeros(mesh.n_points)
-        for d in range(3):
-            data = (wn[:, None] * c[:, :, d]).ravel()
-            G = coo_matrix((data, (rows, cols)), shape=(mesh.n_points, mesh.n_points)).tocsr()
-            total += np.asarray(G.multiply(G).sum(axis=1)).ravel()
-        out[:, k] = np.where(wsum > 0, sigma_displacement * np.sqrt(total), np.nan)
+        for a in range(3):
+            for b in range(3):
+                total += G[a].multiply(G[b]) @ cov[:, a, b]
+        out[:, k] = np.where(wsum > 0, np.sqrt(np.maximum(total, 0.0)), np.nan)
     return out

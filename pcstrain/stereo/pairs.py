@@ -149,6 +149,11 @@ class _MergedFrames(Sequence):
         if not 0 <= k < len(self):
             raise IndexError(k)
         parts = self.parts(k)
-        return StereoFrame(*(np.concatenate([getattr(f, name) for f in parts], axis=axis)
-                             for name, axis in (("points", 0), ("valid", 0), ("zncc", 0), ("ray_gap", 0),
-                                                ("reproj_px", 0), ("pixels", 1))))
+
+        def merged(name: str, axis: int):
+            arrays = [getattr(f, name) for f in parts]
+            return None if any(a is None for a in arrays) else np.concatenate(arrays, axis=axis)
+
+        return StereoFrame(*(merged(name, axis) for name, axis in (
+            ("points", 0), ("valid", 0), ("zncc", 0), ("ray_gap", 0), ("reproj_px", 0), ("pixels", 1),
+            ("covariance", 0), ("displacement_covariance", 0), ("pixel_sigma", 1))))

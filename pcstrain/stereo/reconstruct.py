@@ -21,6 +21,7 @@ from pcstrain.errors import InputError
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.stereo.matching import feature_seeds
 from pcstrain.stereo.triangulate import intersect_rays
+from pcstrain.stereo.uncertainty import propagate, tracked_pixel_covariance, triangulation_jacobian
 
 #: A match whose ZNCC deficit (1 - ZNCC) exceeds this many times the field's median deficit
 #: is a shape-function misfit (grazing views, occlusion edges), not a measurement.
@@ -39,7 +40,10 @@ RAY_MISFIT_FACTOR = 5.0
 @dataclass
 class StereoFrame:
     """One frame: points (n, 3) mm, validity, worst ZNCC over the matches, RMS ray gap (mm),
-    RMS reprojection residual (px), pixels per camera."""
+    RMS reprojection residual (px), pixels per camera; with subset DIC also the covariance
+    (n, 3, 3) mm^2 of each point, of its displacement from frame 0 (the frame-0 stereo
+    match's error is common to both ends and cancels from it), and each camera's pixel
+    standard deviations (cameras, n, 2) px."""
 
     points: np.ndarray
     valid: np.ndarray
@@ -47,22 +51,38 @@ class StereoFrame:
     ray_gap: np.ndarray
     reproj_px: np.ndarray
     pixels: np.ndarray  # (cameras, n, 2)
-
+    covariance: np.ndarray | None = None
+    displacement_covariance: np.ndarray | None = None
+    pixel_sigma: np.ndarray | None = None
 
     @classmethod
     def assemble(cls, X: np.ndarray, valid: np.ndarray, zncc: np.ndarray, gap: np.ndarray, reproj: np.ndarray,
-                 pixels: np.ndarray) -> "StereoFrame":
+                 pixels: np.ndarray, covariances: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                 ) -> "StereoFrame":
         """A frame whose invalid points carry NaN in every figure, never a number; points whose
         rays do not meet (reprojection residual far above the frame's) are invalid."""
         if valid.any():
             limit = max(MAX_REPROJ_PX, RAY_MISFIT_FACTOR * float(np.median(reproj[valid])))
             valid = valid & (reproj <= limit)
         X = np.where(valid[:, None], X, np.nan)
-        return cls(X, valid, *(np.where(valid, a, np.nan) for a in (zncc, gap, reproj)), pixels)
+        extra = ()
+        if covariances is not None:
+            cov, dcov, sigma = covariances
+            extra = (np.where(valid[:, None, None], cov, np.nan), np.where(valid[:, None, None], dcov, np.nan),
+                     np.where(valid[None, :, None], sigma, np.nan))
+        return cls(X, valid, *(np.where(valid, a, np.nan) for a in (zncc, gap, reproj)), pixels, *extra)
 
 
 def _pixels(res: DICResult) -> np.ndarray:
     return res.centres + np.column_stack([res.u, res.v])
+
+
+def _covariance(res: DICResult, n: int, members: np.ndarray | None = None) -> np.ndarray:
+    """(n, 2, 2) pixel covariance of a match's points (``members``: the points it holds), NaN elsewhere."""
+    out = np.full((n, 2, 2), np.nan)
+    if res.covariance is not None:
+        out[slice(None) if members is None else members] = res.covariance
+    return out
 
 
 def _footprint(X: np.ndarray, main, neighbour) -> np.ndarray:
@@ -173,6 +193,8 @@ class StereoReconstructor:
         self.cross = self.reference.with_order(CROSS_ORDER)
         n = len(self.reference.grid.centres)
         views = [(self.reference.grid.centres.astype(float), np.ones(n, bool), np.ones(n))]
+        stereo = [np.zeros((n, 2, 2))]  # the reference camera's subset centres are exact
+        warps = [np.broadcast_to(np.eye(2), (n, 2, 2))]
         for k, img in enumerate(images0[1:], start=1):
             seeds = feature_seeds(self.cross, img, accept=self._consistent(k))
             try:
@@ -182,7 +204,12 @@ class StereoReconstructor:
                 raise InputError(f"camera {rig.names[k]}: the first image matches nothing of camera {rig.names[0]}'s "
                                  f"({exc}); check the ROI and that calibration.json{cell} fits these images") from None
             views.append((_pixels(res), res.valid, res.zncc))
-        self.frame0 = self._assemble(views)
+            stereo.append(_covariance(res, n))
+            _, G = displacement_at_offset(res, np.zeros((n, 2)))
+            warps.append(np.eye(2) + G)
+        #: (cameras, n, 2, 2) frame-0 pixel covariances and linear parts of the stereo warps.
+        self.stereo_covariance, self.stereo_warp = np.stack(stereo), np.stack(warps)
+        self.frame0 = self._assemble(views, (self.stereo_covariance, np.zeros_like(self.stereo_covariance)))
         self.views = [_CameraView.prepare(img, self.frame0.pixels[k], self.frame0.valid, self.reference.grid, settings)
                       for k, img in enumerate(images0[1:], start=1)]
         for ref in [self.reference] + [v.reference for v in self.views]:
@@ -200,9 +227,12 @@ class StereoReconstructor:
 
         return accept
 
-    def _assemble(self, views: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> StereoFrame:
+    def _assemble(self, views: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                  covariances: tuple[np.ndarray, np.ndarray]) -> StereoFrame:
         """Triangulate (pixels, valid, zncc) per camera; a match correlating far worse than the rest
-        of its field is a shape-function misfit and invalid."""
+        of its field is a shape-function misfit and invalid. ``covariances``: pixel covariances of
+        the positions ((cameras, n, 2, 2), or (cameras, cameras, n, 2, 2) with the cameras' cross
+        terms) and of the displacements from frame 0 ((cameras, n, 2, 2))."""
         pixels = np.stack([v[0] for v in views])
         valid = np.ones(pixels.shape[1], bool)
         zn = np.ones(pixels.shape[1])
@@ -211,8 +241,15 @@ class StereoReconstructor:
             typical = np.median(deficit[ok]) if ok.any() else 0.0
             valid &= ok & (deficit <= MISFIT_FACTOR * typical)
             zn = np.fmin(zn, np.where(ok, z, np.nan))
-        X, gap, reproj, ok = triangulate_pixels(self.rig, np.where(valid[None, :, None], pixels, np.nan))
-        return StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels)
+        used = np.where(valid[None, :, None], pixels, np.nan)
+        X, gap, reproj, ok = triangulate_pixels(self.rig, used)
+        pos, disp = covariances
+        own = pos if pos.ndim == 4 else pos[np.arange(len(pos)), np.arange(len(pos))]  # (K, n, 2, 2)
+        J = triangulation_jacobian(lambda px: triangulate_pixels(self.rig, px)[0], used,
+                                   cameras=np.any(own != 0, axis=(1, 2, 3)))
+        sigma = np.sqrt(np.diagonal(own, axis1=2, axis2=3))
+        return StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels,
+                                    (propagate(J, pos), propagate(J, disp), sigma))
 
     def frame(self, images: list[np.ndarray]) -> tuple[StereoFrame, list[DICResult]]:
         """Reconstruct one frame from frame 0's references alone, so every frame is independent:
@@ -222,8 +259,12 @@ class StereoReconstructor:
         own = self.reference.match(images[0], lost_ok=True)  # a frame that lost the pattern: all invalid
         n = len(own.valid)
         views, results = [(_pixels(own), own.valid, own.zncc)], [own]
+        temporal = [_covariance(own, n)]
         for view, img in zip(self.views, images[1:]):
             pixels, valid, zncc, res = view.match(img, n)
             views.append((pixels, valid, zncc))
             results.append(res)
-        return self._assemble(views), results
+            temporal.append(_covariance(res, n, view.members))
+        disp = np.stack(temporal)
+        pos = tracked_pixel_covariance(self.stereo_covariance, self.stereo_warp, disp)
+        return self._assemble(views, (pos, disp)), results

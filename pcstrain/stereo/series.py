@@ -38,12 +38,17 @@ from pcstrain.stereo.targets import reconstruct_targets
 log = logging.getLogger(__name__)
 
 
+#: A frame's optional arrays (subset DIC's uncertainties), saved and loaded when present.
+UNCERTAINTY = ("covariance", "displacement_covariance", "pixel_sigma")
+
+
 def _save_frame(path: Path, frame: StereoFrame, inputs: dict[str, str]) -> None:
+    extra = {name: getattr(frame, name) for name in UNCERTAINTY if getattr(frame, name) is not None}
     with atomic_path(path, keep=True) as tmp:  # kept when the run is interrupted: a rerun resumes
         with open(tmp, "wb") as fh:
             np.savez(fh, points=frame.points, valid=frame.valid, zncc=frame.zncc, ray_gap=frame.ray_gap,
                      reproj_px=frame.reproj_px, pixels=frame.pixels, key=np.array(inputs_key(inputs)),
-                     inputs=np.array(json.dumps(inputs)))
+                     inputs=np.array(json.dumps(inputs)), **extra)
 
 
 def _load_frame(path: Path, inputs: dict[str, str]) -> tuple[StereoFrame | None, list[str]]:
@@ -54,7 +59,8 @@ def _load_frame(path: Path, inputs: dict[str, str]) -> tuple[StereoFrame | None,
         with np.load(path) as z:
             if str(z["key"]) != inputs_key(inputs):
                 return None, changed(json.loads(str(z["inputs"])) if "inputs" in z.files else None, inputs)
-            return StereoFrame(z["points"], z["valid"], z["zncc"], z["ray_gap"], z["reproj_px"], z["pixels"]), []
+            return StereoFrame(z["points"], z["valid"], z["zncc"], z["ray_gap"], z["reproj_px"], z["pixels"],
+                               *(z[name] if name in z.files else None for name in UNCERTAINTY)), []
     except (OSError, ValueError, KeyError):
         return None, ["a damaged frame file"]
 
@@ -361,6 +367,14 @@ def _cluster_frames(client, recon: StereoReconstructor, frames: list[list[Path]]
         client.cancel(list(futures) + [shared])
 
 
+def _uncertainty_fields(frame: StereoFrame, ok: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-point arrays of a frame's VTP: position sigma and covariance, displacement sigma, pixel sigmas."""
+    cov, dcov = frame.covariance[ok], frame.displacement_covariance[ok]
+    return {"sigma_mm": np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), "covariance_mm2": cov.reshape(-1, 9),
+            "displacement_sigma_mm": np.sqrt(np.diagonal(dcov, axis1=1, axis2=2)),
+            "pixel_sigma_px": np.transpose(frame.pixel_sigma[:, ok], (1, 0, 2)).reshape(int(ok.sum()), -1)}
+
+
 def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, outdir: Path,
                   pairs: list[tuple[str, str]] | None = None, pair: np.ndarray | None = None) -> None:
     """points.csv, series.h5 (with pixels per camera and ray gaps), per-frame VTP with a PVD index, and PLY.
@@ -386,9 +400,16 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
 
             disp, pix = per_frame("displacements", (n, 3)), per_frame("pixels", frames[0].pixels.shape)
             gap, reproj = per_frame("ray_gap", (n,)), per_frame("reproj_px", (n,))
+            # Uncertainties (subset DIC only): NaN in a frame that has none.
+            unc = {name: per_frame(name, shape) for name, shape in (
+                ("covariance", (n, 3, 3)), ("displacement_covariance", (n, 3, 3)),
+                ("pixel_sigma", frames[0].pixels.shape))} if frames[0].covariance is not None else {}
             for k, f in enumerate(frames):
                 disp[k] = series.positions[k] - series.positions[0]
                 pix[k], gap[k], reproj[k] = f.pixels, f.ray_gap, f.reproj_px
+                for name, dset in unc.items():
+                    value = getattr(f, name)
+                    dset[k] = np.nan if value is None else value
     entries = []
     for k, f in enumerate(frames):
         displacement = series.positions[k] - series.positions[0]
@@ -399,6 +420,8 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
         cloud = pv.PolyData(np.ascontiguousarray(f.points[ok]))
         if ok.any():  # a frame that lost every point is an empty cloud
             cloud.point_data.update(fields)
+            if f.covariance is not None:
+                cloud.point_data.update(_uncertainty_fields(f, ok))
         with atomic_path(outdir / "frames" / f"frame_{k:05d}.vtp") as tmp:
             cloud.save(str(tmp))
         write_ply(f.points[ok], fields, outdir / "frames" / f"frame_{k:05d}.ply")

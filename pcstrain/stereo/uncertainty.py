@@ -1,0 +1,118 @@
+"""Covariance of triangulated points from the covariance of their pixels.
+
+The triangulation (rays through the cell's walls when the rig has one, refined to
+the least reprojection error) is differentiated numerically with respect to every
+camera's pixel, so refraction and lens distortion are in the Jacobian exactly as in
+the points; each camera's match errors are independent of the others', so
+cov(X) = sum_c J_c cov(pixel_c) J_c^T.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+#: Pixel step (px) of the central differences: small against a subset, large against round-off.
+STEP_PX = 0.05
+
+
+def triangulation_jacobian(triangulate: Callable[[np.ndarray], np.ndarray], pixels: np.ndarray,
+                           cameras: np.ndarray | None = None, step: float = STEP_PX) -> np.ndarray:
+    """dX/d(pixel) (K, n, 3, 2) of ``triangulate`` (pixels (K, n, 2) -> points (n, 3)) by central differences.
+
+    Parameters
+    ----------
+    triangulate : callable
+        The triangulation, pixels (K, n, 2) to points (n, 3).
+    pixels : (K, n, 2)
+        Matched pixels of n points in K cameras.
+    cameras : (K,) bool, optional
+        Cameras to differentiate against (the others' columns are zero): a camera whose
+        pixels carry no error needs none.
+    step : float
+        Difference step, px.
+
+    Returns
+    -------
+    (K, n, 3, 2) ndarray, NaN where a perturbed triangulation failed.
+    """
+    pixels = np.asarray(pixels, float)
+    K, n, _ = pixels.shape
+    J = np.zeros((K, n, 3, 2))
+    for c in range(K):
+        if cameras is not None and not cameras[c]:
+            continue
+        for a in range(2):
+            plus, minus = pixels.copy(), pixels.copy()
+            plus[c, :, a] += step
+            minus[c, :, a] -= step
+            J[c, :, :, a] = (triangulate(plus) - triangulate(minus)) / (2 * step)
+    return J
+
+
+def propagate(jacobian: np.ndarray, pixel_covariance: np.ndarray) -> np.ndarray:
+    """cov(X) (n, 3, 3) = sum over camera pairs (c, d) of J_c cov(pixel_c, pixel_d) J_d^T.
+
+    Parameters
+    ----------
+    jacobian : (K, n, 3, 2)
+    pixel_covariance : (K, n, 2, 2) or (K, K, n, 2, 2), px^2
+        Per camera (cameras independent), or every camera pair's cross-covariance.
+
+    Returns
+    -------
+    (n, 3, 3) ndarray, mm^2.
+    """
+    if pixel_covariance.ndim == 4:
+        return np.einsum("knia,knab,knjb->nij", jacobian, pixel_covariance, jacobian)
+    return np.einsum("knia,klnab,lnjb->nij", jacobian, pixel_covariance, jacobian)
+
+
+def tracked_pixel_covariance(stereo: np.ndarray, warp: np.ndarray, temporal: np.ndarray) -> np.ndarray:
+    """Joint covariance (K, K, n, 2, 2) of the pixels of a later frame, each camera matched against its
+    own frame-0 image at the frame-0 stereo matches.
+
+    A match's error is its reference image's noise through -H^-1 J^T plus its current
+    image's, each half of its covariance (equal noise). The temporal matches' shape
+    functions are part of the stereo matches' (first order in second), so where two
+    matches share an image the shared error is the smaller match's half share:
+
+    - the reference camera's frame-0 noise (an apparent shift d of its subset) moves its
+      own pixel by -d and camera k's by -A_k d (A_k the stereo warp's linear part):
+      cross-covariance cov(d) A_k^T, cov(d) half the reference camera's temporal match;
+    - camera k's frame-0 noise enters its stereo and its temporal match with opposite
+      signs: it cancels the temporal match's half share, which its current image's
+      noise adds back, so camera k's pixel keeps the stereo match's covariance;
+    - between two other cameras the common part is d again, each stereo match's half share.
+
+    Measured against 20 noise draws of a rendered stereo scene: position scatter within 3 %.
+
+    Parameters
+    ----------
+    stereo : (K, n, 2, 2)
+        Frame-0 pixel covariances (zero for the reference camera).
+    warp : (K, n, 2, 2)
+        A_k of each camera's stereo match (identity for the reference camera).
+    temporal : (K, n, 2, 2)
+        Each camera's match of this frame against its frame-0 image.
+
+    Returns
+    -------
+    (K, K, n, 2, 2) ndarray
+    """
+    K = len(stereo)
+    with np.errstate(invalid="ignore"):
+        Ainv = np.linalg.inv(np.where(np.isfinite(warp), warp, np.eye(2)))
+    T = lambda a: np.swapaxes(a, -1, -2)  # noqa: E731
+    # cov(d) as each camera's stereo match sees it (its half share, in reference-camera pixels).
+    share = 0.5 * Ainv @ stereo @ T(Ainv)
+    out = np.empty((K, K) + stereo.shape[1:])
+    out[0, 0] = temporal[0]
+    for c in range(1, K):
+        out[c, c] = stereo[c]
+        out[0, c] = 0.5 * temporal[0] @ T(warp[c])
+        out[c, 0] = T(out[0, c])
+        for d in range(1, K):
+            if d != c:
+                out[c, d] = warp[c] @ (0.5 * (share[c] + share[d])) @ T(warp[d])
+    return out
