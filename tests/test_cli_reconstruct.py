@@ -49,6 +49,7 @@ def test_reconstruct_outputs_and_resume(tyre_files, tmp_path, capsys, caplog):
     ok = series.valid[0] & series.valid[2]
     d = series.positions[2, ok] - series.positions[0, ok]
     assert np.allclose(d, R0 @ [0.2, 0, 0], atol=0.005)
+    _assert_uncertainties(out, series)
     first = (out / "points.csv").read_bytes()
     # Interrupted after frame 1: frame 2's file is gone; a rerun redoes only that and ends identical.
     (out / "frames" / "frame_00002.npz").unlink()
@@ -56,6 +57,25 @@ def test_reconstruct_outputs_and_resume(tyre_files, tmp_path, capsys, caplog):
     code, _, err = _run(_args(folder, out), capsys)
     assert code == 0 and "resuming: 1 of 2 frames already done" in caplog.text
     assert (out / "points.csv").read_bytes() == first
+
+
+def _assert_uncertainties(out, series):
+    """series.h5 and the VTP carry each valid point's covariances: finite, positive, NaN where invalid."""
+    import h5py
+    import pyvista as pv
+
+    with h5py.File(out / "series.h5") as h5:
+        cov, dcov, sigma = h5["covariance"][...], h5["displacement_covariance"][...], h5["pixel_sigma"][...]
+    F, n = series.valid.shape
+    assert cov.shape == dcov.shape == (F, n, 3, 3) and sigma.shape == (F, 2, n, 2)
+    ok = series.valid
+    var = np.diagonal(cov[ok], axis1=1, axis2=2)
+    assert np.all(var > 0) and np.all(np.sqrt(var) < 0.05)  # mm: a match's sigma is a few thousandths of a px
+    assert np.all(np.isnan(cov[~ok])) and np.all(dcov[0][ok[0]] == 0)
+    assert np.all(sigma[0, 0][ok[0]] == 0) and np.all(sigma[1:, 0][ok[1:]] > 0)  # the reference grid is exact
+    cloud = pv.read(out / "frames" / "frame_00001.vtp")
+    assert cloud["sigma_mm"].shape == (int(ok[1].sum()), 3) and cloud["covariance_mm2"].shape[1] == 9
+    assert np.allclose(cloud["sigma_mm"], np.sqrt(var[ok[0].sum():][:int(ok[1].sum())]))
 
 
 def test_reconstruct_bad_input(tyre_files, tmp_path, capsys):
