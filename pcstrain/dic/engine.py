@@ -22,6 +22,7 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
+from pcstrain.dic.adaptive import grow_failed
 from pcstrain.dic.icgn import (MIN_TEXTURE, NOT_REACHED, OK, OUT_OF_IMAGE, STATUS_TEXT, basis, icgn, n_params, propagate,
                                quadratic_projector, subset_hessians, subset_std)
 from pcstrain.dic.interpolation import MARGIN, BSplineImage
@@ -61,6 +62,8 @@ class DICSettings:
     contrast_window: int | None = None
     search: int | None = None
     seeds: int = 5
+    #: Failed subsets grow by 4 px and are retried up to this size (None: no retry; :mod:`pcstrain.dic.adaptive`).
+    subset_max: int | None = None
 
     def __post_init__(self) -> None:
         if self.order not in (1, 2):
@@ -69,6 +72,8 @@ class DICSettings:
             raise InputError(f"interpolation {self.interpolation}: choose 3 (cubic) or 5 (quintic)")
         if not -1 <= self.zncc_min < 1:
             raise InputError(f"zncc_min {self.zncc_min} must be in [-1, 1)")
+        if self.subset_max is not None and self.subset_max < self.subset:
+            raise InputError(f"--subset-max {self.subset_max} is smaller than --subset {self.subset}")
 
     @property
     def half(self) -> int:
@@ -89,6 +94,8 @@ class DICResult:
     grid: Grid
     #: (n, 2, 2) covariance of (u, v) per point, px^2, from its residual and Hessian (NaN where invalid).
     covariance: np.ndarray | None = None
+    #: (n,) subset size each point was last matched with, px (with adaptive subsets; else None).
+    subset: np.ndarray | None = None
 
     def _col(self, k: int) -> np.ndarray:
         return np.where(self.valid, self.params[:, k], np.nan)
@@ -231,7 +238,7 @@ class Reference:
             grid = subset_grid(mask, settings.subset, settings.step, MARGIN[settings.interpolation] + 1)
         c = grid.centres
         # Gradients at the subsets' pixels need coefficients 2 px further, clean of the cut's apron.
-        reach = settings.half + 2 + APRON
+        reach = max(settings.subset, settings.subset_max or 0) // 2 + 2 + APRON
         box = _clip_box((c[:, 0].min() - reach, c[:, 1].min() - reach, c[:, 0].max() + reach + 1,
                          c[:, 1].max() + reach + 1), shape) if len(c) else (0, 0, min(shape[1], 8), min(shape[0], 8))
         img = _region(raw, box, settings)
@@ -315,8 +322,9 @@ class Reference:
         cov = match_covariance(self.image, self.origin, solver.centres, solver.chol, solver.current.coef,
                                solver.current.origin, s.interpolation, state.params, valid, s.half,
                                s.order) if valid.any() else None
-        return DICResult(self.grid.centres.copy(), state.params, state.zncc, valid, state.status, state.iters, s.order,
-                         self.grid, cov)
+        result = DICResult(self.grid.centres.copy(), state.params, state.zncc, valid, state.status, state.iters,
+                           s.order, self.grid, cov)
+        return grow_failed(self, raw, result) if s.subset_max else result
 
     def _components(self) -> np.ndarray:
         """Connected part (4-neighbours) of the grid each point belongs to."""
