@@ -235,6 +235,7 @@ OUT.csv, one row per subset centre:
   exy         tensor shear (du/dy + dv/dx)/2, half the engineering shear
   zncc        zero-normalised cross-correlation in [-1, 1]
   valid       1, or 0 for a lost point (its values are empty)
+  subset      with --subset-max: the subset size the point was matched with (px)
 Strains are the small (linear) strain of each subset's shape function, plain ratios
 (0.01 = 1 %).""")
 def dic_cmd(
@@ -249,6 +250,8 @@ def dic_cmd(
     zncc_min: float = typer.Option(0.9, help="points correlating worse are invalid"),
     contrast_window: Optional[int] = typer.Option(None, help="local contrast rescaling: min/max over windows of N px "
                                                   "stretched to full range (uneven lighting, tyre paper Fig. 36)"),
+    subset_max: Optional[int] = typer.Option(None, "--subset-max", help="failed or weakly textured subsets grow by "
+                                             "4 px and are retried up to this size"),
 ) -> None:
     import numpy as np
 
@@ -264,7 +267,8 @@ def dic_cmd(
     m = read_grey(mask) if mask is not None else None
     region = roi_mask(a.shape, rect=rect, mask=m)
     reference = Reference.prepare(a, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min,
-                                                   contrast_window=_contrast_window(contrast_window)), roi=region)
+                                                   contrast_window=_contrast_window(contrast_window),
+                                                   subset_max=subset_max), roi=region)
     shape = a.shape
     del a, region, m
     b = read_grey(cur, native=True)
@@ -296,6 +300,8 @@ def reconstruct_cmd(
     scheduler: Optional[str] = typer.Option(None, help="address of a dask distributed scheduler"),
     zncc_min: float = typer.Option(0.9, help="points correlating worse are invalid"),
     contrast_window: Optional[int] = typer.Option(None, help="local contrast rescaling over windows of N px"),
+    subset_max: Optional[int] = typer.Option(None, "--subset-max", help="failed or weakly textured subsets grow by "
+                                             "4 px and are retried up to this size (sizes in series.h5)"),
     pairs: Optional[str] = typer.Option(None, help="A:B,C:D: a 360-degree rig; each stereo pair (its first camera "
                                                    "its reference) reconstructed on its own, images by --image, "
                                                    "one merged points.csv with a pair column"),
@@ -315,7 +321,7 @@ def reconstruct_cmd(
         raise InputError(f"--reference {reference}: choose first or previous")
     if workers < 1:
         raise InputError(f"--workers {workers}: must be at least 1")
-    unused = (_given(ctx, "subset", "step", "order") if mode != "dic" else []) + \
+    unused = (_given(ctx, "subset", "step", "order", "subset_max") if mode != "dic" else []) + \
         (_given(ctx, "workers", "scheduler") if mode != "dic" or reference == "previous" else [])
     if unused:
         raise InputError(f"{unused[0]} does not apply to --mode {mode} --reference {reference} "
@@ -353,7 +359,7 @@ def reconstruct_cmd(
     region = roi_mask((h, w), rect=rect)
     with _progress((len(frames) - 1) * len(pair_list or [0]), "frames") as bar:
         settings = DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min,
-                               contrast_window=_contrast_window(contrast_window))
+                               contrast_window=_contrast_window(contrast_window), subset_max=subset_max)
         if pair_list is None:
             series = reconstruct_series(rig, frames, output, settings, region,
                                         workers, scheduler, progress=lambda k, n: bar.update(1), mode=mode,

@@ -47,3 +47,29 @@ def test_failed_subsets_grow_until_they_hold(banded_pair):
 def test_subset_max_below_subset_is_refused():
     with pytest.raises(InputError, match="--subset-max 19"):
         DICSettings(subset=21, subset_max=19)
+
+
+def test_dic_cli_subset_max_writes_sizes_and_the_quality_map_draws_them(banded_pair, tmp_path, capsys):
+    import cv2
+    import pandas as pd
+
+    from pcstrain.render.plots import quality_map
+    from test_cli_calibrate import _assert_one_line_error, _run
+
+    ref, cur = banded_pair
+    for name, img in (("ref.png", ref), ("cur.png", cur)):
+        cv2.imwrite(str(tmp_path / name), np.clip(np.round(img), 0, 255).astype(np.uint8))
+    out = tmp_path / "out.csv"
+    args = ["dic", str(tmp_path / "ref.png"), str(tmp_path / "cur.png"), "-o", str(out), "--subset", "21", "--step", "8"]
+    code, _, err = _run(args + ["--subset-max", "41"], capsys)
+    assert code == 0, err
+    df = pd.read_csv(out)
+    assert list(df.columns)[-1] == "subset" and df.subset.max() > 21 and set(df.subset) <= set(range(21, 42, 4))
+    band = (df.x >= 70) & (df.x <= 90) & (df.y >= 30) & (df.y <= 130)
+    assert (df.valid[band] == 1).all()
+    quality_map(df.x.to_numpy(), df.y.to_numpy(), df.zncc.to_numpy(), df.valid.to_numpy() == 1, tmp_path / "q.png",
+                subset=df.subset.to_numpy())
+    assert (tmp_path / "q.png").stat().st_size > 0
+    code, _, err = _run(args + ["--subset-max", "15"], capsys)
+    _assert_one_line_error(code, err, "--subset-max 15")
+    assert not out.with_name("out.csv.tmp").exists()

@@ -123,9 +123,12 @@ def histogram_plot(histograms: dict[str, tuple[np.ndarray, np.ndarray]], path: s
 
 
 def quality_map(x: np.ndarray, y: np.ndarray, zncc: np.ndarray, valid: np.ndarray, path: str | os.PathLike,
-                image_size: tuple[int, int] | None = None, title: str = "", valid0: np.ndarray | None = None) -> None:
+                image_size: tuple[int, int] | None = None, title: str = "", valid0: np.ndarray | None = None,
+                subset: np.ndarray | None = None) -> None:
     """DIC quality in the reference image: ZNCC of every valid point, lost points as black crosses
-    (with ``valid0``, points never matched in frame 0, e.g. not seen by every camera, in grey)."""
+    (with ``valid0``, points never matched in frame 0, e.g. not seen by every camera, in grey; with
+    ``subset``, the adaptive subset size per point, points that needed more than the smallest size
+    ringed, the ring growing with the size)."""
     fig, ax = plt.subplots(figsize=(6.5, 5))
     v = np.asarray(valid, bool)
     if valid0 is not None:
@@ -135,6 +138,14 @@ def quality_map(x: np.ndarray, y: np.ndarray, zncc: np.ndarray, valid: np.ndarra
     sc = ax.scatter(x[v], y[v], c=zncc[v], s=5, cmap="viridis", vmin=max(0.9, float(np.nanmin(zncc[v])) if v.any() else 0.9),
                     vmax=1.0)
     ax.plot(x[~v], y[~v], "x", color="black", ms=4, label=f"lost ({int((~v).sum())})")
+    if subset is not None:
+        size = np.asarray(subset, float)[~never] if valid0 is not None else np.asarray(subset, float)
+        base = np.nanmin(size[v]) if v.any() else np.nan
+        grown = v & (size > base)
+        if grown.any():
+            ax.scatter(x[grown], y[grown], s=4 + 2.0 * (size[grown] - base), facecolors="none", edgecolors="tab:red",
+                       linewidths=0.6, label=f"grown subset ({int(grown.sum())}, {base:.0f} to "
+                                             f"{np.nanmax(size[grown]):.0f} px)")
     if image_size is not None:
         ax.set_xlim(0, image_size[0])
         ax.set_ylim(image_size[1], 0)

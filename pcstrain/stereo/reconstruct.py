@@ -43,7 +43,8 @@ class StereoFrame:
     RMS reprojection residual (px), pixels per camera; with subset DIC also the covariance
     (n, 3, 3) mm^2 of each point, of its displacement from frame 0 (the frame-0 stereo
     match's error is common to both ends and cancels from it), and each camera's pixel
-    standard deviations (cameras, n, 2) px."""
+    standard deviations (cameras, n, 2) px; with adaptive subsets the largest subset (n,) px any
+    of a point's matches in the frame took."""
 
     points: np.ndarray
     valid: np.ndarray
@@ -54,11 +55,12 @@ class StereoFrame:
     covariance: np.ndarray | None = None
     displacement_covariance: np.ndarray | None = None
     pixel_sigma: np.ndarray | None = None
+    subset: np.ndarray | None = None
 
     @classmethod
     def assemble(cls, X: np.ndarray, valid: np.ndarray, zncc: np.ndarray, gap: np.ndarray, reproj: np.ndarray,
-                 pixels: np.ndarray, covariances: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-                 ) -> "StereoFrame":
+                 pixels: np.ndarray, covariances: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                 subset: np.ndarray | None = None) -> "StereoFrame":
         """A frame whose invalid points carry NaN in every figure, never a number; points whose
         rays do not meet (reprojection residual far above the frame's) are invalid."""
         if valid.any():
@@ -70,11 +72,26 @@ class StereoFrame:
             cov, dcov, sigma = covariances
             extra = (np.where(valid[:, None, None], cov, np.nan), np.where(valid[:, None, None], dcov, np.nan),
                      np.where(valid[None, :, None], sigma, np.nan))
+        if subset is not None:
+            extra = (extra or (None, None, None)) + (np.where(valid, subset, np.nan),)
         return cls(X, valid, *(np.where(valid, a, np.nan) for a in (zncc, gap, reproj)), pixels, *extra)
 
 
 def _pixels(res: DICResult) -> np.ndarray:
     return res.centres + np.column_stack([res.u, res.v])
+
+
+def _largest_subset(results: list[tuple[DICResult, np.ndarray | None]], n: int) -> np.ndarray | None:
+    """(n,) largest subset any of (match, its points or None for all) took, NaN where none; None
+    without adaptive subsets."""
+    if all(res.subset is None for res, _ in results):
+        return None
+    out = np.full(n, np.nan)
+    for res, members in results:
+        if res.subset is not None:
+            at = slice(None) if members is None else members
+            out[at] = np.fmax(out[at], res.subset)
+    return out
 
 
 def _covariance(res: DICResult, n: int, members: np.ndarray | None = None) -> np.ndarray:
@@ -194,6 +211,7 @@ class StereoReconstructor:
         n = len(self.reference.grid.centres)
         views = [(self.reference.grid.centres.astype(float), np.ones(n, bool), np.ones(n))]
         stereo = [np.zeros((n, 2, 2))]  # the reference camera's subset centres are exact
+        cross = []
         warps = [np.broadcast_to(np.eye(2), (n, 2, 2))]
         for k, img in enumerate(images0[1:], start=1):
             seeds = feature_seeds(self.cross, img, accept=self._consistent(k))
@@ -205,11 +223,13 @@ class StereoReconstructor:
                                  f"({exc}); check the ROI and that calibration.json{cell} fits these images") from None
             views.append((_pixels(res), res.valid, res.zncc))
             stereo.append(_covariance(res, n))
+            cross.append((res, None))
             _, G = displacement_at_offset(res, np.zeros((n, 2)))
             warps.append(np.eye(2) + G)
         #: (cameras, n, 2, 2) frame-0 pixel covariances and linear parts of the stereo warps.
         self.stereo_covariance, self.stereo_warp = np.stack(stereo), np.stack(warps)
-        self.frame0 = self._assemble(views, (self.stereo_covariance, np.zeros_like(self.stereo_covariance)))
+        self.frame0 = self._assemble(views, (self.stereo_covariance, np.zeros_like(self.stereo_covariance)),
+                                     _largest_subset(cross, n))
         self.views = [_CameraView.prepare(img, self.frame0.pixels[k], self.frame0.valid, self.reference.grid, settings)
                       for k, img in enumerate(images0[1:], start=1)]
         for ref in [self.reference] + [v.reference for v in self.views]:
@@ -228,7 +248,7 @@ class StereoReconstructor:
         return accept
 
     def _assemble(self, views: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
-                  covariances: tuple[np.ndarray, np.ndarray]) -> StereoFrame:
+                  covariances: tuple[np.ndarray, np.ndarray], subset: np.ndarray | None = None) -> StereoFrame:
         """Triangulate (pixels, valid, zncc) per camera; a match correlating far worse than the rest
         of its field is a shape-function misfit and invalid. ``covariances``: pixel covariances of
         the positions ((cameras, n, 2, 2), or (cameras, cameras, n, 2, 2) with the cameras' cross
@@ -249,7 +269,7 @@ class StereoReconstructor:
                                    cameras=np.any(own != 0, axis=(1, 2, 3)))
         sigma = np.sqrt(np.diagonal(own, axis1=2, axis2=3))
         return StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels,
-                                    (propagate(J, pos), propagate(J, disp), sigma))
+                                    (propagate(J, pos), propagate(J, disp), sigma), subset)
 
     def frame(self, images: list[np.ndarray]) -> tuple[StereoFrame, list[DICResult]]:
         """Reconstruct one frame from frame 0's references alone, so every frame is independent:
@@ -260,11 +280,13 @@ class StereoReconstructor:
         n = len(own.valid)
         views, results = [(_pixels(own), own.valid, own.zncc)], [own]
         temporal = [_covariance(own, n)]
+        matched = [(own, None)]
         for view, img in zip(self.views, images[1:]):
             pixels, valid, zncc, res = view.match(img, n)
             views.append((pixels, valid, zncc))
             results.append(res)
             temporal.append(_covariance(res, n, view.members))
+            matched.append((res, view.members))
         disp = np.stack(temporal)
         pos = tracked_pixel_covariance(self.stereo_covariance, self.stereo_warp, disp)
-        return self._assemble(views, (pos, disp)), results
+        return self._assemble(views, (pos, disp), _largest_subset(matched, n)), results

@@ -38,8 +38,8 @@ from pcstrain.stereo.targets import reconstruct_targets
 log = logging.getLogger(__name__)
 
 
-#: A frame's optional arrays (subset DIC's uncertainties), saved and loaded when present.
-UNCERTAINTY = ("covariance", "displacement_covariance", "pixel_sigma")
+#: A frame's optional arrays (subset DIC's uncertainties, adaptive subset sizes), saved and loaded when present.
+UNCERTAINTY = ("covariance", "displacement_covariance", "pixel_sigma", "subset")
 
 
 def _save_frame(path: Path, frame: StereoFrame, inputs: dict[str, str]) -> None:
@@ -400,10 +400,11 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
 
             disp, pix = per_frame("displacements", (n, 3)), per_frame("pixels", frames[0].pixels.shape)
             gap, reproj = per_frame("ray_gap", (n,)), per_frame("reproj_px", (n,))
-            # Uncertainties (subset DIC only): NaN in a frame that has none.
-            unc = {name: per_frame(name, shape) for name, shape in (
-                ("covariance", (n, 3, 3)), ("displacement_covariance", (n, 3, 3)),
-                ("pixel_sigma", frames[0].pixels.shape))} if frames[0].covariance is not None else {}
+            # Uncertainties (subset DIC only) and adaptive subset sizes: NaN in a frame that has none.
+            optional = {"covariance": (n, 3, 3), "displacement_covariance": (n, 3, 3),
+                        "pixel_sigma": frames[0].pixels.shape, "subset": (n,)}
+            unc = {name: per_frame("subset_px" if name == "subset" else name, shape)
+                   for name, shape in optional.items() if getattr(frames[0], name) is not None}
             for k, f in enumerate(frames):
                 disp[k] = series.positions[k] - series.positions[0]
                 pix[k], gap[k], reproj[k] = f.pixels, f.ray_gap, f.reproj_px
@@ -422,6 +423,8 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
             cloud.point_data.update(fields)
             if f.covariance is not None:
                 cloud.point_data.update(_uncertainty_fields(f, ok))
+            if f.subset is not None:
+                cloud.point_data["subset_px"] = f.subset[ok]
         with atomic_path(outdir / "frames" / f"frame_{k:05d}.vtp") as tmp:
             cloud.save(str(tmp))
         write_ply(f.points[ok], fields, outdir / "frames" / f"frame_{k:05d}.ply")
