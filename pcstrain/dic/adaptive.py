@@ -14,6 +14,7 @@ longer fits in it. Each point keeps the size of the result it holds.
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
@@ -99,7 +100,13 @@ def grow_failed(reference: "Reference", current: np.ndarray, result: "DICResult"
                    texture)
         grown = replace(reference, grid=grid, texture=texture, settings=replace(s, subset=size, subset_max=None),
                         _factors={})
-        res = grown.match(current, guess=_nearest_valid_guess(out, idx), lost_ok=True)
+        engine_log = logging.getLogger(type(reference).__module__)
+        level = engine_log.level
+        engine_log.setLevel(logging.ERROR)  # a retried point that finds no seed stays failed: not news
+        try:
+            res = grown.match(current, guess=_nearest_valid_guess(out, idx), lost_ok=True)
+        finally:
+            engine_log.setLevel(level)
         new = _worst_sigma(res)
         better = res.valid & (~out.valid[idx] | (new < sigma[idx]))
         won = idx[better]
