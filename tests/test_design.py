@@ -68,9 +68,9 @@ def test_optimised_layout_is_feasible_and_nothing_feasible_beats_it(optimised):
     assert layout.depth_resolution_mm < depth_resolution_measured(60.0, 200.0, np.radians(8), c.f_px)
 
 
-@pytest.mark.xfail(strict=True, reason="the width constraint takes the distance to the patch centre as the depth of "
-                   "the patch's corners; with the camera panned off the centre the near corners fall outside the image")
 def test_optimised_layout_sees_every_corner_of_the_patch(optimised):
+    """Regression: the width constraint once took the distance to the patch centre as every corner's depth,
+    and the near corners of a panned camera fell outside its image."""
     c, layout = optimised
     corners = np.array([[x, y, 0.0] for x in (-c.patch_length / 2, c.patch_length / 2)
                         for y in (-c.patch_width / 2, c.patch_width / 2)])

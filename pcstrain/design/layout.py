@@ -29,19 +29,24 @@ def depth_resolution_eq6(Z: float, t: float, phi: float, f_px: float, x: float =
 
 def rig_cameras(t: float, Z: float, phi: float, f_px: float, size: tuple[int, int]) -> tuple[Camera, Camera]:
     """The two cameras of the symmetric layout; world: patch centre at the origin, Z up to the cameras."""
-    cams = []
     w, h = size
+    left, right = (Camera(K=[[f_px, 0, (w - 1) / 2], [0, f_px, (h - 1) / 2], [0, 0, 1]], R=R, t=tv, image_size=size)
+                   for R, tv in _poses(t, Z, phi))
+    return left, right
+
+
+def _poses(t: float, Z: float, phi: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(R, t) of the layout's left and right cameras."""
+    out = []
     for side in (-1.0, 1.0):
         centre = np.array([side * t / 2, 0.0, Z])
         # Optical axis: down (-Z) tilted by phi towards the patch centre.
         axis = np.array([-side * np.sin(phi), 0.0, -np.cos(phi)])
         x = np.array([np.cos(phi), 0.0, -side * np.sin(phi)]) * side
         x = x / np.linalg.norm(x)
-        y = np.cross(axis, x)
-        R = np.vstack([x, y, axis])
-        cams.append(Camera(K=[[f_px, 0, (w - 1) / 2], [0, f_px, (h - 1) / 2], [0, 0, 1]], R=R, t=-R @ centre,
-                           image_size=size))
-    return cams[0], cams[1]
+        R = np.vstack([x, np.cross(axis, x), axis])
+        out.append((R, -R @ centre))
+    return out
 
 
 def depth_resolution_measured(t: float, Z: float, phi: float, f_px: float, size=(1280, 1024),
@@ -90,18 +95,21 @@ class Layout:
 def _constraints(c: LayoutConstraints):
     w, h = c.sensor_px
     half_fov_l = np.arctan((w / 2) / c.f_px)
-    half_fov_w = np.arctan((h / 2) / c.f_px)
+    # Image half-extents in normalised coordinates (x / z, y / z): pixel edges at -0.5 and size - 0.5.
+    half = np.array([w / 2, h / 2]) / c.f_px
+    corners = np.array([[x, y, 0.0] for x in (-c.patch_length / 2, c.patch_length / 2)
+                        for y in (-c.patch_width / 2, c.patch_width / 2)])
 
     def view(v):
-        t, Z, phi = v
+        # Every corner of the patch in both images, each corner at its own depth (a camera panned off the
+        # patch centre sees its near corners at wider angles than the centre's distance suggests).
         out = []
-        for end in (-c.patch_length / 2, c.patch_length / 2):
-            # Angle from the right camera's axis to the patch end (in the x-z plane).
-            ang = np.arctan2(t / 2 - end, Z) - phi
-            out.append(half_fov_l - abs(ang))
-        dist = np.hypot(t / 2, Z)
-        out.append(half_fov_w - np.arctan((c.patch_width / 2) / dist))
-        return np.array(out)
+        for R, tv in _poses(*v):
+            Xc = corners @ R.T + tv
+            z = Xc[:, 2]
+            ratio = Xc[:, :2] / np.maximum(z, 1e-6)[:, None]
+            out.append(np.concatenate([(half - np.abs(ratio)).ravel(), z - c.clearance]))
+        return np.concatenate(out)
 
     def envelope(v):
         t, Z, _ = v
