@@ -545,6 +545,58 @@ def _write_zones(output: Path, result: dict, stress_kpa, e_at: float, nu_at: flo
                  _sibling(output, "modulus.png"), {k: modulus_scatter(z) for k, z in result.items()})
 
 
+@app.command("gauge", help="""Virtual gauges on a strain.csv: strain-window filter, extensometers, point inspectors.
+
+\b
+OUTDIR gets, for what is asked:
+  strain_window.csv    --window: the strain.csv's rows and columns, strains filtered
+  extensometers.csv    --extensometer: frame,gauge,length_mm,strain (+ .png)
+  inspect.csv          --inspect: frame,id,dX,dY,dZ then the strain columns (+ .png)
+  gauges.json          the window and the gauges, stated""")
+def gauge_cmd(
+    strain: Path = typer.Option(..., help="strain.csv (frame,id,X,Y,Z then the strain columns)"),
+    output: Path = typer.Option(..., "-o", "--output", help="output folder"),
+    window: Optional[str] = typer.Option(None, help="gaussian:SIGMA_MM or polynomial:N (N nearest points)"),
+    extensometer: List[str] = typer.Option([], help="A:B, two point ids: length change between them"),
+    inspect: List[int] = typer.Option([], help="a point id: its displacement and strain over the frames"),
+) -> None:
+    import numpy as np
+
+    from pcstrain.analysis.gauges import FILTERS, extensometer as gauge_length, inspect_point, strain_window
+    from pcstrain.io.gauge_tables import write_gauges
+    from pcstrain.io.strain_table import read_strain_csv
+
+    if window is None and not extensometer and not inspect:
+        raise InputError("gauge: give --window, --extensometer or --inspect")
+    kind = size = None
+    if window is not None:
+        kind, _, value = window.partition(":")
+        try:
+            size = float(value)
+        except ValueError:
+            raise InputError(f"--window {window!r}: expected gaussian:SIGMA_MM or polynomial:N") from None
+        if kind not in FILTERS:
+            raise InputError(f"--window {window!r}: choose gaussian:SIGMA_MM or polynomial:N")
+    pairs = []
+    for item in extensometer:
+        try:
+            a, b = (int(v) for v in item.split(":"))
+        except ValueError:
+            raise InputError(f"--extensometer {item!r}: expected A:B, two point ids") from None
+        pairs.append((a, b))
+    check_outputs({}, {"--strain": strain}, folders={"-o": output})
+    ids, positions, strains = read_strain_csv(strain)
+    names = list(strains)
+    values = np.stack([strains[n] for n in names], axis=-1)
+    filtered = strain_window(positions[0], values, kind, size) if kind else None
+    lengths = {f"{a}:{b}": gauge_length(ids, positions, a, b) for a, b in pairs}
+    points = {k: inspect_point(ids, positions, values, k) for k in inspect}
+    write_gauges(output, ids, positions, names, filtered, lengths, points)
+    _say(f"{output}: " + ", ".join(filter(None, [filtered.description if filtered else "",
+                                                  f"{len(lengths)} extensometers" if lengths else "",
+                                                  f"{len(points)} points inspected" if points else ""])))
+
+
 @app.command("contact-patch")
 def contact_patch_cmd(
     strain: Path = typer.Option(..., help="strain.csv of a plane surface (frame,id,X,Y,Z,e_xx,e_yy,e_xy)"),

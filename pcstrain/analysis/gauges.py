@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pcstrain.analysis.strain import StrainField
 from pcstrain.errors import InputError
 
 FILTERS = ("gaussian", "polynomial")
@@ -28,10 +27,9 @@ FILTERS = ("gaussian", "polynomial")
 
 @dataclass
 class FilteredStrain:
-    """A strain field's values (F, N, K) after a strain-window filter, with the window that made them."""
+    """Strains (F, N, K) after a strain-window filter, with the window that made them."""
 
     values: np.ndarray
-    names: tuple[str, ...]
     kind: str
     window: float
 
@@ -43,12 +41,15 @@ class FilteredStrain:
         return f"first-order polynomial strain window over {int(self.window)} points"
 
 
-def strain_window(field: StrainField, kind: str, window: float) -> FilteredStrain:
+def strain_window(reference: np.ndarray, strains: np.ndarray, kind: str, window: float) -> FilteredStrain:
     """Filter every frame's strains over a window of the reference configuration.
 
     Parameters
     ----------
-    field : StrainField
+    reference : (N, 3)
+        The points' reference (frame 0) positions, mm; NaN for a point not there.
+    strains : (F, N, K)
+        Strain components per frame and point, NaN where a point has none.
     kind : "gaussian" or "polynomial"
     window : float
         Gaussian: the kernel's standard deviation, mm. Polynomial: the number of nearest
@@ -65,11 +66,12 @@ def strain_window(field: StrainField, kind: str, window: float) -> FilteredStrai
     """
     if kind not in FILTERS:
         raise InputError(f"strain filter {kind!r}: choose {' or '.join(FILTERS)}")
-    ref = field.positions[0]
+    ref = np.asarray(reference, float)
+    strains = np.asarray(strains, float)
     ok0 = np.all(np.isfinite(ref), axis=1)
     pts = np.flatnonzero(ok0)
     tree = cKDTree(ref[pts])
-    values = np.full_like(field.values, np.nan)
+    values = np.full_like(strains, np.nan)
     if kind == "gaussian":
         if not (np.isfinite(window) and window > 0):
             raise InputError(f"Gaussian strain window {window}: must be a positive size in mm")
@@ -77,7 +79,7 @@ def strain_window(field: StrainField, kind: str, window: float) -> FilteredStrai
         for row, k in enumerate(pts):
             nb = pts[pairs[row]]
             w = np.exp(-0.5 * np.sum((ref[nb] - ref[k]) ** 2, axis=1) / window ** 2)
-            v = field.values[:, nb]  # (F, m, K)
+            v = strains[:, nb]  # (F, m, K)
             have = np.isfinite(v)
             num = np.sum(np.where(have, v, 0.0) * w[None, :, None], axis=1)
             den = np.sum(have * w[None, :, None], axis=1)
@@ -95,7 +97,7 @@ def strain_window(field: StrainField, kind: str, window: float) -> FilteredStrai
         _, _, Vt = np.linalg.svd(d - d.mean(axis=1, keepdims=True), full_matrices=False)
         A = np.concatenate([np.ones(near.shape + (1,)), d @ np.swapaxes(Vt[:, :2], 1, 2)], axis=2)  # (P, n, 3)
         weights = np.linalg.pinv(A)[:, 0]  # (P, n)
-        v = field.values[:, near]  # (F, P, n, K)
+        v = strains[:, near]  # (F, P, n, K)
         complete = np.all(np.isfinite(v), axis=(2, 3))
         values[:, pts] = np.einsum("pn,fpnk->fpk", weights, np.nan_to_num(v))
         # Neighbourhoods with lost points: fitted on the points they still have.
@@ -105,36 +107,43 @@ def strain_window(field: StrainField, kind: str, window: float) -> FilteredStrai
             if have.sum() >= 3:
                 coef, *_ = np.linalg.lstsq(A[row, have], v[f, row, have], rcond=None)
                 values[f, pts[row]] = coef[0]
-    values[~np.isfinite(field.values)] = np.nan
-    return FilteredStrain(values, field.names, kind, float(window))
+    values[~np.isfinite(strains)] = np.nan
+    return FilteredStrain(values, kind, float(window))
 
 
-def _index(field: StrainField, point_id: int) -> int:
-    hit = np.flatnonzero(field.ids == point_id)
+def _index(ids: np.ndarray, point_id: int) -> int:
+    hit = np.flatnonzero(ids == point_id)
     if len(hit) == 0:
         raise InputError(f"point id {point_id} is not in the strain field")
     return int(hit[0])
 
 
-def extensometer(field: StrainField, id_a: int, id_b: int) -> tuple[np.ndarray, np.ndarray]:
+def extensometer(ids: np.ndarray, positions: np.ndarray, id_a: int, id_b: int) -> tuple[np.ndarray, np.ndarray]:
     """Length (F,) mm between material points ``id_a`` and ``id_b`` in every frame, and its strain
-    (L - L0) / L0 (NaN where either point is lost).
+    (L - L0) / L0 (NaN where either point is lost); ``positions`` (F, N, 3) of the points ``ids``.
 
     Raises
     ------
     InputError
         When an id is unknown, both are the same point, or either is lost in frame 0.
     """
-    a, b = _index(field, id_a), _index(field, id_b)
+    a, b = _index(ids, id_a), _index(ids, id_b)
     if a == b:
         raise InputError(f"extensometer {id_a}:{id_b}: needs two different points")
-    length = np.linalg.norm(field.positions[:, a] - field.positions[:, b], axis=1)
+    length = np.linalg.norm(positions[:, a] - positions[:, b], axis=1)
     if not np.isfinite(length[0]):
         raise InputError(f"extensometer {id_a}:{id_b}: a point is not in the reference frame")
     return length, (length - length[0]) / length[0]
 
 
-def inspect_point(field: StrainField, point_id: int) -> tuple[np.ndarray, np.ndarray]:
-    """Displacement (F, 3) mm from frame 0 and strains (F, K) of one material point over the frames."""
-    k = _index(field, point_id)
-    return field.positions[:, k] - field.positions[0, k], field.values[:, k]
+def inspect_point(ids: np.ndarray, positions: np.ndarray, strains: np.ndarray,
+                  point_id: int) -> tuple[np.ndarray, np.ndarray]:
+    """Displacement (F, 3) mm from frame 0 and strains (F, K) of one material point over the frames.
+
+    Raises
+    ------
+    InputError
+        When the id is unknown.
+    """
+    k = _index(ids, point_id)
+    return positions[:, k] - positions[0, k], strains[:, k]

@@ -174,3 +174,18 @@ def reprojection_plot(names: list[str], rms_px: np.ndarray, path: str | os.PathL
     ax.legend(fontsize=8)
     fig.tight_layout()
     _save(fig, path)
+
+
+def series_plot(frames: np.ndarray, curves: dict[str, np.ndarray], path: str | os.PathLike, ylabel: str,
+                title: str = "") -> None:
+    """Values over the frames, one line per named curve (gauges, inspected points)."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, values in curves.items():
+        ax.plot(frames, values, "o-", ms=3, label=name)
+    ax.set_xlabel("frame")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
