@@ -54,7 +54,7 @@ def test_point_covariance_through_the_cell_wall():
     from pcstrain.camera.rig import Cell, Rig
     from pcstrain.optics.cell import project_through_cell
     from pcstrain.stereo.reconstruct import triangulate_pixels
-    from pcstrain.stereo.uncertainty import propagate, triangulation_jacobian
+    from pcstrain.stereo.uncertainty import propagate
     from pcstrain.synth.rigs import triaxial_rig
 
     rig = Rig(triaxial_rig().cameras, cell=Cell(r_inner=70.0, r_outer=80.0))
@@ -69,7 +69,15 @@ def test_point_covariance_through_the_cell_wall():
     cov = Rot @ (s[..., :, None] ** 2 * np.eye(2)) @ np.swapaxes(Rot, -1, -2)
     L = np.linalg.cholesky(cov)
     tri = lambda px: triangulate_pixels(rig, px)[0]  # noqa: E731
-    predicted = propagate(triangulation_jacobian(tri, pixels), cov)
+    J = triangulate_pixels(rig, pixels, jacobian=True)[4]
+    # The closed-form Jacobian is the triangulation's own derivative (central differences, 0.05 px).
+    for c in range(2):
+        for a_ in range(2):
+            step = np.zeros_like(pixels)
+            step[c, :, a_] = 0.05
+            numeric = (tri((pixels + step)[:, :30]) - tri((pixels - step)[:, :30])) / 0.1
+            assert np.max(np.abs(J[c, :30, :, a_] - numeric)) <= 0.01 * np.max(np.abs(numeric))
+    predicted = propagate(J, cov)
     draws = np.array([tri(pixels + (L @ rng.normal(size=(2, 150, 2, 1)))[..., 0]) for _ in range(DRAWS)])
     measured = np.std(draws, axis=0, ddof=1)
     for k in range(3):

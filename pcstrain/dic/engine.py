@@ -319,9 +319,7 @@ class Reference:
                 continue
             solver.propagate(state)
         valid = state.tried & (state.status == OK) & (state.zncc >= s.zncc_min)
-        cov = match_covariance(self.image, self.origin, solver.centres, solver.chol, solver.current.coef,
-                               solver.current.origin, s.interpolation, state.params, valid, s.half,
-                               s.order) if valid.any() else None
+        cov = match_covariance(self.texture, state.zncc, solver.chol, state.params, valid, s.half, s.order)
         result = DICResult(self.grid.centres.copy(), state.params, state.zncc, valid, state.status, state.iters,
                            s.order, self.grid, cov)
         return grow_failed(self, raw, result) if s.subset_max else result

@@ -15,33 +15,23 @@ from __future__ import annotations
 import numpy as np
 
 from pcstrain.dic.icgn import basis, n_params
-from pcstrain.dic.interpolation import BSplineImage
-
-#: Points per block: bounds the (block, subset pixels) work arrays.
-_BLOCK = 512
 
 
-def _subset_offsets(half: int) -> tuple[np.ndarray, np.ndarray]:
-    d = np.arange(-half, half + 1)
-    dy, dx = np.meshgrid(d, d, indexing="ij")
-    return dx.ravel(), dy.ravel()
-
-
-def match_covariance(ref_image: np.ndarray, ref_origin: tuple[int, int], centres: np.ndarray, chol: np.ndarray,
-                     coef: np.ndarray, cur_origin: np.ndarray, interpolation: int, params: np.ndarray,
+def match_covariance(texture: np.ndarray, zncc: np.ndarray, chol: np.ndarray, params: np.ndarray,
                      valid: np.ndarray, half: int, order: int) -> np.ndarray:
     """Covariance (n, 2, 2) of the displacement (u, v) at each subset centre, px^2.
 
+    The converged residual needs no second pass over the images: with the ZNSSD's
+    intensity ratio |f - f_mean| / |g - g_mean|, SSD = 2 |f - f_mean|^2 (1 - ZNCC).
+
     Parameters
     ----------
-    ref_image : (h, w) float
-        The prepared reference crop, pixel [0, 0] at image position ``ref_origin`` (x, y).
-    centres : (n, 2) int
-        Subset centres, image px.
+    texture : (n,)
+        Each reference subset's intensity standard deviation (over its (2 half + 1)^2 pixels).
+    zncc : (n,)
+        The matches' ZNCC at convergence.
     chol : (n, p, p)
         Lower Cholesky factors of the subsets' Gauss-Newton Hessians.
-    coef, cur_origin, interpolation
-        The current image's B-spline coefficients over a crop, its image position, and order.
     params : (n, p)
         Converged warps (first or second order, :mod:`pcstrain.dic.icgn`'s parameter order).
     valid : (n,) bool
@@ -51,44 +41,27 @@ def match_covariance(ref_image: np.ndarray, ref_origin: tuple[int, int], centres
 
     Returns
     -------
-    (n, 2, 2) ndarray
-        NaN where the point is not valid or its warped subset cannot be sampled.
+    (n, 2, 2) ndarray, NaN where the point is not valid.
     """
-    n = len(centres)
+    n = len(valid)
     npar = n_params(order)
+    nb = basis(order).shape[0]
     out = np.full((n, 2, 2), np.nan)
-    idx = np.flatnonzero(valid)
-    if len(idx) == 0:
+    k = np.flatnonzero(valid)
+    if len(k) == 0:
         return out
-    dx, dy = _subset_offsets(half)
-    terms = basis(order)
-    B = terms[:, 0:1] * dx[None] ** terms[:, 1:2] * dy[None] ** terms[:, 2:3]  # (nb, m)
-    nb = B.shape[0]
-    m = dx.size
-    spline = BSplineImage(coef, interpolation)
-    eye = np.eye(npar)
-    for s in range(0, len(idx), _BLOCK):
-        k = idx[s:s + _BLOCK]
-        c = centres[k]
-        f = ref_image[(c[:, 1:2] - ref_origin[1]) + dy[None], (c[:, 0:1] - ref_origin[0]) + dx[None]]
-        p = params[k]
-        x = (c[:, 0:1] - cur_origin[0]) + dx[None] + p[:, :nb] @ B
-        y = (c[:, 1:2] - cur_origin[1]) + dy[None] + p[:, nb:] @ B
-        g = spline.sample(x, y).reshape(len(k), m)
-        f0 = f - f.mean(axis=1, keepdims=True)
-        g0 = g - g.mean(axis=1, keepdims=True)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ratio = np.linalg.norm(f0, axis=1) / np.linalg.norm(g0, axis=1)
-        r = f0 - ratio[:, None] * g0
-        var = np.sum(r * r, axis=1) / (m - npar)
-        # H^-1 = L^-T L^-1: only its translation block is needed.
-        Linv = np.linalg.solve(chol[k], np.broadcast_to(eye, (len(k), npar, npar)))
-        t = (0, nb)
-        Hinv = np.einsum("kai,kaj->kij", Linv[:, :, t], Linv[:, :, t])  # (k, 2, 2)
-        A = np.empty((len(k), 2, 2))
-        A[:, 0, 0] = 1.0 + p[:, 1]
-        A[:, 0, 1] = p[:, 2]
-        A[:, 1, 0] = p[:, nb + 1]
-        A[:, 1, 1] = 1.0 + p[:, nb + 2]
-        out[k] = var[:, None, None] * (A @ Hinv @ np.transpose(A, (0, 2, 1)))
+    m = (2 * half + 1) ** 2
+    var = 2.0 * m * texture[k] ** 2 * np.clip(1.0 - zncc[k], 0.0, None) / (m - npar)
+    # Translation block of H^-1 = L^-T L^-1: inner products of the columns of L^-1 at u and v.
+    e = np.zeros((npar, 2))
+    e[0, 0] = e[nb, 1] = 1.0
+    z = np.linalg.solve(chol[k], np.broadcast_to(e, (len(k), npar, 2)))
+    Hinv = np.swapaxes(z, 1, 2) @ z
+    p = params[k]
+    A = np.empty((len(k), 2, 2))
+    A[:, 0, 0] = 1.0 + p[:, 1]
+    A[:, 0, 1] = p[:, 2]
+    A[:, 1, 0] = p[:, nb + 1]
+    A[:, 1, 1] = 1.0 + p[:, nb + 2]
+    out[k] = var[:, None, None] * (A @ Hinv @ np.swapaxes(A, 1, 2))
     return out

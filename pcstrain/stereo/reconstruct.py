@@ -21,7 +21,7 @@ from pcstrain.errors import InputError
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.stereo.matching import feature_seeds
 from pcstrain.stereo.triangulate import intersect_rays
-from pcstrain.stereo.uncertainty import propagate, tracked_pixel_covariance, triangulation_jacobian
+from pcstrain.stereo.uncertainty import propagate, tracked_pixel_covariance
 
 #: A match whose ZNCC deficit (1 - ZNCC) exceeds this many times the field's median deficit
 #: is a shape-function misfit (grazing views, occlusion edges), not a measurement.
@@ -111,7 +111,7 @@ def _footprint(X: np.ndarray, main, neighbour) -> np.ndarray:
     return v - np.sum(v * main.directions, axis=-1, keepdims=True) * main.directions
 
 
-def triangulate_pixels(rig: Rig, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def triangulate_pixels(rig: Rig, pixels: np.ndarray, jacobian: bool = False) -> tuple[np.ndarray, ...]:
     """Intersection of every camera's (refracted) ray, refined to the least reprojection error.
 
     The rays are first intersected by least squares (the triaxial paper's Eq. 2). Then
@@ -120,14 +120,16 @@ def triangulate_pixels(rig: Rig, pixels: np.ndarray) -> tuple[np.ndarray, np.nda
     magnification is included), turns a point's offset w from the ray into a pixel
     error |B+ w|; the point minimising the sum of those squares is found in closed form
     (the first-order reprojection minimiser). Returns points, RMS ray gap (mm), RMS
-    reprojection residual (px) and an ok mask.
+    reprojection residual (px) and an ok mask; with ``jacobian`` also dX/d(pixel)
+    (K, M, 3, 2): a pixel step d moves its ray across the point by B d, which moves the
+    minimiser by A^-1 P d (A = sum P P^T, P = B (B^T B)^-1), refraction included through B.
     """
     rays = [camera_fluid_rays(cam, rig.cell, uv) for cam, uv in zip(rig.cameras.values(), pixels)]
     ok = np.all([r.status == RAY_OK for r in rays], axis=0)
     o = np.stack([r.origins for r in rays])
     d = np.stack([r.directions for r in rays])
     X, _ = intersect_rays(o, d)
-    metrics = []
+    metrics, projectors = [], []
     for cam, uv, r in zip(rig.cameras.values(), pixels, rays):
         B = np.stack([_footprint(X, r, camera_fluid_rays(cam, rig.cell, uv + step))
                       for step in ((1.0, 0.0), (0.0, 1.0))], axis=2)  # (M, 3, 2)
@@ -139,6 +141,7 @@ def triangulate_pixels(rig: Rig, pixels: np.ndarray) -> tuple[np.ndarray, np.nda
             Ginv[fine] = np.linalg.inv(G[fine])
         P = B @ Ginv  # (M, 3, 2): w -> pixel error is P^T w
         metrics.append(P @ np.transpose(P, (0, 2, 1)))
+        projectors.append(P)
     M = np.stack(metrics)  # (K, M, 3, 3)
     A = M.sum(axis=0)
     b = np.einsum("kmij,kmj->mi", M, o)
@@ -150,7 +153,11 @@ def triangulate_pixels(rig: Rig, pixels: np.ndarray) -> tuple[np.ndarray, np.nda
     reproj = np.sqrt(np.maximum(np.mean(np.einsum("kmi,kmij,kmj->km", w, M, w), axis=0), 0.0))
     perp = w - np.sum(w * d, axis=-1, keepdims=True) * d
     gap = np.sqrt(np.mean(np.sum(perp ** 2, axis=-1), axis=0))
-    return X, gap, reproj, good
+    if not jacobian:
+        return X, gap, reproj, good
+    J = np.full((len(projectors),) + X.shape + (2,), np.nan)
+    J[:, good] = np.linalg.solve(A[good][None], np.stack(projectors)[:, good])
+    return X, gap, reproj, good, J
 
 
 @dataclass
@@ -261,12 +268,9 @@ class StereoReconstructor:
             typical = np.median(deficit[ok]) if ok.any() else 0.0
             valid &= ok & (deficit <= MISFIT_FACTOR * typical)
             zn = np.fmin(zn, np.where(ok, z, np.nan))
-        used = np.where(valid[None, :, None], pixels, np.nan)
-        X, gap, reproj, ok = triangulate_pixels(self.rig, used)
+        X, gap, reproj, ok, J = triangulate_pixels(self.rig, np.where(valid[None, :, None], pixels, np.nan), True)
         pos, disp = covariances
         own = pos if pos.ndim == 4 else pos[np.arange(len(pos)), np.arange(len(pos))]  # (K, n, 2, 2)
-        J = triangulation_jacobian(lambda px: triangulate_pixels(self.rig, px)[0], used,
-                                   cameras=np.any(own != 0, axis=(1, 2, 3)))
         sigma = np.sqrt(np.diagonal(own, axis1=2, axis2=3))
         return StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels,
                                     (propagate(J, pos), propagate(J, disp), sigma), subset)

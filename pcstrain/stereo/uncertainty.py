@@ -1,53 +1,13 @@
 """Covariance of triangulated points from the covariance of their pixels.
 
-The triangulation (rays through the cell's walls when the rig has one, refined to
-the least reprojection error) is differentiated numerically with respect to every
-camera's pixel, so refraction and lens distortion are in the Jacobian exactly as in
-the points; each camera's match errors are independent of the others', so
-cov(X) = sum_c J_c cov(pixel_c) J_c^T.
+The triangulation's Jacobian with respect to every camera's pixel comes from the
+triangulation itself (:func:`pcstrain.stereo.reconstruct.triangulate_pixels`, through
+each ray's pixel footprint at the point, so refraction and lens distortion are in it
+as in the points); cov(X) = sum over camera pairs of J_c cov(pixel_c, pixel_d) J_d^T.
 """
 from __future__ import annotations
 
-from typing import Callable
-
 import numpy as np
-
-#: Pixel step (px) of the central differences: small against a subset, large against round-off.
-STEP_PX = 0.05
-
-
-def triangulation_jacobian(triangulate: Callable[[np.ndarray], np.ndarray], pixels: np.ndarray,
-                           cameras: np.ndarray | None = None, step: float = STEP_PX) -> np.ndarray:
-    """dX/d(pixel) (K, n, 3, 2) of ``triangulate`` (pixels (K, n, 2) -> points (n, 3)) by central differences.
-
-    Parameters
-    ----------
-    triangulate : callable
-        The triangulation, pixels (K, n, 2) to points (n, 3).
-    pixels : (K, n, 2)
-        Matched pixels of n points in K cameras.
-    cameras : (K,) bool, optional
-        Cameras to differentiate against (the others' columns are zero): a camera whose
-        pixels carry no error needs none.
-    step : float
-        Difference step, px.
-
-    Returns
-    -------
-    (K, n, 3, 2) ndarray, NaN where a perturbed triangulation failed.
-    """
-    pixels = np.asarray(pixels, float)
-    K, n, _ = pixels.shape
-    J = np.zeros((K, n, 3, 2))
-    for c in range(K):
-        if cameras is not None and not cameras[c]:
-            continue
-        for a in range(2):
-            plus, minus = pixels.copy(), pixels.copy()
-            plus[c, :, a] += step
-            minus[c, :, a] -= step
-            J[c, :, :, a] = (triangulate(plus) - triangulate(minus)) / (2 * step)
-    return J
 
 
 def propagate(jacobian: np.ndarray, pixel_covariance: np.ndarray) -> np.ndarray:
