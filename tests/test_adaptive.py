@@ -60,7 +60,8 @@ def test_dic_cli_subset_max_writes_sizes_and_the_quality_map_draws_them(banded_p
     for name, img in (("ref.png", ref), ("cur.png", cur)):
         cv2.imwrite(str(tmp_path / name), np.clip(np.round(img), 0, 255).astype(np.uint8))
     out = tmp_path / "out.csv"
-    args = ["dic", str(tmp_path / "ref.png"), str(tmp_path / "cur.png"), "-o", str(out), "--subset", "21", "--step", "8"]
+    args = ["dic", str(tmp_path / "ref.png"), str(tmp_path / "cur.png"), "-o", str(out),
+            "--subset", "21", "--step", "8"]
     code, _, err = _run(args + ["--subset-max", "41"], capsys)
     assert code == 0, err
     df = pd.read_csv(out)

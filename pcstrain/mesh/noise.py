@@ -79,8 +79,8 @@ def strain_sigma(mesh: Mesh, frames: TriangleFrames, covariance: np.ndarray, ok:
     out = np.full((mesh.n_points, 3), np.nan)
     for k, comp in enumerate(("xx", "yy", "xy")):
         c = np.nan_to_num(coeff[comp][trin])  # (incidences, 3 vertices, 3 xyz)
-        G = [coo_matrix(((wn[:, None] * c[:, :, d]).ravel(), (rows, cols)), shape=(mesh.n_points, mesh.n_points)).tocsr()
-             for d in range(3)]
+        shape = (mesh.n_points, mesh.n_points)
+        G = [coo_matrix(((wn[:, None] * c[:, :, d]).ravel(), (rows, cols)), shape=shape).tocsr() for d in range(3)]
         # var_k = sum over vertices v of g_v^T cov_v g_v, g_v the 3-vector of point k's coefficients of v.
         total = np.zeros(mesh.n_points)
         for a in range(3):
