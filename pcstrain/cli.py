@@ -252,6 +252,7 @@ OUT.csv, one row per subset centre:
   exy         tensor shear (du/dy + dv/dx)/2, half the engineering shear
   zncc        zero-normalised cross-correlation in [-1, 1]
   valid       1, or 0 for a lost point (its values are empty)
+  subset      with --subset-max: the subset size the point was matched with (px)
 Strains are the small (linear) strain of each subset's shape function, plain ratios
 (0.01 = 1 %).""")
 def dic_cmd(
@@ -266,6 +267,8 @@ def dic_cmd(
     zncc_min: float = typer.Option(0.9, help="points correlating worse are invalid"),
     contrast_window: Optional[int] = typer.Option(None, help="local contrast rescaling: min/max over windows of N px "
                                                   "stretched to full range (uneven lighting, tyre paper Fig. 36)"),
+    subset_max: Optional[int] = typer.Option(None, "--subset-max", help="failed or weakly textured subsets grow by "
+                                             "4 px and are retried up to this size"),
 ) -> None:
     import numpy as np
 
@@ -281,7 +284,8 @@ def dic_cmd(
     m = read_grey(mask) if mask is not None else None
     region = roi_mask(a.shape, rect=rect, mask=m)
     reference = Reference.prepare(a, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min,
-                                                   contrast_window=_contrast_window(contrast_window)), roi=region)
+                                                   contrast_window=_contrast_window(contrast_window),
+                                                   subset_max=subset_max), roi=region)
     shape = a.shape
     del a, region, m
     b = read_grey(cur, native=True)
@@ -313,6 +317,8 @@ def reconstruct_cmd(
     scheduler: Optional[str] = typer.Option(None, help="address of a dask distributed scheduler"),
     zncc_min: float = typer.Option(0.9, help="points correlating worse are invalid"),
     contrast_window: Optional[int] = typer.Option(None, help="local contrast rescaling over windows of N px"),
+    subset_max: Optional[int] = typer.Option(None, "--subset-max", help="failed or weakly textured subsets grow by "
+                                             "4 px and are retried up to this size (sizes in series.h5)"),
     pairs: Optional[str] = typer.Option(None, help="A:B,C:D: a 360-degree rig; each stereo pair (its first camera "
                                                    "its reference) reconstructed on its own, images by --image, "
                                                    "one merged points.csv with a pair column"),
@@ -332,7 +338,7 @@ def reconstruct_cmd(
         raise InputError(f"--reference {reference}: choose first or previous")
     if workers < 1:
         raise InputError(f"--workers {workers}: must be at least 1")
-    unused = (_given(ctx, "subset", "step", "order") if mode != "dic" else []) + \
+    unused = (_given(ctx, "subset", "step", "order", "subset_max") if mode != "dic" else []) + \
         (_given(ctx, "workers", "scheduler") if mode != "dic" or reference == "previous" else [])
     if unused:
         raise InputError(f"{unused[0]} does not apply to --mode {mode} --reference {reference} "
@@ -366,7 +372,7 @@ def reconstruct_cmd(
     region = roi_mask((h, w), rect=rect)
     with _progress((len(frames) - 1) * len(pair_list or [0]), "frames") as bar:
         settings = DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min,
-                               contrast_window=_contrast_window(contrast_window))
+                               contrast_window=_contrast_window(contrast_window), subset_max=subset_max)
         if pair_list is None:
             series = reconstruct_series(rig, frames, output, settings, region,
                                         workers, scheduler, progress=lambda k, n: bar.update(1), mode=mode,
@@ -552,6 +558,58 @@ def _write_zones(output: Path, result: dict, stress_kpa, e_at: float, nu_at: flo
     write_table1_csv(_sibling(output, "table1.csv"), table1(result, stress_kpa, e_at, nu_at), e_at, nu_at)
     modulus_plot({k: z.axial for k, z in result.items()}, {k: m[0] for k, m in mod.items()},
                  _sibling(output, "modulus.png"), {k: modulus_scatter(z) for k, z in result.items()})
+
+
+@app.command("gauge", help="""Virtual gauges on a strain.csv: strain-window filter, extensometers, point inspectors.
+
+\b
+OUTDIR gets, for what is asked:
+  strain_window.csv    --window: the strain.csv's rows and columns, strains filtered
+  extensometers.csv    --extensometer: frame,gauge,length_mm,strain (+ .png)
+  inspect.csv          --inspect: frame,id,dX,dY,dZ then the strain columns (+ .png)
+  gauges.json          the window and the gauges, stated""")
+def gauge_cmd(
+    strain: Path = typer.Option(..., help="strain.csv (frame,id,X,Y,Z then the strain columns)"),
+    output: Path = typer.Option(..., "-o", "--output", help="output folder"),
+    window: Optional[str] = typer.Option(None, help="gaussian:SIGMA_MM or polynomial:N (N nearest points)"),
+    extensometer: List[str] = typer.Option([], help="A:B, two point ids: length change between them"),
+    inspect: List[int] = typer.Option([], help="a point id: its displacement and strain over the frames"),
+) -> None:
+    import numpy as np
+
+    from pcstrain.analysis.gauges import FILTERS, extensometer as gauge_length, inspect_point, strain_window
+    from pcstrain.io.gauge_tables import write_gauges
+    from pcstrain.io.strain_table import read_strain_csv
+
+    if window is None and not extensometer and not inspect:
+        raise InputError("gauge: give --window, --extensometer or --inspect")
+    kind = size = None
+    if window is not None:
+        kind, _, value = window.partition(":")
+        try:
+            size = float(value)
+        except ValueError:
+            raise InputError(f"--window {window!r}: expected gaussian:SIGMA_MM or polynomial:N") from None
+        if kind not in FILTERS:
+            raise InputError(f"--window {window!r}: choose gaussian:SIGMA_MM or polynomial:N")
+    pairs = []
+    for item in extensometer:
+        try:
+            a, b = (int(v) for v in item.split(":"))
+        except ValueError:
+            raise InputError(f"--extensometer {item!r}: expected A:B, two point ids") from None
+        pairs.append((a, b))
+    check_outputs({}, {"--strain": strain}, folders={"-o": output})
+    ids, positions, strains = read_strain_csv(strain)
+    names = list(strains)
+    values = np.stack([strains[n] for n in names], axis=-1)
+    filtered = strain_window(positions[0], values, kind, size) if kind else None
+    lengths = {f"{a}:{b}": gauge_length(ids, positions, a, b) for a, b in pairs}
+    points = {k: inspect_point(ids, positions, values, k) for k in inspect}
+    write_gauges(output, ids, positions, names, filtered, lengths, points)
+    _say(f"{output}: " + ", ".join(filter(None, [filtered.description if filtered else "",
+                                                  f"{len(lengths)} extensometers" if lengths else "",
+                                                  f"{len(points)} points inspected" if points else ""])))
 
 
 @app.command("contact-patch")

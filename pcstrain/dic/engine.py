@@ -22,11 +22,13 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
+from pcstrain.dic.adaptive import grow_failed
 from pcstrain.dic.icgn import (MIN_TEXTURE, NOT_REACHED, OK, OUT_OF_IMAGE, STATUS_TEXT, basis, icgn, n_params, propagate,
                                quadratic_projector, subset_hessians, subset_std)
 from pcstrain.dic.interpolation import MARGIN, BSplineImage
 from pcstrain.dic.preprocess import local_contrast, prefilter
 from pcstrain.dic.roi import Grid, roi_mask, subset_grid
+from pcstrain.dic.uncertainty import match_covariance
 from pcstrain.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -86,6 +88,8 @@ class DICSettings:
     contrast_window: int | None = None
     search: int | None = None
     seeds: int = 5
+    #: Failed subsets grow by 4 px and are retried up to this size (None: no retry; :mod:`pcstrain.dic.adaptive`).
+    subset_max: int | None = None
 
     def __post_init__(self) -> None:
         if self.order not in (1, 2):
@@ -94,6 +98,8 @@ class DICSettings:
             raise InputError(f"interpolation {self.interpolation}: choose 3 (cubic) or 5 (quintic)")
         if not -1 <= self.zncc_min < 1:
             raise InputError(f"zncc_min {self.zncc_min} must be in [-1, 1)")
+        if self.subset_max is not None and self.subset_max < self.subset:
+            raise InputError(f"`subset_max` {self.subset_max} is smaller than `subset` {self.subset}")
 
     @property
     def half(self) -> int:
@@ -112,6 +118,10 @@ class DICResult:
     iterations: np.ndarray
     order: int
     grid: Grid
+    #: (n, 2, 2) covariance of (u, v) per point, px^2, from its residual and Hessian (NaN where invalid).
+    covariance: np.ndarray | None = None
+    #: (n,) subset size each point was last matched with, px (with adaptive subsets; else None).
+    subset: np.ndarray | None = None
 
     def _col(self, k: int) -> np.ndarray:
         return np.where(self.valid, self.params[:, k], np.nan)
@@ -123,6 +133,13 @@ class DICResult:
     @property
     def v(self) -> np.ndarray:
         return self._col(3 if self.order == 1 else 6)
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """(n, 2) standard deviations of u and v, px (NaN where unknown)."""
+        if self.covariance is None:
+            return np.full((len(self.valid), 2), np.nan)
+        return np.sqrt(np.diagonal(self.covariance, axis1=1, axis2=2))
 
     @property
     def exx(self) -> np.ndarray:
@@ -259,7 +276,7 @@ class Reference:
             grid = subset_grid(mask, settings.subset, settings.step, MARGIN[settings.interpolation] + 1)
         c = grid.centres
         # Gradients at the subsets' pixels need coefficients 2 px further, clean of the cut's apron.
-        reach = settings.half + 2 + APRON
+        reach = max(settings.subset, settings.subset_max or 0) // 2 + 2 + APRON
         box = _clip_box((c[:, 0].min() - reach, c[:, 1].min() - reach, c[:, 0].max() + reach + 1,
                          c[:, 1].max() + reach + 1), shape) if len(c) else (0, 0, min(shape[1], 8), min(shape[0], 8))
         img = _region(raw, box, settings)
@@ -340,8 +357,10 @@ class Reference:
                 continue
             solver.propagate(state)
         valid = state.tried & (state.status == OK) & (state.zncc >= s.zncc_min)
-        return DICResult(self.grid.centres.copy(), state.params, state.zncc, valid, state.status, state.iters, s.order,
-                         self.grid)
+        cov = match_covariance(self.texture, state.zncc, solver.chol, state.params, valid, s.half, s.order)
+        result = DICResult(self.grid.centres.copy(), state.params, state.zncc, valid, state.status, state.iters,
+                           s.order, self.grid, cov)
+        return grow_failed(self, raw, result) if s.subset_max else result
 
     def _components(self) -> np.ndarray:
         """Connected part (4-neighbours) of the grid each point belongs to."""

@@ -123,6 +123,10 @@ def frame_inputs(job: RunSettings) -> list[dict[str, str]]:
     return out
 
 
+#: A frame's optional arrays (subset DIC's uncertainties, adaptive subset sizes), saved and loaded when present.
+OPTIONAL = ("covariance", "displacement_covariance", "pixel_sigma", "subset")
+
+
 class FrameStore:
     """The per-frame result files of one output folder: ``OUTDIR/frames/frame_NNNNN.npz``.
 
@@ -159,11 +163,12 @@ class FrameStore:
         inputs : dict
             The frame's input digests (one of :func:`frame_inputs`).
         """
+        extra = {name: getattr(frame, name) for name in OPTIONAL if getattr(frame, name) is not None}
         with atomic_path(self.path(k), keep=True) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, points=frame.points, valid=frame.valid, zncc=frame.zncc, ray_gap=frame.ray_gap,
                          reproj_px=frame.reproj_px, pixels=frame.pixels, key=np.array(inputs_key(inputs)),
-                         inputs=np.array(json.dumps(inputs)))
+                         inputs=np.array(json.dumps(inputs)), **extra)
 
     def load(self, k: int, inputs: dict[str, str]) -> tuple[StereoFrame | None, list[str]]:
         """Frame ``k`` as saved, if every input it was made from matches ``inputs``.
@@ -190,7 +195,8 @@ class FrameStore:
             with np.load(path) as z:
                 if str(z["key"]) != inputs_key(inputs):
                     return None, changed(json.loads(str(z["inputs"])) if "inputs" in z.files else None, inputs)
-                return StereoFrame(z["points"], z["valid"], z["zncc"], z["ray_gap"], z["reproj_px"], z["pixels"]), []
+                return StereoFrame(z["points"], z["valid"], z["zncc"], z["ray_gap"], z["reproj_px"], z["pixels"],
+                                   *(z[name] if name in z.files else None for name in OPTIONAL)), []
         except (OSError, ValueError, KeyError):
             return None, ["a damaged frame file"]
 

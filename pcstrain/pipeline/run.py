@@ -33,7 +33,7 @@ from pcstrain.points import PointSeries
 from pcstrain.io.points_files import fill_series_h5, write_points_csv
 from pcstrain.dic.tracking import iter_track
 from pcstrain.render.maps import surface_polydata
-from pcstrain.pipeline.frames import RunSettings, frame_inputs
+from pcstrain.pipeline.frames import FrameStore, RunSettings, frame_inputs
 from pcstrain.pipeline.resume import OutdirLock, inputs_key
 from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor
 from pcstrain.stereo.triangulate import triangulate_pixels
@@ -355,6 +355,14 @@ def _cluster_frames(client, job: RunSettings, recon: StereoReconstructor, todo: 
         client.cancel(list(futures) + [shared])
 
 
+def _uncertainty_fields(frame: StereoFrame, ok: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-point arrays of a frame's VTP: position sigma and covariance, displacement sigma, pixel sigmas."""
+    cov, dcov = frame.covariance[ok], frame.displacement_covariance[ok]
+    return {"sigma_mm": np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), "covariance_mm2": cov.reshape(-1, 9),
+            "displacement_sigma_mm": np.sqrt(np.diagonal(dcov, axis1=1, axis2=2)),
+            "pixel_sigma_px": np.transpose(frame.pixel_sigma[:, ok], (1, 0, 2)).reshape(int(ok.sum()), -1)}
+
+
 def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, outdir: Path,
                   pairs: list[tuple[str, str]] | None = None, pair: np.ndarray | None = None) -> None:
     """points.csv, series.h5 (with pixels per camera and ray gaps), per-frame VTP with a PVD index, and PLY.
@@ -378,15 +386,28 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
 
             disp, pix = per_frame("displacements", (n, 3)), per_frame("pixels", frames[0].pixels.shape)
             gap, reproj = per_frame("ray_gap", (n,)), per_frame("reproj_px", (n,))
+            # Uncertainties (subset DIC only) and adaptive subset sizes: NaN in a frame that has none.
+            optional = {"covariance": (n, 3, 3), "displacement_covariance": (n, 3, 3),
+                        "pixel_sigma": frames[0].pixels.shape, "subset": (n,)}
+            unc = {name: per_frame("subset_px" if name == "subset" else name, shape)
+                   for name, shape in optional.items() if getattr(frames[0], name) is not None}
             for k, f in enumerate(frames):
                 disp[k] = series.positions[k] - series.positions[0]
                 pix[k], gap[k], reproj[k] = f.pixels, f.ray_gap, f.reproj_px
+                for name, dset in unc.items():
+                    value = getattr(f, name)
+                    dset[k] = np.nan if value is None else value
+
     def cloud(k: int, f: StereoFrame):
         # Only the valid points, each with its id; a displacement with no frame-0 position stays NaN.
         ok = f.valid
         fields = {"id": series.ids[ok], "zncc": f.zncc[ok], "reprojection_px": f.reproj_px[ok],
                   "displacement_mm": (series.positions[k] - series.positions[0])[ok]}
-        write_ply(f.points[ok], fields, outdir / "frames" / f"frame_{k:05d}.ply")
+        write_ply(f.points[ok], fields, FrameStore(outdir).path(k, ".ply"))
+        if f.covariance is not None:
+            fields.update(_uncertainty_fields(f, ok))
+        if f.subset is not None:
+            fields["subset_px"] = f.subset[ok]
         return surface_polydata(f.points[ok], None, fields)
 
     write_vtk_series((cloud(k, f) for k, f in enumerate(frames)), outdir / "points.pvd", "frames")

@@ -164,9 +164,12 @@ def histogram_plot(histograms: dict[str, tuple[np.ndarray, np.ndarray]], path: s
 
 
 def quality_map(x: np.ndarray, y: np.ndarray, zncc: np.ndarray, valid: np.ndarray, path: str | os.PathLike,
-                image_size: tuple[int, int] | None = None, title: str = "", valid0: np.ndarray | None = None) -> None:
+                image_size: tuple[int, int] | None = None, title: str = "", valid0: np.ndarray | None = None,
+                subset: np.ndarray | None = None) -> None:
     """DIC quality in the reference image: ZNCC of every valid point, lost points as black crosses
-    (with ``valid0``, points never matched in frame 0, e.g. not seen by every camera, in grey)."""
+    (with ``valid0``, points never matched in frame 0, e.g. not seen by every camera, in grey; with
+    ``subset``, the adaptive subset size per point, points that needed more than the smallest size
+    ringed, the ring growing with the size)."""
     fig, ax = plt.subplots(figsize=(6.5, 5))
     v = np.asarray(valid, bool)
     if valid0 is not None:
@@ -176,6 +179,14 @@ def quality_map(x: np.ndarray, y: np.ndarray, zncc: np.ndarray, valid: np.ndarra
     sc = ax.scatter(x[v], y[v], c=zncc[v], s=5, cmap="viridis", vmin=max(0.9, float(np.nanmin(zncc[v])) if v.any() else 0.9),
                     vmax=1.0)
     ax.plot(x[~v], y[~v], "x", color="black", ms=4, label=f"lost ({int((~v).sum())})")
+    if subset is not None:
+        size = np.asarray(subset, float)[~never] if valid0 is not None else np.asarray(subset, float)
+        base = np.nanmin(size[v]) if v.any() else np.nan
+        grown = v & (size > base)
+        if grown.any():
+            ax.scatter(x[grown], y[grown], s=4 + 2.0 * (size[grown] - base), facecolors="none", edgecolors="tab:red",
+                       linewidths=0.6, label=f"grown subset ({int(grown.sum())}, {base:.0f} to "
+                                             f"{np.nanmax(size[grown]):.0f} px)")
     if image_size is not None:
         ax.set_xlim(0, image_size[0])
         ax.set_ylim(image_size[1], 0)
@@ -201,6 +212,21 @@ def reprojection_plot(names: list[str], rms_px: np.ndarray, path: str | os.PathL
     ax.set_xticks(range(len(names)), names, rotation=60, ha="right", fontsize=7)
     ax.set_ylabel("reprojection RMS (px)")
     ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def series_plot(frames: np.ndarray, curves: dict[str, np.ndarray], path: str | os.PathLike, ylabel: str,
+                title: str = "") -> None:
+    """Values over the frames, one line per named curve (gauges, inspected points)."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, values in curves.items():
+        ax.plot(frames, values, "o-", ms=3, label=name)
+    ax.set_xlabel("frame")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
     _save(fig, path)

@@ -51,7 +51,7 @@ def _footprint(X: np.ndarray, main, neighbour) -> np.ndarray:
     return v - np.sum(v * main.directions, axis=-1, keepdims=True) * main.directions
 
 
-def triangulate_pixels(rig: Rig, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def triangulate_pixels(rig: Rig, pixels: np.ndarray, jacobian: bool = False) -> tuple[np.ndarray, ...]:
     """Intersection of every camera's (refracted) ray, refined to the least reprojection error.
 
     The rays are first intersected by least squares (the triaxial paper's Eq. 2). Then
@@ -60,14 +60,16 @@ def triangulate_pixels(rig: Rig, pixels: np.ndarray) -> tuple[np.ndarray, np.nda
     magnification is included), turns a point's offset w from the ray into a pixel
     error |B+ w|; the point minimising the sum of those squares is found in closed form
     (the first-order reprojection minimiser). Returns points, RMS ray gap (mm), RMS
-    reprojection residual (px) and an ok mask.
+    reprojection residual (px) and an ok mask; with ``jacobian`` also dX/d(pixel)
+    (K, M, 3, 2): a pixel step d moves its ray across the point by B d, which moves the
+    minimiser by A^-1 P d (A = sum P P^T, P = B (B^T B)^-1), refraction included through B.
     """
     rays = [camera_fluid_rays(cam, rig.cell, uv) for cam, uv in zip(rig.cameras.values(), pixels)]
     ok = np.all([r.status == RAY_OK for r in rays], axis=0)
     o = np.stack([r.origins for r in rays])
     d = np.stack([r.directions for r in rays])
     X, _ = intersect_rays(o, d)  # the start: where the first-order footprints are taken
-    metrics = []
+    metrics, projectors = [], []
     for cam, uv, r in zip(rig.cameras.values(), pixels, rays):
         B = np.stack([_footprint(X, r, camera_fluid_rays(cam, rig.cell, uv + step))
                       for step in ((1.0, 0.0), (0.0, 1.0))], axis=2)  # (M, 3, 2)
@@ -79,13 +81,18 @@ def triangulate_pixels(rig: Rig, pixels: np.ndarray) -> tuple[np.ndarray, np.nda
             Ginv[fine] = np.linalg.inv(G[fine])
         P = B @ Ginv  # (M, 3, 2): w -> pixel error is P^T w
         metrics.append(P @ np.transpose(P, (0, 2, 1)))
+        projectors.append(P)
     M = np.stack(metrics)  # (K, M, 3, 3)
     X, gap = intersect_rays(o, d, M)
     good = ok & np.all(np.isfinite(X), axis=1)
     X[~good], gap[~good] = np.nan, np.nan
     w = X[None] - o
     reproj = np.sqrt(np.maximum(np.mean(np.einsum("kmi,kmij,kmj->km", w, M, w), axis=0), 0.0))
-    return X, gap, reproj, good
+    if not jacobian:
+        return X, gap, reproj, good
+    J = np.full((len(projectors),) + X.shape + (2,), np.nan)
+    J[:, good] = np.linalg.solve(M.sum(axis=0)[good][None], np.stack(projectors)[:, good])
+    return X, gap, reproj, good, J
 
 
 def triangulate(rig: Rig, pixels: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

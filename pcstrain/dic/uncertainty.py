@@ -1,0 +1,67 @@
+"""Per-point uncertainty of a 2-D match from its own residual and Gauss-Newton Hessian.
+
+At convergence IC-GN minimises sum r^2 over the subset, with the residual in the
+ZNSSD-normalised form r = (f - f_mean) - (|f - f_mean| / |g - g_mean|) (g - g_mean),
+g the current image sampled (with the same B-spline) at the warped pixels, and the
+increment solved with the reference-side Hessian H = J^T J (J = grad f dW/dp). For
+independent noise on the pixels the increment's covariance is then
+sigma_r^2 H^-1 with sigma_r^2 = SSD / (n - p), n pixels, p warp parameters: noise of
+both images enters sigma_r^2, which is why one estimate serves both. The increment is
+composed inversely into the warp, so its translation maps through the warp's linear
+part A at the centre: cov(u, v) = A cov(du, dv) A^T.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from pcstrain.dic.icgn import basis, n_params
+
+
+def match_covariance(texture: np.ndarray, zncc: np.ndarray, chol: np.ndarray, params: np.ndarray,
+                     valid: np.ndarray, half: int, order: int) -> np.ndarray:
+    """Covariance (n, 2, 2) of the displacement (u, v) at each subset centre, px^2.
+
+    The converged residual needs no second pass over the images: with the ZNSSD's
+    intensity ratio |f - f_mean| / |g - g_mean|, SSD = 2 |f - f_mean|^2 (1 - ZNCC).
+
+    Parameters
+    ----------
+    texture : (n,)
+        Each reference subset's intensity standard deviation (over its (2 half + 1)^2 pixels).
+    zncc : (n,)
+        The matches' ZNCC at convergence.
+    chol : (n, p, p)
+        Lower Cholesky factors of the subsets' Gauss-Newton Hessians.
+    params : (n, p)
+        Converged warps (first or second order, :mod:`pcstrain.dic.icgn`'s parameter order).
+    valid : (n,) bool
+        Points to evaluate; the others get NaN.
+    half, order
+        Subset half-width and shape-function order.
+
+    Returns
+    -------
+    (n, 2, 2) ndarray, NaN where the point is not valid.
+    """
+    n = len(valid)
+    npar = n_params(order)
+    nb = basis(order).shape[0]
+    out = np.full((n, 2, 2), np.nan)
+    k = np.flatnonzero(valid)
+    if len(k) == 0:
+        return out
+    m = (2 * half + 1) ** 2
+    var = 2.0 * m * texture[k] ** 2 * np.clip(1.0 - zncc[k], 0.0, None) / (m - npar)
+    # Translation block of H^-1 = L^-T L^-1: inner products of the columns of L^-1 at u and v.
+    e = np.zeros((npar, 2))
+    e[0, 0] = e[nb, 1] = 1.0
+    z = np.linalg.solve(chol[k], np.broadcast_to(e, (len(k), npar, 2)))
+    Hinv = np.swapaxes(z, 1, 2) @ z
+    p = params[k]
+    A = np.empty((len(k), 2, 2))
+    A[:, 0, 0] = 1.0 + p[:, 1]
+    A[:, 0, 1] = p[:, 2]
+    A[:, 1, 0] = p[:, nb + 1]
+    A[:, 1, 1] = 1.0 + p[:, nb + 2]
+    out[k] = var[:, None, None] * (A @ Hinv @ np.swapaxes(A, 1, 2))
+    return out
