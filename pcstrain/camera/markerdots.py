@@ -17,6 +17,7 @@ import warnings
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 from pcstrain.imaging.grid import label_grid
@@ -61,7 +62,9 @@ def _lighting(image: np.ndarray) -> np.ndarray:
     """A smooth estimate of the local mean grey level (many dot pitches wide)."""
     h, w = image.shape
     scale = max(1, int(round(max(h, w) / 256)))
-    small = cv2.resize(image, (max(1, w // scale), max(1, h // scale)), interpolation=cv2.INTER_AREA)
+    sw, sh = max(1, w // scale), max(1, h // scale)
+    # Cropped to whole blocks, the area average takes OpenCV's fast integer-ratio path.
+    small = cv2.resize(image[:sh * scale, :sw * scale], (sw, sh), interpolation=cv2.INTER_AREA)
     small = cv2.GaussianBlur(small, (0, 0), max(small.shape) / 24)
     return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
 
@@ -91,55 +94,86 @@ def _blobs_of(img: np.ndarray, sign: float, binary: np.ndarray) -> DotBlobs:
     med = np.median(filled[ok])
     ok &= (filled > med / AREA_TOLERANCE) & (filled < med * AREA_TOLERANCE)
     keep = np.flatnonzero(ok) + 1
-    lut = np.zeros(n, np.int32)
+    # 16-bit labels dilate ~2x faster than float32 (which holds labels exactly up to 2^24).
+    lut = np.zeros(n, np.uint16 if len(keep) < 1 << 16 else np.float32)
     lut[keep] = np.arange(1, len(keep) + 1)
-    lab = lut[labels]
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * pad + 1, 2 * pad + 1))
-    # Labels fit float32 exactly (< 2^24); dilation of a label image grows each dot's mask.
-    grown = cv2.dilate(lab.astype(np.float32), kernel)
+    # Dilating the label image grows each dot's mask by pad (where two meet, the higher label
+    # wins); the 2-px ring around the grown masks is the paper next to each dot.
+    grown = cv2.dilate(np.take(lut, labels), kernel)
     ring = cv2.dilate(grown, np.ones((5, 5), np.uint8))
-    ring[grown > 0] = 0
-    m = len(keep) + 1
-    # Per-dot sums over their own pixels only (bincount: the image is large, the dots few).
-    pg = np.flatnonzero(grown)
-    gl = grown.ravel()[pg].astype(np.int64)
-    pr = np.flatnonzero(ring)
-    rl = ring.ravel()[pr].astype(np.int64)
-    # The paper around each dot as a plane in x, y (lighting gradients, vignetting), about the
-    # dot's box centre; the contrast is then relative to it, so the lighting does not weight it.
-    x0 = np.zeros(m)
-    y0 = np.zeros(m)
-    x0[1:] = x[keep - 1] + bw[keep - 1] / 2
-    y0[1:] = y[keep - 1] + bh[keep - 1] / 2
-    rx, ry, rv = pr % w - x0[rl], pr // w - y0[rl], img.ravel()[pr].astype(float)
-    A = np.stack([np.bincount(rl, f, m) for f in (np.ones_like(rx), rx, ry, rx * rx, rx * ry, ry * ry)], axis=1)
-    M = A[:, [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(m, 3, 3) + 1e-9 * np.eye(3)
-    rhs = np.stack([np.bincount(rl, f, m) for f in (rv, rv * rx, rv * ry)], axis=1)
-    M[0] = np.eye(3)
-    plane = np.linalg.solve(M, rhs[..., None])[..., 0]
-    fit = plane[rl, 0] + plane[rl, 1] * rx + plane[rl, 2] * ry
-    cnt = np.maximum(A[:, 0], 1)
-    spread = np.sqrt(np.bincount(rl, ((rv - fit) / np.maximum(np.abs(fit), 1e-9)) ** 2, m) / cnt)
-    gx, gy = pg % w - x0[gl], pg // w - y0[gl]
-    paper = plane[gl, 0] + plane[gl, 1] * gx + plane[gl, 2] * gy
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rel = sign * (1.0 - img.ravel()[pg] / paper)
-    xx, yy = (pg % w).astype(float), (pg // w).astype(float)
-    mass = np.bincount(gl, rel, m)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cx = np.bincount(gl, rel * xx, m) / mass
-        cy = np.bincount(gl, rel * yy, m) / mass
-    core = np.zeros(m)
-    np.maximum.at(core, gl, rel)
+    cx, cy, mass, core, spread = _dot_sums(np.ascontiguousarray(img, np.float32), grown, ring,
+                                           np.ascontiguousarray(stats[keep, :4]), pad, sign)
     # Ink area: the contrast mass over the full contrast (independent of blur and threshold).
     with np.errstate(invalid="ignore", divide="ignore"):
         ink_area = mass / core
-    is_marker = np.zeros(m, bool)
-    is_marker[1:] = hole_area[keep] >= MIN_HOLE_FRACTION * filled[keep - 1]
+    is_marker = hole_area[keep] >= MIN_HOLE_FRACTION * filled[keep - 1]
     # A dot whose surroundings are not uniform paper (the plate's edge, a neighbour, glare) is off.
     good = np.isfinite(cx) & np.isfinite(cy) & (mass > 0) & (spread < 0.1 * core)
-    good[0] = False
     return DotBlobs(np.column_stack([cx, cy])[good], ink_area[good], is_marker[good])
+
+
+@numba.njit(parallel=True, cache=True, error_model="numpy")
+def _dot_sums(img, grown, ring, boxes, pad, sign):
+    """Per dot (label k + 1, box ``boxes[k]`` = x, y, w, h): its contrast-weighted centroid, contrast
+    mass, peak contrast and the scatter of its ring about the ring's plane, all relative to that plane.
+
+    The paper in the ring is fitted by a plane in x, y about the box centre (lighting gradients,
+    vignetting), so the contrast ``sign * (1 - grey / paper)`` is relative to the local paper and
+    the lighting does not weight the centroid.
+    """
+    n = boxes.shape[0]
+    h, w = img.shape
+    cx = np.empty(n)
+    cy = np.empty(n)
+    mass = np.empty(n)
+    core = np.empty(n)
+    spread = np.empty(n)
+    for k in numba.prange(n):
+        lab = k + 1
+        x0 = boxes[k, 0] + boxes[k, 2] / 2
+        y0 = boxes[k, 1] + boxes[k, 3] / 2
+        xa, ya = max(boxes[k, 0] - pad - 2, 0), max(boxes[k, 1] - pad - 2, 0)
+        xb, yb = min(boxes[k, 0] + boxes[k, 2] + pad + 2, w), min(boxes[k, 1] + boxes[k, 3] + pad + 2, h)
+        s1 = sx = sy = sxx = sxy = syy = sv = svx = svy = 0.0
+        for yy in range(ya, yb):
+            for xx in range(xa, xb):
+                if grown[yy, xx] == 0 and ring[yy, xx] == lab:
+                    rx, ry, v = xx - x0, yy - y0, np.float64(img[yy, xx])
+                    s1 += 1.0
+                    sx += rx
+                    sy += ry
+                    sxx += rx * rx
+                    sxy += rx * ry
+                    syy += ry * ry
+                    sv += v
+                    svx += v * rx
+                    svy += v * ry
+        M = np.array(((s1, sx, sy), (sx, sxx, sxy), (sy, sxy, syy))) + 1e-9 * np.eye(3)
+        plane = np.linalg.solve(M, np.array((sv, svx, svy)))
+        cnt = max(s1, 1.0)
+        s2 = 0.0
+        for yy in range(ya, yb):
+            for xx in range(xa, xb):
+                if grown[yy, xx] == 0 and ring[yy, xx] == lab:
+                    fit = plane[0] + plane[1] * (xx - x0) + plane[2] * (yy - y0)
+                    s2 += ((img[yy, xx] - fit) / max(abs(fit), 1e-9)) ** 2
+        spread[k] = np.sqrt(s2 / cnt)
+        sm = sx = sy = top = 0.0
+        for yy in range(ya, yb):
+            for xx in range(xa, xb):
+                if grown[yy, xx] == lab:
+                    paper = plane[0] + plane[1] * (xx - x0) + plane[2] * (yy - y0)
+                    rel = sign * (1.0 - img[yy, xx] / paper)
+                    sm += rel
+                    sx += rel * xx
+                    sy += rel * yy
+                    top = max(top, rel)
+        mass[k] = sm
+        core[k] = top
+        cx[k] = sx / sm
+        cy[k] = sy / sm
+    return cx, cy, mass, core, spread
 
 
 def find_dots(image: np.ndarray) -> DotBlobs:
@@ -150,10 +184,10 @@ def find_dots(image: np.ndarray) -> DotBlobs:
     """
     img = np.asarray(image, np.float32)
     light = np.maximum(_lighting(img), 1e-3)
-    flat = img / light
     best = DotBlobs(np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool))
-    for sign in (1.0, -1.0):
-        binary = (sign * (1.0 - flat) > 0.15).astype(np.uint8)  # the dots of this polarity
+    # The dots of each polarity: 15 % darker or brighter than the local mean.
+    for sign, binary in ((1.0, cv2.compare(img, light * np.float32(0.85), cv2.CMP_LT)),
+                         (-1.0, cv2.compare(img, light * np.float32(1.15), cv2.CMP_GT))):
         blobs = _blobs_of(img, sign, binary)
         if len(blobs.areas) > len(best.areas):
             best = blobs

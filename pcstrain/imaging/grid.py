@@ -7,14 +7,15 @@ grid's orientation) is the caller's job, from marker dots.
 """
 from __future__ import annotations
 
-from collections import deque
-
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
 #: A predicted dot position accepts the nearest blob within this fraction of the local pitch.
 CAPTURE = 0.3
 _UNSET = -(1 << 30)
+#: Nearest neighbours kept per dot for the predictions' look-ups (a 5 x 5 block around it).
+_NEIGHBOURS = 25
 
 
 def _initial_basis(points: np.ndarray, tree: cKDTree, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -35,32 +36,87 @@ def _initial_basis(points: np.ndarray, tree: cKDTree, seed: int) -> tuple[np.nda
 def label_grid(points: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Integer lattice labels (N, 2) relative to ``points[seed]``, and a mask of the dots reached."""
     points = np.asarray(points, float)
-    labels = np.full((len(points), 2), _UNSET, dtype=np.int64)
     if len(points) < 5:
         return np.zeros((len(points), 2), np.int64), np.zeros(len(points), bool)
     tree = cKDTree(points)
     e1, e2 = _initial_basis(points, tree, seed)
-    labels[seed] = (0, 0)
-    taken = {(0, 0): seed}
-    queue = deque([(seed, e1, e2)])
-    while queue:
-        k, b1, b2 = queue.popleft()
-        i, j = labels[k]
-        reach = CAPTURE * min(np.linalg.norm(b1), np.linalg.norm(b2))
-        for di, dj, step in ((1, 0, b1), (-1, 0, -b1), (0, 1, b2), (0, -1, -b2)):
-            target = (i + di, j + dj)
-            if target in taken:
-                continue
-            d, m = tree.query(points[k] + step)
-            if d > reach or labels[m, 0] != _UNSET:
-                continue
-            labels[m] = target
-            taken[target] = m
-            actual = points[m] - points[k]
-            if di:
-                queue.append((m, di * actual, b2))
-            else:
-                queue.append((m, b1, dj * actual))
+    # Each dot's nearest neighbours in one query; the growth looks a prediction up among them.
+    near_dist, near_ids = tree.query(points, k=min(_NEIGHBOURS, len(points)))
+    # Beyond this distance from a dot its neighbour list may be incomplete (then all dots are searched).
+    far = near_dist[:, -1] if len(points) > _NEIGHBOURS else np.full(len(points), np.inf)
+    labels = _grow(points, np.ascontiguousarray(near_ids), far, seed, np.asarray(e1, float), np.asarray(e2, float))
     reached = labels[:, 0] != _UNSET
     labels[~reached] = 0
     return labels, reached
+
+
+@numba.njit(cache=True)
+def _nearest(points, ids, p):
+    best, arg = np.inf, -1
+    for m in ids:
+        d = (points[m, 0] - p[0]) ** 2 + (points[m, 1] - p[1]) ** 2
+        if d < best:
+            best, arg = d, m
+    return np.sqrt(best), arg
+
+
+@numba.njit(cache=True)
+def _slot(table, key):
+    """Open addressing: the slot holding ``key``, or the empty slot where it belongs."""
+    mask = len(table) - 1
+    h = (key * 0x7FEB352D) & mask
+    while table[h] != _UNSET and table[h] != key:
+        h = (h + 1) & mask
+    return h
+
+
+@numba.njit(cache=True)
+def _claimed(table, i, j):
+    return table[_slot(table, (i << 32) ^ (j & 0xFFFFFFFF))] != _UNSET
+
+
+@numba.njit(cache=True)
+def _claim(table, i, j):
+    key = (i << 32) ^ (j & 0xFFFFFFFF)
+    table[_slot(table, key)] = key
+
+
+@numba.njit(cache=True)
+def _grow(points, near_ids, far, seed, e1, e2):
+    """Breadth-first growth from ``seed``: each labelled dot predicts its four neighbours one local
+    lattice step away and takes the nearest unlabelled dot within :data:`CAPTURE` of the local pitch."""
+    n = len(points)
+    everyone = np.arange(n)
+    labels = np.full((n, 2), _UNSET, np.int64)
+    taken = np.full(1 << int(np.ceil(np.log2(4 * n + 4))), _UNSET, np.int64)  # a hash set of labels
+    queue = np.empty(n, np.int64)
+    basis = np.empty((n, 2, 2))
+    labels[seed] = (0, 0)
+    _claim(taken, 0, 0)
+    queue[0] = seed
+    basis[seed, 0], basis[seed, 1] = e1, e2
+    head, tail = 0, 1
+    steps = np.array(((1, 0), (-1, 0), (0, 1), (0, -1)))
+    while head < tail:
+        k = queue[head]
+        head += 1
+        b1, b2 = basis[k, 0].copy(), basis[k, 1].copy()
+        l1, l2 = np.hypot(b1[0], b1[1]), np.hypot(b2[0], b2[1])
+        reach = CAPTURE * min(l1, l2)
+        ids = near_ids[k] if far[k] >= max(l1, l2) + reach else everyone
+        for s in range(4):
+            di, dj = steps[s]
+            ti, tj = labels[k, 0] + di, labels[k, 1] + dj
+            if _claimed(taken, ti, tj):
+                continue
+            d, m = _nearest(points, ids, points[k] + di * b1 + dj * b2)
+            if d > reach or labels[m, 0] != _UNSET:
+                continue
+            labels[m, 0], labels[m, 1] = ti, tj
+            _claim(taken, ti, tj)
+            actual = points[m] - points[k]
+            basis[m, 0] = di * actual if di else b1
+            basis[m, 1] = dj * actual if dj else b2
+            queue[tail] = m
+            tail += 1
+    return labels
