@@ -162,6 +162,12 @@ def _calibrate_board_rig(board: str, files: dict, output: Path, fix_k3: bool, de
         rig, report = calibrate_stereo(spec, images["left"], images["right"], names["left"], flags=flags, lens=lens,
                                        right_names=names["right"], debug_dir=debug_dir)
     save_rig(rig, output)
+    if debug_dir is not None:
+        from pcstrain.render.plots import epipolar_plot, reprojection_plot
+
+        reprojection_plot(report.view_names, report.view_rms_px, debug_dir / "reprojection.png", "reprojection RMS per view")
+        if report.epipolar:
+            epipolar_plot(report.epipolar, debug_dir / "epipolar.png")
     for line in report.lines()[:-1]:
         _say(line)
     return rig, report

@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from pcstrain.camera.boards import Detection, calibrate_detections, grid_ids, parse_board, target_points
+from pcstrain.camera.boards import Detection, calibrate_detections, calibrate_rig, grid_ids, parse_board, target_points
 from pcstrain.camera.model import Camera
+from pcstrain.camera.rig import epipolar_distances
 from pcstrain.errors import InputError
 from pcstrain.synth.boards import look_at_pose
 from pcstrain.synth.rigs import look_at
@@ -101,6 +102,29 @@ def test_outlier_view_is_named_and_dropped(ring):
     assert report.rejected == ["cam2_5.png"]
     assert report.rms_px < 0.05
     assert len(rig.extra["views_used"]) == 12  # the other cameras still use view 5
+    # Epipolar distances per pair and view: the dropped image takes no part in cam2's pairs.
+    assert {"cam0-cam1", "cam2-cam3"} <= set(report.epipolar)
+    assert "cam0_5.png" in report.epipolar["cam0-cam1"] and "cam0_5.png" not in report.epipolar["cam2-cam3"]
+    d = np.concatenate(list(report.epipolar["cam2-cam3"].values()))
+    assert 0.01 < np.sqrt(np.mean(d ** 2)) < 0.06  # 0.03 px of noise in both images
+    assert any(line.startswith("epipolar error cam0-cam1: RMS") for line in report.lines())
+
+
+def test_epipolar_distance_is_the_offset_across_the_line():
+    a, b = _ring_rig()[:2]
+    b = Camera(K=b.K, dist=np.zeros(5), R=b.R, t=b.t, image_size=b.image_size)
+    rng = np.random.default_rng(4)
+    X = rng.uniform(-40, 40, (50, 3))
+    uv_a, uv_b = a.project(X), b.project(X)
+    assert np.abs(epipolar_distances(a, b, uv_a, uv_b)).max() < 1e-6
+    # The epipolar line of X's image in a: camera b's image of two points on a's ray through X.
+    centre = a.center
+    p1, p2 = b.project(centre + 0.9 * (X - centre)), b.project(centre + 1.1 * (X - centre))
+    along = (p2 - p1) / np.linalg.norm(p2 - p1, axis=1, keepdims=True)
+    normal = np.column_stack([-along[:, 1], along[:, 0]])
+    shift = rng.uniform(0.1, 3.0, 50)
+    d = epipolar_distances(a, b, uv_a, uv_b + shift[:, None] * normal + 5 * along)
+    assert np.allclose(d, shift, atol=1e-6)
 
 
 def test_camera_sharing_no_view_is_an_error(ring):
@@ -136,3 +160,65 @@ def test_half_turned_symmetric_grid_in_one_camera_is_relabelled():
     assert not report.rejected and len(report.view_names) == 6 and report.rms_px < 0.05
     # Six views of 48 dots place the camera to ~0.1 mm; a half-turned view would leave it metres off.
     assert np.linalg.norm(rig.cameras["cam1"].center - truth[1].center) < 0.3
+
+
+def _rendered_ring(scale: float, n_views: int, seed: int = 7, which=(0, 1, 2, 3)):
+    """The ring rig at ``scale`` times 1920x1200 (focal lengths scaled alike) photographing a double-sided
+    marker-dot plate (25 x 17 dots, 5 mm, 50-70 % in view): lighting gradient, blur 0.8 px, noise, JPEG 90."""
+    from pcstrain.synth.boards import markerdot_pattern, photograph, render_plane_views
+
+    cams = [Camera(K=np.array(c.K) * [[scale, 1, scale], [1, scale, scale], [1, 1, 1]], dist=c.dist, R=c.R, t=c.t,
+                   image_size=(round(SIZE[0] * scale), round(SIZE[1] * scale))) for c in _ring_rig()]
+    _, _, poses = _views(cams, n=n_views)
+    pattern = markerdot_pattern(SPEC, (-12, 12, -8, 8), dot_mm=5.0)
+    rng = np.random.default_rng(seed)
+    images = {f"cam{k}": [photograph(r, rng) for r in render_plane_views(cams[k], poses, pattern)] for k in which}
+    return cams, poses, images
+
+
+@pytest.fixture(scope="module")
+def rendered_ring():
+    return _rendered_ring(1.0, 12)
+
+
+@pytest.mark.slow
+def test_four_camera_ring_from_rendered_images(rendered_ring):
+    """One bundle adjustment of the ring from rendered photographs: centres within 0.05 mm at 300 mm;
+    the predicted sigmas within a factor 1.5 of the scatter over 10 noise draws added to the detected dots."""
+    cams, poses, images = rendered_ring
+    rig, report = calibrate_rig(SPEC, images)
+    truth = _in_reference(cams)
+    assert not report.skipped and not report.rejected and report.rms_px < 0.1
+    assert max(np.linalg.norm(e.center - t.center) for e, t in zip(rig.cameras.values(), truth)) < 0.05
+    from pcstrain.camera.boards import find_board
+
+    dets = {c: [find_board(SPEC, im) for im in ims] for c, ims in images.items()}
+    files = {c: [f"{c}_{k}.png" for k in range(len(poses))] for c in dets}
+    runs = []
+    for seed in range(10):
+        rng = np.random.default_rng(100 + seed)
+        noisy = {c: [Detection(d.ids, d.image_points + rng.normal(0, 0.05, d.image_points.shape), d.areas) for d in ds]
+                 for c, ds in dets.items()}
+        runs.append(calibrate_detections(SPEC, noisy, {c: cams[0].image_size for c in dets}, files)[0])
+    centres = np.array([[cam.center for cam in r.cameras.values()] for r in runs])
+    sig_c = np.array([[s["center"] for s in r.extra["sigma"].values()] for r in runs]).mean(axis=0)
+    ratio = np.sqrt(np.mean(centres.std(axis=0, ddof=1)[1:] ** 2 / sig_c[1:] ** 2))
+    assert 1 / 1.5 < ratio < 1.5, ratio
+
+
+def test_rear_camera_labels_the_back_of_a_double_sided_plate():
+    """The rear pair sees the plate from behind (mirrored): every dot still gets its own grid label
+    (CI guard of the rendered ring above, one small view)."""
+    cams, poses, images = _rendered_ring(0.5, 1, seed=3, which=(0, 2))
+    from pcstrain.camera.boards import find_board
+    from pcstrain.camera.sheet import projected_disc_bias
+
+    R, t = poses[0]
+    for k in (0, 2):
+        c = cams[k]
+        det = find_board(SPEC, images[f"cam{k}"][0])
+        X = target_points(SPEC, det.ids)
+        pos = lambda a, b: np.column_stack([a, b, np.zeros_like(a)]) @ R.T + t  # noqa: E731
+        true = c.project(X @ R.T + t) + projected_disc_bias(c, pos, X[:, :2], np.full(len(X), 5.0))
+        err = np.linalg.norm(det.image_points - true, axis=1)
+        assert len(det.ids) > 150 and err.max() < 0.3  # a wrong label is a pitch (~40 px) off

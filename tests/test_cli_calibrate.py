@@ -36,9 +36,11 @@ def test_calibrate_stereo_writes_calibration(board_folder, tmp_path, stereo_boar
     out = tmp_path / "calibration.json"
     proc = subprocess.run([sys.executable, "-m", "pcstrain", "calibrate", "stereo", "--board", "chessboard:11:8:15",
                            "--left", str(board_folder / "left_*.png"), "--right", str(board_folder / "right_*.png"),
-                           "-o", str(out)], capture_output=True, text=True)
+                           "-o", str(out), "--debug-dir", str(tmp_path / "dbg")], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert "stereo RMS" in proc.stdout.splitlines()[-1]
+    assert "epipolar error left-right: RMS" in proc.stdout
+    assert (tmp_path / "dbg" / "epipolar.png").is_file() and (tmp_path / "dbg" / "reprojection.png").is_file()
     data = json.loads(out.read_text())
     assert set(data["cameras"]) == {"left", "right"} and data["rms_px"] < 0.05
     assert np.linalg.norm(data["cameras"]["right"]["t"]) == pytest.approx(truth.baseline(), rel=2e-4)

@@ -260,6 +260,9 @@ class CalibrationReport:
     view_rms_px: list[float]
     skipped: list[str] = field(default_factory=list)
     rejected: list[str] = field(default_factory=list)
+    #: Camera pair "a-b" -> view name -> distance (px) of each board point b saw to the
+    #: epipolar line of its match in a.
+    epipolar: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
     def lines(self) -> list[str]:
         out = [f"{name}: {err:.3f} px" for name, err in zip(self.view_names, self.view_rms_px)]
@@ -267,6 +270,11 @@ class CalibrationReport:
             out.append(f"board not found (skipped): {', '.join(self.skipped)}")
         if self.rejected:
             out.append(f"outlier views rejected: {', '.join(self.rejected)}")
+        for pair, views in self.epipolar.items():
+            d = np.concatenate(list(views.values()))
+            worst = max(views, key=lambda v: views[v].max())
+            out.append(f"epipolar error {pair}: RMS {np.sqrt(np.mean(d ** 2)):.3f} px, 95 % {np.percentile(d, 95):.3f} px, "
+                       f"max {d.max():.3f} px ({worst}) over {len(d)} points in {len(views)} views")
         out.append(f"RMS reprojection error {self.rms_px:.4f} px over {len(self.view_names)} views")
         return out
 
@@ -633,7 +641,30 @@ def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str
     rig.extra["views_used"] = [view_names[v] for v in used_views]
     rig.extra["sigma"] = dict(zip(cams, sigma))
     view_rms = [sol.rms(np.isin(obs.view, [v])) for v in used_views]
-    return rig, CalibrationReport(sol.rms(), [view_names[v] for v in used_views], view_rms, [], rejected)
+    report = CalibrationReport(sol.rms(), [view_names[v] for v in used_views], view_rms, [], rejected)
+    report.epipolar = _epipolar_report(cams, sol.cameras, dets, bias, use, view_names)
+    return rig, report
+
+
+def _epipolar_report(cams, solved, dets, bias, use, view_names) -> dict[str, dict[str, np.ndarray]]:
+    """Per camera pair and view, the distances of the board points both saw to their epipolar lines."""
+    from pcstrain.camera.rig import epipolar_distances
+
+    out = {}
+    for ia, a in enumerate(cams):
+        for ib in range(ia + 1, len(cams)):
+            b = cams[ib]
+            views = {}
+            for v in sorted({v for c, v in use if c == a} & {v for c, v in use if c == b}):
+                da, db = dets[a][v], dets[b][v]
+                _, ka, kb = np.intersect1d(da.ids, db.ids, return_indices=True)
+                if len(ka):
+                    uv_a = (da.image_points - bias.get((a, v), 0.0))[ka]
+                    uv_b = (db.image_points - bias.get((b, v), 0.0))[kb]
+                    views[view_names[v]] = epipolar_distances(solved[ia], solved[ib], uv_a, uv_b)
+            if views:
+                out[f"{a}-{b}"] = views
+    return out
 
 
 def _calibrate_alone(spec: BoardSpec, dets: list, size: tuple[int, int], flags: int, name: str):

@@ -14,9 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-# Grouped sparse finite differences, as least_squares itself uses them with jac_sparsity.
-from scipy.optimize._numdiff import approx_derivative, group_columns
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.spatial.transform import Rotation
 
 from pcstrain.camera.model import Camera, distort_normalized
@@ -105,6 +103,13 @@ class _Problem:
             out[sl, 1] = intr[c, 1] * xd[:, 1] + intr[c, 3]
         return out
 
+    def groups(self) -> np.ndarray:
+        """Each parameter's finite-difference group: parameters of one kind in different cameras
+        (or views) touch disjoint residuals, so one evaluation perturbs them all."""
+        nc = self.n_cams
+        return np.concatenate([np.tile(np.arange(_NI), nc), _NI + np.tile(np.arange(6), nc - 1),
+                               _NI + 6 + np.tile(np.arange(6), len(self.views))])
+
     def sparsity(self) -> coo_matrix:
         o = self.obs
         rows, cols = [], []
@@ -169,12 +174,13 @@ def adjust(obs: Observations, cameras: list[Camera], view_poses: dict[int, tuple
         full[free] = q
         return (prob.project(full) - obs.uv).ravel()
 
-    sparsity = prob.sparsity().tocsc()[:, free]
-    groups = group_columns(sparsity)
+    pattern = prob.sparsity()
+    on = free[pattern.col]
+    rows, cols = pattern.row[on], (np.cumsum(free) - 1)[pattern.col[on]]
+    groups = prob.groups()[free]
 
-    def jac(q):
-        # Grouped finite differences: columns that share no residual are perturbed together.
-        return approx_derivative(fun, q, method="2-point", sparsity=(sparsity, groups)).tocsr()
+    def jac(q, f0):
+        return _grouped_differences(fun, q, f0, rows, cols, groups)
 
     x, J, cost = _levenberg_marquardt(fun, jac, p0[free])
     full[free] = x
@@ -192,15 +198,35 @@ def adjust(obs: Observations, cameras: list[Camera], view_poses: dict[int, tuple
     return Solution(out_cams, poses, residuals, cov, free, nc)
 
 
+def _grouped_differences(fun, x: np.ndarray, f0: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+                         groups: np.ndarray) -> csr_matrix:
+    """Sparse forward-difference Jacobian at ``x`` (``f0 = fun(x)``) with nonzeros at (rows, cols).
+
+    Columns in one group share no residual, so one evaluation per group gives all of
+    their derivatives; the step is sqrt(machine epsilon) relative, as least_squares takes it.
+    """
+    h = np.sqrt(np.finfo(float).eps) * np.where(x >= 0, 1.0, -1.0) * np.maximum(1.0, np.abs(x))
+    h = (x + h) - x  # the step actually taken, in floating point
+    vals = np.empty(len(rows))
+    entry_group = groups[cols]
+    for g in np.unique(groups):
+        xp = x.copy()
+        xp[groups == g] += h[groups == g]
+        sel = entry_group == g
+        vals[sel] = (fun(xp) - f0)[rows[sel]] / h[cols[sel]]
+    return csr_matrix((vals, (rows, cols)), shape=(len(f0), len(x)))
+
+
 def _levenberg_marquardt(fun, jac, x: np.ndarray, max_iter: int = 100, tol: float = 1e-12):
-    """Minimise ||fun(x)||^2 by Levenberg-Marquardt on the normal equations (few unknowns, many residuals).
+    """Minimise ||fun(x)||^2 by Levenberg-Marquardt on the normal equations (few unknowns, many residuals);
+    ``jac(x, fun(x))`` is the Jacobian.
 
     Returns the solution, the (sparse) Jacobian there and the sum of squared residuals.
     """
     r = fun(x)
     cost = float(r @ r)
     lam = 1e-4
-    J = jac(x)
+    J = jac(x, r)
     for _ in range(max_iter):
         A = (J.T @ J).toarray()
         g = J.T @ r
@@ -218,7 +244,7 @@ def _levenberg_marquardt(fun, jac, x: np.ndarray, max_iter: int = 100, tol: floa
         x, r, gain = x + step, r_new, (cost - c_new) / max(cost, 1e-300)
         cost = c_new
         lam = max(lam / 10.0, 1e-12)
-        J = jac(x)
+        J = jac(x, r)
         if gain < tol:
             break
     return x, J, cost

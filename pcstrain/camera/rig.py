@@ -54,3 +54,32 @@ class Rig:
         a = a or names[0]
         b = b or names[1]
         return float(np.linalg.norm(self.cameras[a].center - self.cameras[b].center))
+
+
+def epipolar_distances(a: Camera, b: Camera, uv_a: np.ndarray, uv_b: np.ndarray) -> np.ndarray:
+    """Distance (px) of each of camera ``b``'s points to the epipolar line of its match in camera ``a``.
+
+    Both cameras' points are undistorted first; the line lies in ``b``'s undistorted
+    image (its K, no lens distortion), where the distance is measured.
+
+    Parameters
+    ----------
+    a, b : Camera
+        Two cameras in one world frame.
+    uv_a, uv_b : (N, 2) array
+        Matched pixels, row k of one the image of row k of the other.
+
+    Returns
+    -------
+    (N,) array
+        Point-to-line distances in pixels of camera ``b``.
+    """
+    R = b.R @ a.R.T
+    t = b.t - R @ a.t
+    E = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ R
+    xa = np.column_stack([a.pixels_to_normalized(np.asarray(uv_a, float)), np.ones(len(uv_a))])
+    xb = np.column_stack([b.pixels_to_normalized(np.asarray(uv_b, float)), np.ones(len(uv_b))])
+    # The line E xa in b's normalized plane, mapped to its undistorted pixels by K^-T.
+    lines = (xa @ E.T) @ np.linalg.inv(b.K)
+    pix = xb @ b.K.T
+    return np.abs(np.sum(lines * pix, axis=1)) / np.hypot(lines[:, 0], lines[:, 1])

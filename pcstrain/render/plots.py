@@ -163,3 +163,19 @@ def reprojection_plot(names: list[str], rms_px: np.ndarray, path: str | os.PathL
     ax.legend(fontsize=8)
     fig.tight_layout()
     _save(fig, path)
+
+
+def epipolar_plot(epipolar: dict[str, dict[str, np.ndarray]], path: str | os.PathLike) -> None:
+    """Stereo epipolar error distribution: per camera pair, a box per view of its points' distances (px)."""
+    pairs = list(epipolar)
+    n_views = max((len(v) for v in epipolar.values()), default=1)
+    fig, axes = plt.subplots(len(pairs), 1, figsize=(max(6.0, 0.35 * n_views + 2), 2.8 * len(pairs)), squeeze=False)
+    for ax, pair in zip(axes[:, 0], pairs):
+        views = epipolar[pair]
+        ax.boxplot(list(views.values()), whis=(0, 95), showfliers=False)
+        ax.set_xticks(range(1, len(views) + 1), list(views), rotation=60, ha="right", fontsize=7)
+        ax.set_ylabel("epipolar distance (px)")
+        d = np.concatenate(list(views.values()))
+        ax.set_title(f"{pair}: RMS {np.sqrt(np.mean(d ** 2)):.3f} px (boxes: quartiles, whiskers to 95 %)", fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
