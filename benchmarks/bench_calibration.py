@@ -43,9 +43,9 @@ def main() -> None:
     rng = np.random.default_rng(1)
     images = [[photograph(r, rng) for r in render_plane_views(c, poses, pattern)] for c in cams]
     t_render = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rig, report = calibrate_stereo(spec, images[0], images[1])
-    t_cal = time.perf_counter() - t0
+    t_cal, c_cal = time.perf_counter() - t0, time.process_time() - c0
     R_rel = cams[1].R @ cams[0].R.T
     t_rel = cams[1].t - R_rel @ cams[0].t
     est = list(rig.cameras.values())
@@ -57,7 +57,9 @@ def main() -> None:
           f"{len(report.view_names)} used")
     print(f"focal length error {f_err:.4f} % (floor 0.1), principal point {pp_err:.3f} px (floor 2), "
           f"baseline {b_err:.4f} % (floor 0.1), rotation {ang:.4f} deg (floor 0.02), RMS {report.rms_px:.4f} px (floor 0.1)")
-    print(f"calibration (detection + bundle adjustment) {t_cal:.1f} s (target 30 s on 2 cores); rendering {t_render:.0f} s")
+    # CPU seconds (all threads) stay meaningful when other jobs share the machine; wall time does not.
+    print(f"calibration (detection + bundle adjustment) {t_cal:.1f} s wall, {c_cal:.1f} s CPU (target 30 s on 2 cores); "
+          f"rendering {t_render:.0f} s")
 
 
 if __name__ == "__main__":

@@ -162,17 +162,25 @@ def test_half_turned_symmetric_grid_in_one_camera_is_relabelled():
     assert np.linalg.norm(rig.cameras["cam1"].center - truth[1].center) < 0.3
 
 
-def _rendered_ring(scale: float, n_views: int, seed: int = 7, which=(0, 1, 2, 3)):
-    """The ring rig at ``scale`` times 1920x1200 (focal lengths scaled alike) photographing a double-sided
-    marker-dot plate (25 x 17 dots, 5 mm, 50-70 % in view): lighting gradient, blur 0.8 px, noise, JPEG 90."""
+def _scaled_ring(scale: float) -> list[Camera]:
+    """The ring rig at ``scale`` times 1920x1200, focal lengths and principal points scaled alike."""
+    return [Camera(K=np.array(c.K) * [[scale, 1, scale], [1, scale, scale], [1, 1, 1]], dist=c.dist, R=c.R, t=c.t,
+                   image_size=(round(SIZE[0] * scale), round(SIZE[1] * scale))) for c in _ring_rig()]
+
+
+#: A double-sided marker-dot plate, 25 x 17 dots of 5 mm: 50-70 % of it in view of each camera.
+PLATE = dict(extent=(-12, 12, -8, 8), dot_mm=5.0)
+
+
+def _rendered_ring(scale: float, n_views: int, seed: int = 7):
+    """Each ring camera's photographs of the plate: lighting gradient, blur 0.8 px, noise, JPEG 90."""
     from pcstrain.synth.boards import markerdot_pattern, photograph, render_plane_views
 
-    cams = [Camera(K=np.array(c.K) * [[scale, 1, scale], [1, scale, scale], [1, 1, 1]], dist=c.dist, R=c.R, t=c.t,
-                   image_size=(round(SIZE[0] * scale), round(SIZE[1] * scale))) for c in _ring_rig()]
+    cams = _scaled_ring(scale)
     _, _, poses = _views(cams, n=n_views)
-    pattern = markerdot_pattern(SPEC, (-12, 12, -8, 8), dot_mm=5.0)
+    pattern = markerdot_pattern(SPEC, **PLATE)
     rng = np.random.default_rng(seed)
-    images = {f"cam{k}": [photograph(r, rng) for r in render_plane_views(cams[k], poses, pattern)] for k in which}
+    images = {f"cam{k}": [photograph(r, rng) for r in render_plane_views(c, poses, pattern)] for k, c in enumerate(cams)}
     return cams, poses, images
 
 
@@ -206,17 +214,20 @@ def test_four_camera_ring_from_rendered_images(rendered_ring):
     assert 1 / 1.5 < ratio < 1.5, ratio
 
 
-def test_rear_camera_labels_the_back_of_a_double_sided_plate():
-    """The rear pair sees the plate from behind (mirrored): every dot still gets its own grid label
-    (CI guard of the rendered ring above, one small view)."""
-    cams, poses, images = _rendered_ring(0.5, 1, seed=3, which=(0, 2))
+@pytest.mark.parametrize("white_on_black", [False, True])
+def test_both_faces_of_the_plate_are_labelled(white_on_black):
+    """The rear pair sees the plate from behind (mirrored): every dot still gets its own grid label,
+    in either polarity (CI guard of the rendered ring above: one half-size view, front and rear)."""
     from pcstrain.camera.boards import find_board
     from pcstrain.camera.sheet import projected_disc_bias
+    from pcstrain.synth.boards import markerdot_pattern, photograph, render_plane_views
 
-    R, t = poses[0]
-    for k in (0, 2):
-        c = cams[k]
-        det = find_board(SPEC, images[f"cam{k}"][0])
+    cams = _scaled_ring(0.5)
+    R, t = _views(cams, n=1)[2][0]
+    pattern = markerdot_pattern(SPEC, **PLATE, white_on_black=white_on_black)
+    rng = np.random.default_rng(3)
+    for c in (cams[0], cams[2]):
+        det = find_board(SPEC, photograph(render_plane_views(c, [(R, t)], pattern)[0], rng))
         X = target_points(SPEC, det.ids)
         pos = lambda a, b: np.column_stack([a, b, np.zeros_like(a)]) @ R.T + t  # noqa: E731
         true = c.project(X @ R.T + t) + projected_disc_bias(c, pos, X[:, :2], np.full(len(X), 5.0))
