@@ -13,20 +13,20 @@ from pcstrain.synth.rigs import look_at
 
 from test_cli_calibrate import _run
 
-pytestmark = pytest.mark.slow  # minutes of rendering: `make test-all` runs it, `make test` (CI) does not
-
 SPEC = parse_board("markerdots:10:4:3")
 EXTENT = (-12, 12, -8, 8)  # 25 x 17 dots, pitch 10 mm, 5 mm dots
 DARK, BRIGHT = 25.0, 190.0
 
 
-def _pair():
+def _pair(scale: float = 1.0):
+    """The stereo pair, 1920x1200 (or ``scale`` times that, focal lengths and principal points alike)."""
     aim = np.array([0.0, 0.0, 450.0])
     cams = []
     for x, K, dist in ((-100.0, [[3500, 0, 955], [0, 3501, 605], [0, 0, 1]], [-0.08, 0.12, 0.0003, -0.0002, 0]),
                        (100.0, [[3550, 0, 965], [0, 3549, 595], [0, 0, 1]], [-0.06, 0.08, -0.0002, 0.0003, 0])):
         R, t = look_at([x, 0.0, 0.0], aim, up=(0, -1, 0))
-        cams.append(Camera(K=K, dist=dist, R=R, t=t, image_size=(1920, 1200)))
+        K = np.array(K, float) * [[scale, 1, scale], [1, scale, scale], [1, 1, 1]]
+        cams.append(Camera(K=K, dist=dist, R=R, t=t, image_size=(round(1920 * scale), round(1200 * scale))))
     return cams, aim
 
 
@@ -45,6 +45,7 @@ def _photos(renders, white_on_black: bool, seed: int):
     return [[photograph(DARK + BRIGHT - r if white_on_black else r, rng) for r in cam] for cam in renders]
 
 
+@pytest.mark.slow  # minutes of rendering (the 1920x1200 views): `make test-all`, not CI
 def test_views_are_partial(plate_views):
     cams, poses, _ = plate_views
     j, i = np.mgrid[EXTENT[2]:EXTENT[3] + 1, EXTENT[0]:EXTENT[1] + 1]
@@ -56,6 +57,7 @@ def test_views_are_partial(plate_views):
             assert 0.4 < inside.mean() < 0.8
 
 
+@pytest.mark.slow  # minutes of rendering (the 1920x1200 views): `make test-all`, not CI
 @pytest.mark.parametrize("white_on_black", [False, True])
 def test_detected_dots_are_labelled_and_subpixel(plate_views, white_on_black):
     cams, poses, renders = plate_views
@@ -71,6 +73,7 @@ def test_detected_dots_are_labelled_and_subpixel(plate_views, white_on_black):
     assert np.sqrt(np.mean(err ** 2)) < 0.06
 
 
+@pytest.mark.slow  # minutes of rendering (the 1920x1200 views): `make test-all`, not CI
 @pytest.mark.parametrize("white_on_black", [False, True])
 def test_stereo_floors(plate_views, white_on_black):
     cams, _, renders = plate_views
@@ -90,16 +93,18 @@ def test_stereo_floors(plate_views, white_on_black):
     assert set(sigma) >= {"K", "dist", "R", "t"} and 0 < sigma["K"][0][0] < 1.0
 
 
-def test_plate_without_a_marker_says_what_was_found(plate_views):
-    cams, poses, renders = plate_views
-    img = _photos([renders[0][:1]], False, 3)[0][0].copy()
-    R, t = poses[0]
+def test_plate_without_a_marker_says_what_was_found():
+    cams, aim = _pair(0.5)  # one half-size view is enough to lose a marker
+    R, t = plate_poses(np.array([c.center for c in cams]), aim, 1, np.random.default_rng(2))[0]
+    render = render_plane_views(cams[0], [(R, t)], markerdot_pattern(SPEC, EXTENT, dot_mm=5.0), dark=DARK, bright=BRIGHT)
+    img = _photos([render], False, 3)[0][0].copy()
     uv = cams[0].project(np.array([[40.0, 0, 0]]) @ R.T + t)[0]  # the +x marker, painted over
-    cv2.circle(img, (int(uv[0]), int(uv[1])), 40, int(np.median(img)), -1)
+    cv2.circle(img, (int(uv[0]), int(uv[1])), 20, int(np.median(img)), -1)
     with pytest.raises(BoardNotFound, match=r"found \d+ dots, 2 of 3 markers"):
         find_board(SPEC, img)
 
 
+@pytest.mark.slow  # minutes of rendering (the 1920x1200 views): `make test-all`, not CI
 def test_cli_stereo_names_the_right_file_and_writes_views_used(plate_views, tmp_path, capsys, caplog):
     _, _, renders = plate_views
     left, right = _photos(renders, False, 5)
