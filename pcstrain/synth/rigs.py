@@ -8,7 +8,7 @@ from pcstrain.camera.model import Camera
 from pcstrain.camera.rig import Rig
 from pcstrain.camera.sheet import SheetSpec, sheet_from_dict
 from pcstrain.design.layout import rig_cameras
-from pcstrain.synth.boards import board_pattern, look_at_pose, sheet_pattern
+from pcstrain.synth.boards import board_pattern, look_at_pose, render_plane_views, sheet_pattern
 from pcstrain.stereo.triangulate import intersect_rays
 from pcstrain.synth.render import CylinderSheet, Plane, render
 
@@ -56,14 +56,19 @@ def board_views(rig: Rig, spec: BoardSpec, n: int, seed: int = 1, distance: floa
     aim, _ = intersect_rays(np.array([c.center for c in rig.cameras.values()])[:, None],
                             np.array(axes)[:, None])
     aim = aim[0] if np.all(np.isfinite(aim)) else middle + distance * axes[0]
-    views: dict[str, list[np.ndarray]] = {name: [] for name in rig.cameras}
-    for _ in range(n):
+    poses, noises = [], []
+    for _ in range(n):  # random draws in the order one render per camera and view would take them
         tilt = (rng.uniform(-35, 35), rng.uniform(-35, 35))
         target = aim + np.array([rng.uniform(-40, 40), rng.uniform(-30, 30), rng.uniform(-50, 50)])
-        R, t = look_at_pose(middle, target, tilt, rng.uniform(-20, 20), centre)
-        for name, cam in rig.cameras.items():
-            views[name].append(render(cam, Plane(R, t), pattern, rng=rng, noise=noise, supersample=supersample))
-    return tuple(views.values())
+        poses.append(look_at_pose(middle, target, tilt, rng.uniform(-20, 20), centre))
+        noises.append([rng.normal(0.0, noise, cam.image_size[::-1]) for cam in rig.cameras.values()])
+    # Each camera's rays are undistorted once for all views (~10x less work than a render per view).
+    views = []
+    for k, cam in enumerate(rig.cameras.values()):
+        clean = render_plane_views(cam, poses, pattern, supersample=supersample, dark=30.0, bright=220.0,
+                                   background=90.0)
+        views.append([np.clip(np.round(c + noises[v][k]), 0, 255).astype(np.uint8) for v, c in enumerate(clean)])
+    return tuple(views)
 
 
 #: The printed sheet of the demo cell: 5 mm dot grid, two L-shaped groups of 3 mm markers
