@@ -19,7 +19,7 @@ import h5py
 import numpy as np
 
 from pcstrain.analysis.cylinder import secant_modulus, zone_strains
-from pcstrain.analysis.triaxial import modulus_scatter, table1, zone_axial
+from pcstrain.analysis.triaxial import modulus_scatter, table1, zone_axial, zone_radial
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.camera.sheet import calibrate_sheet_image, sheet_from_dict
@@ -105,7 +105,7 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
     rows = []
     moduli, axials = {}, {}
     for name, z in zones.items():
-        E, nu = secant_modulus(stress, zone_axial(z), z.radial)  # the zone's average strain: its gauge
+        E, nu = secant_modulus(stress, zone_axial(z), zone_radial(z))  # the zone's fitted gauge and radial
         moduli[name], axials[name] = (E, nu), z.axial
         for k, ea in enumerate(AXIAL_STEPS):
             rows.append({"zone": name, "frame": k, "true_axial": ea, "axial": float(z.axial[k]),

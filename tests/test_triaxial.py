@@ -109,12 +109,15 @@ def test_triaxial_command_zones_table1_global(tmp_path, capsys):
     assert code == 0 and "zones.csv" in stdout
     df = pd.read_csv(out)
     assert list(df.columns) == ["frame", "zone", "e_axial", "e_circ", "e_radial", "e_vol", "e_axial_gauge", "n_points",
-                                "E_sec_mpa", "nu"]
+                                "e_radial_fit", "e_axial_fit", "fit_rms_mm", "E_sec_mpa", "nu"]
     assert sorted(df.zone.unique()) == ["H", "H/3", "global", "top"]
     img = df[df.zone != "global"]
     truth = AXIAL[img.frame.to_numpy()]
     assert np.abs(img.e_axial_gauge - truth).max() < 1e-12 and np.abs(img.e_axial - truth).max() < 1e-9
     assert np.abs(img.e_radial + 0.3 * truth).max() < 1e-9
+    # From the positions strain.csv holds (rounded to 1e-7 mm): exact to that.
+    assert np.abs(img.e_radial_fit + 0.3 * truth).max() < 1e-8 and np.abs(img.e_axial_fit - truth).max() < 1e-8
+    assert df[df.zone == "global"].e_radial_fit.isna().all()
     later = df[df.frame > 0]
     assert np.allclose(later.E_sec_mpa, 60.0, rtol=1e-6)
     assert np.allclose(later[later.zone != "global"].nu, 0.3, atol=1e-6)

@@ -19,7 +19,12 @@ The zone gives, per frame:
 - the gauge strain: the change of the distance along the specimen axis between the
   centroids of the set's points in the zone's top and bottom bands, as a pair of LVDTs
   fixed to the specimen would read it. The axis direction is the one fitted to the set
-  in that frame, so a tilting specimen does not shorten the gauge.
+  in that frame, so a tilting specimen does not shorten the gauge,
+- the fitted radial and axial strain (``radial_fit``, ``axial_fit``): one least-squares
+  fit of the set's whole displacement field by a rigid motion of an axisymmetric stretch
+  (:mod:`pcstrain.analysis.zonefit`), the zone-mean radial strain and the end-ring gauge
+  strain from every point of the zone, 2-3 times less noisy than the two above; E_sec and
+  nu are taken from these (:func:`pcstrain.analysis.triaxial.zone_axial`).
 """
 from __future__ import annotations
 
@@ -30,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pcstrain.analysis.strain import StrainField
+from pcstrain.analysis.zonefit import MIN_POINTS as FIT_MIN_POINTS, fit_zone
 from pcstrain.errors import InputError
 from pcstrain.io.tables import read_columns
 from pcstrain.mesh.surfaces import fit_cylinder, unroll
@@ -56,6 +62,9 @@ class ZoneStrains:
     n_points: np.ndarray
     members: np.ndarray | None = None  # (N,) bool: the zone's fixed material set
     axial_se: np.ndarray | None = None  # (F,) standard error of ``axial`` from its circumferential sectors
+    radial_fit: np.ndarray | None = None  # (F,) zone-mean radial strain of the zone's displacement fit
+    axial_fit: np.ndarray | None = None  # (F,) end-ring gauge strain of the zone's displacement fit
+    fit_rms_mm: np.ndarray | None = None  # (F,) RMS residual of that fit
 
 
 def parse_zones(text: str) -> dict[str, tuple[float, float]]:
@@ -177,8 +186,20 @@ def zone_strains_of(positions: np.ndarray, axial: np.ndarray, circ: np.ndarray, 
         count = np.where(usable, int(members.sum()), 0)
         se = _sector_error(strains[:, members, 0], arc[members])
         se[~usable] = np.nan
-        out[name] = ZoneStrains(name, mean[:, 0], mean[:, 1], mean[:, 2], vol, gauge, count, members, se)
+        fit = _fitted(positions, members, cyl, usable, measure)
+        out[name] = ZoneStrains(name, mean[:, 0], mean[:, 1], mean[:, 2], vol, gauge, count, members, se, *fit)
     return out
+
+
+def _fitted(positions: np.ndarray, members: np.ndarray, cyl, usable: np.ndarray,
+            measure: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The zone's fitted radial and axial strain in ``measure`` and the fit's RMS residual (NaN where
+    a frame is not usable or the zone is too small to fit)."""
+    nan = np.full(len(positions), np.nan)
+    if members.sum() < FIT_MIN_POINTS:
+        return nan, nan.copy(), nan.copy()
+    fit = fit_zone(np.where(usable[:, None, None], positions, np.nan), members, cyl)
+    return _from_stretch(1 + fit.radial, measure), _from_stretch(1 + fit.axial, measure), fit.rms_mm
 
 
 def _sector_error(values: np.ndarray, arc: np.ndarray) -> np.ndarray:

@@ -19,7 +19,8 @@ from pcstrain.errors import InputError
 from pcstrain.mesh.rigid import fit_rigid
 
 #: Zone strain series reported by :func:`static_precision`, by the name used in its tables.
-STRAINS = {"e_axial": "axial", "e_circ": "circumferential", "e_radial": "radial", "e_axial_gauge": "axial_gauge"}
+STRAINS = {"e_axial": "axial", "e_circ": "circumferential", "e_radial": "radial", "e_axial_gauge": "axial_gauge",
+           "e_radial_fit": "radial_fit", "e_axial_fit": "axial_fit"}
 
 
 @dataclass

@@ -122,7 +122,7 @@ def modulus_scatter(zone: ZoneStrains) -> np.ndarray:
 def table1(zones: dict[str, ZoneStrains], stress: np.ndarray, e_level: float = 1e-4,
            nu_level: float = 5e-4) -> list[dict]:
     """The paper's Table 1 per zone: E_sec at |e_a| = ``e_level`` and nu at ``nu_level``, with e_a
-    the zone's :func:`zone_axial` strain.
+    the zone's :func:`zone_axial` strain and nu from :func:`zone_radial`.
 
     Parameters
     ----------
@@ -141,7 +141,7 @@ def table1(zones: dict[str, ZoneStrains], stress: np.ndarray, e_level: float = 1
         # Signed strains at the level, so compression (e_a < 0, q > 0) and extension both come out right.
         ea = zone_axial(z)
         ea_e, q_at = (first_loading_value(ea, v, e_level) for v in (ea, q))
-        ea_nu, er_at = (first_loading_value(ea, v, nu_level) for v in (ea, z.radial))
+        ea_nu, er_at = (first_loading_value(ea, v, nu_level) for v in (ea, zone_radial(z)))
         beyond = np.flatnonzero(np.abs(ea) >= e_level)
         sigma = axial_sigma(z)[beyond[0]] if beyond.size else np.nan  # the first frame at the level or beyond
         if np.isnan(q_at):
@@ -152,12 +152,22 @@ def table1(zones: dict[str, ZoneStrains], stress: np.ndarray, e_level: float = 1
 
 
 def zone_axial(zone: ZoneStrains) -> np.ndarray:
-    """The axial strain E_sec and nu are taken from: a zone's gauge strain (the change of its length
-    over its length, the triaxial paper's average over H or H/3 and what LVDTs read), or the
-    apparatus' own axial strain for the global row."""
-    return zone.axial if zone.members is None else zone.axial_gauge
+    """The axial strain E_sec and nu are taken from: a zone's fitted end-ring gauge strain (the change
+    of its length over its length, the triaxial paper's average over H or H/3 and what LVDTs read,
+    from the fit of the zone's whole displacement field), its band-centroid gauge where no fit
+    exists, or the apparatus' own axial strain for the global row."""
+    if zone.members is None:
+        return zone.axial
+    return zone.axial_gauge if zone.axial_fit is None else zone.axial_fit
+
+
+def zone_radial(zone: ZoneStrains) -> np.ndarray:
+    """The radial strain nu is taken from: a zone's fitted zone-mean radial strain (see
+    :mod:`pcstrain.analysis.zonefit`), the mean of its point strains where no fit exists, or the
+    apparatus' global radial strain."""
+    return zone.radial if zone.radial_fit is None else zone.radial_fit
 
 
 def moduli(zones: dict[str, ZoneStrains], stress: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """E_sec (kPa) and nu per frame for every zone, from :func:`zone_axial` and the zone's radial strain."""
-    return {name: secant_modulus(stress, zone_axial(z), z.radial) for name, z in zones.items()}
+    """E_sec (kPa) and nu per frame for every zone, from :func:`zone_axial` and :func:`zone_radial`."""
+    return {name: secant_modulus(stress, zone_axial(z), zone_radial(z)) for name, z in zones.items()}

@@ -11,6 +11,8 @@ from pcstrain.analysis.precision import STRAINS, ZonePrecision
 from pcstrain.io.atomic import atomic_open
 
 ZONE_COLUMNS = ("frame", "zone", "e_axial", "e_circ", "e_radial", "e_vol", "e_axial_gauge", "n_points")
+#: After ZONE_COLUMNS: the zone's displacement-fit strains (what E_sec and nu use) and the fit's residual.
+FIT_COLUMNS = ("e_radial_fit", "e_axial_fit", "fit_rms_mm")
 
 
 def _fmt(v: float) -> str:
@@ -23,16 +25,17 @@ def write_zones_csv(path: str | os.PathLike, zones: dict[str, ZoneStrains],
 
     A value that does not exist (a global row's circumferential strain, E_sec at frame 0)
     is left empty. ``n_points`` is the size of the zone's fixed material set (empty for
-    the apparatus' global row).
+    the apparatus' global row); the fit columns are empty for the global row.
     """
     with atomic_open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(list(ZONE_COLUMNS) + (["E_sec_mpa", "nu"] if moduli else []))
+        w.writerow(list(ZONE_COLUMNS) + list(FIT_COLUMNS) + (["E_sec_mpa", "nu"] if moduli else []))
         for k in range(len(next(iter(zones.values())).axial)):
             for name, z in zones.items():
                 row = [k, name] + [_fmt(v[k]) for v in (z.axial, z.circumferential, z.radial, z.volumetric,
                                                          z.axial_gauge)]
                 row.append(int(z.n_points[k]) if z.members is not None else "")
+                row += [_fmt(v[k]) if v is not None else "" for v in (z.radial_fit, z.axial_fit, z.fit_rms_mm)]
                 if moduli:
                     E, nu = moduli[name]
                     row += [_fmt(E[k] / 1000.0), _fmt(nu[k])]
