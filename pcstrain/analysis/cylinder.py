@@ -192,12 +192,14 @@ def zone_strains_of(positions: np.ndarray, axial: np.ndarray, circ: np.ndarray, 
 
 
 def _fitted(positions: np.ndarray, members: np.ndarray, cyl, usable: np.ndarray,
-            measure: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            measure: str) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
     """The zone's fitted radial and axial strain in ``measure`` and the fit's RMS residual (NaN where
-    a frame is not usable or the zone is too small to fit)."""
-    nan = np.full(len(positions), np.nan)
+    a frame is not usable; None for a zone too small to fit, whose E_sec and nu then come from its
+    point-strain mean and band gauge)."""
     if members.sum() < FIT_MIN_POINTS:
-        return nan, nan.copy(), nan.copy()
+        log.warning("zone of %d points: too few for the displacement fit; nu and E_sec from its point strains",
+                    int(members.sum()))
+        return None, None, None
     fit = fit_zone(np.where(usable[:, None, None], positions, np.nan), members, cyl)
     return _from_stretch(1 + fit.radial, measure), _from_stretch(1 + fit.axial, measure), fit.rms_mm
 

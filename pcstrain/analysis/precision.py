@@ -89,7 +89,11 @@ def static_precision(positions: np.ndarray, zones: dict[str, ZoneStrains], n: in
     for name, z in zones.items():
         strain, strain_avg = {}, {}
         for col, attr in STRAINS.items():
-            series = getattr(z, attr)[1:]  # frame 0 is the reference itself: no scatter of its own
+            values = getattr(z, attr)
+            if values is None:  # a zone too small for the displacement fit
+                strain[col] = strain_avg[col] = float("nan")
+                continue
+            series = values[1:]  # frame 0 is the reference itself: no scatter of its own
             strain[col], strain_avg[col] = float(_sd(series)), float(_sd(_averaged(series, n)))
         rms = lambda v: float(np.sqrt(np.nanmean(v[z.members] ** 2)))  # noqa: E731
         out.append(ZonePrecision(name, int(z.members.sum()), rms(raw), rms(avg), strain, strain_avg))

@@ -47,6 +47,13 @@ class DICSettings:
     under shift, 8 % stretch and 2 deg rotation: RMS 1e-5 px, at most 6e-5 px for
     first order, 1.5e-4 px for second), in about one iteration from a neighbour's warp. ``search``: seed search radius in px (None: whole image).
     ``seeds``: how many candidate seeds to try per connected region before giving up.
+    ``prefilter_sigma``: Gaussian low-pass (px) of both images before interpolation. The
+    interpolant's systematic sub-pixel error (periodic in the displacement's fraction of a
+    pixel) becomes a strain error wherever a field spans less than a few pixels of
+    displacement: its slope at zero displacement is a relative strain error. On speckle of
+    1 px Gaussian radius it was 6e-4 px (quintic, noise-free) and put a +1.4 % bias on nu
+    at 0.1 % axial strain through the ray-traced cell; 0.8 px cuts both about 5 times at
+    no measurable cost in noise (0.0012 -> 0.0013 px per point at 1 grey level).
     """
 
     subset: int = 31
@@ -56,7 +63,7 @@ class DICSettings:
     max_iterations: int = 40
     tolerance: float = 0.01
     zncc_min: float = 0.9
-    prefilter_sigma: float = 0.0
+    prefilter_sigma: float = 0.8
     contrast_window: int | None = None
     search: int | None = None
     seeds: int = 5
