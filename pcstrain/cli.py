@@ -464,9 +464,13 @@ def triaxial_cmd(
     (e_radial is whichever estimator strain.csv used: the hoop strain by default);
     e_vol = (1 + e_axial)(1 + e_radial)^2 - 1; e_axial_gauge is the change of the axial
     distance between the centroids of the zone's end bands (5 % of H each), as LVDTs
-    read it; E_sec_mpa = q / -e_axial_gauge and nu = -e_radial / e_axial_gauge (the
-    gauge strain is the paper's average over the zone's height; global rows use the
-    apparatus' axial strain). OUT_table1.csv: E_sec at --e-at and nu at --nu-at with
+    read it; e_radial_fit and e_axial_fit come from one least-squares fit of the zone's
+    whole displacement field by a rigid motion of an axisymmetric stretch about frame 0's
+    axis (the zone-mean radial strain and the change of length between the zone's end
+    rings; a rigid shift or tilt gives none, on a 360-degree cloud the radial one is the
+    change of diameter), fit_rms_mm its residual; E_sec_mpa = q / -e_axial_fit and
+    nu = -e_radial_fit / e_axial_fit (2-3 times less noisy than the means and the band
+    gauge; global rows use the apparatus' strains). OUT_table1.csv: E_sec at --e-at and nu at --nu-at with
     E_sec's scatter (the zone's 8 circumferential sectors' spread: a lower bound).
     """
     import numpy as np

@@ -20,7 +20,7 @@ import numpy as np
 
 from pcstrain.analysis.cylinder import secant_modulus, zone_strains
 from pcstrain.analysis.triaxial import modulus_scatter, table1, zone_axial, zone_radial
-from pcstrain.analysis.strain import surface_strain
+from pcstrain.analysis.strain import StrainField, surface_strain
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.camera.sheet import calibrate_sheet_image, sheet_from_dict
 from pcstrain.dic.engine import DICSettings
@@ -37,6 +37,7 @@ from pcstrain.render.maps import rendering_available, strain_map, strain_map_ser
 from pcstrain.render.animation import animate
 from pcstrain.render.plots import modulus_plot, quality_map, reprojection_plot, unrolled_map
 from pcstrain.report import write_report
+from pcstrain.series import PointSeries
 from pcstrain.stereo.series import reconstruct_series
 from pcstrain.synth.rigs import CELL_SHEET, sheet_images, triaxial_rig
 from pcstrain.synth.scenes import CylinderSpecimen, render_specimen, specimen_speckle
@@ -96,33 +97,16 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
     say(f"    {series.n_points} points, {int(series.valid[0].sum())} valid in frame 0")
 
     say("4/4 strains: CST on the cylinder, zones H and H/3, secant modulus ...")
-    field = surface_strain(series, "cylinder")
+    field, zones, moduli, axials, figures = zone_figures(series)
     write_strain_csv(field, series.valid, outdir / "strain.csv")
-    zones = zone_strains(field)
     stress = -MODULUS_KPA * np.array(AXIAL_STEPS)  # a linear material, compression positive
     with atomic_open(outdir / "stress.csv") as fh:
         fh.write("frame,q_kpa\n" + "".join(f"{k},{q:.6f}\n" for k, q in enumerate(stress)))
-    rows = []
-    moduli, axials = {}, {}
-    for name, z in zones.items():
-        E, nu = secant_modulus(stress, zone_axial(z), zone_radial(z))  # the zone's fitted gauge and radial
-        moduli[name], axials[name] = (E, nu), z.axial
-        for k, ea in enumerate(AXIAL_STEPS):
-            rows.append({"zone": name, "frame": k, "true_axial": ea, "axial": float(z.axial[k]),
-                         "axial_gauge": float(z.axial_gauge[k]), "radial": float(z.radial[k]),
-                         "true_radial": -POISSON * ea, "E_sec_kPa": float(E[k]), "nu": float(nu[k])})
-    report["zones"] = rows
+    report.update(figures)
+    rows, t1 = figures["zones"], figures["table1"]
+    worst, worst_r, worst_g = (figures[k] for k in ("max_axial_error", "max_radial_error", "max_gauge_error"))
     write_zones_csv(outdir / "zones.csv", zones, moduli)
-    # Table 1 of the triaxial paper: E_sec at 0.01 % axial strain, nu at NU_LEVEL.
-    t1 = table1(zones, stress, 1e-4, NU_LEVEL)
     write_table1_csv(outdir / "zones_table1.csv", t1, 1e-4, NU_LEVEL)
-    report["table1"] = t1
-    worst = max(abs(r["axial"] - r["true_axial"]) for r in rows)
-    worst_r = max(abs(r["radial"] - r["true_radial"]) for r in rows)
-    worst_g = max(abs(r["axial_gauge"] - r["true_axial"]) for r in rows)
-    report["max_axial_error"] = worst
-    report["max_radial_error"] = worst_r
-    report["max_gauge_error"] = worst_g
     moduli = {k: v[0] for k, v in moduli.items()}
 
     cyl = field.cylinders[0]
@@ -165,8 +149,9 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
         lines.append(f"| {r['zone']} | {r['frame']} | {r['true_axial']:+.5f} | {r['axial']:+.5f} | {r['axial_gauge']:+.5f} | "
                      f"{r['true_radial']:+.5f} | {r['radial']:+.5f} | {r['E_sec_kPa'] / 1000:.2f} | {r['nu']:.3f} |")
     lines += ["", f"Largest error: axial strain {worst:.2e}, gauge strain {worst_g:.2e}, radial strain {worst_r:.2e} "
-              f"(true modulus {MODULUS_KPA / 1000:.0f} MPa, nu {POISSON}). Radial strain is the hoop strain "
-              "(the change of radius of a surface of revolution); zones are fixed material sets.", "",
+              f"(true modulus {MODULUS_KPA / 1000:.0f} MPa, nu {POISSON}). Radial and gauge strains are the zone "
+              "fit's (a rigid motion of an axisymmetric stretch fitted to every point of the zone); zones are "
+              "fixed material sets.", "",
               f"| zone | E_sec at 0.01 % (MPa) | E_sec scatter (%) | nu at {100 * NU_LEVEL:g} % |", "|---|---|---|---|"]
     lines += [f"| {r['zone']} | {r['E_sec_mpa']:.2f} | {r['E_scatter_pct']:.1f} | {r['nu']:.4f} |" for r in t1]
     lines += ["", "![axial](map_e_axial.png) ![radial](map_e_radial.png) ![modulus](modulus.png)", ""]
@@ -186,3 +171,29 @@ def run_demo(outdir: Path, say: Callable[[str], None] = print) -> dict:
         f"e_axial.gif, map3d_e_axial.png, modulus.png, dic_quality.png, calibration_reprojection.png, points.csv, "
         f"strain.csv, zones.csv, zones_table1.csv, series.h5, points.pvd and strain.pvd (ParaView) in {outdir}")
     return report
+
+
+def zone_figures(series: PointSeries) -> tuple[StrainField, dict, dict, dict, dict]:
+    """The demo's strain figures of a reconstructed series, each beside the truth that rendered it.
+
+    Returns the cylinder strain field, its zones, E_sec and nu per zone (kPa, per frame), each
+    zone's mean axial strain, and the report's figures: ``zones`` (a row per zone and frame),
+    ``table1`` (E_sec at 0.01 % and nu at :data:`NU_LEVEL`) and the largest axial, radial and
+    gauge strain errors. The radial and gauge strains are the zone fit's (what E_sec and nu use).
+    """
+    field = surface_strain(series, "cylinder")
+    zones = zone_strains(field)
+    stress = -MODULUS_KPA * np.array(AXIAL_STEPS)  # a linear material, compression positive
+    rows, moduli, axials = [], {}, {}
+    for name, z in zones.items():
+        E, nu = secant_modulus(stress, zone_axial(z), zone_radial(z))  # the zone's fitted gauge and radial
+        moduli[name], axials[name] = (E, nu), z.axial
+        for k, ea in enumerate(AXIAL_STEPS):
+            rows.append({"zone": name, "frame": k, "true_axial": ea, "axial": float(z.axial[k]),
+                         "axial_gauge": float(zone_axial(z)[k]), "radial": float(zone_radial(z)[k]),
+                         "true_radial": -POISSON * ea, "E_sec_kPa": float(E[k]), "nu": float(nu[k])})
+    figures = {"zones": rows, "table1": table1(zones, stress, 1e-4, NU_LEVEL),
+               "max_axial_error": max(abs(r["axial"] - r["true_axial"]) for r in rows),
+               "max_radial_error": max(abs(r["radial"] - r["true_radial"]) for r in rows),
+               "max_gauge_error": max(abs(r["axial_gauge"] - r["true_axial"]) for r in rows)}
+    return field, zones, moduli, axials, figures

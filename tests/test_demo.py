@@ -5,8 +5,28 @@ import cv2
 import numpy as np
 import pytest
 
-from pcstrain.demo import AXIAL_STEPS, POISSON, run_demo
+from pcstrain.demo import AXIAL_STEPS, NU_LEVEL, POISSON, run_demo, zone_figures
 from pcstrain.render.maps import rendering_available
+from pcstrain.series import PointSeries
+from pcstrain.synth.scenes import CylinderSpecimen
+
+
+def test_demo_figures_on_the_material_points_it_renders():
+    """The demo's strain figures (zones, fitted gauge and radial, Table 1) on the positions of the
+    material points it renders, with 0.3 um of noise (what its reconstruction shows): gauge within
+    1e-5 at every frame and Table-1 nu within 0.5 %, the claims :func:`test_demo_pipeline` makes
+    through the images."""
+    spec = CylinderSpecimen()
+    a, Z = np.meshgrid(np.linspace(-22.0, 22.0, 30), np.linspace(45.0, 115.0, 48))
+    rng = np.random.default_rng(0)
+    pos = np.stack([spec.deformed(axial=ea, radial=-POISSON * ea).position(a.ravel(), Z.ravel()) for ea in AXIAL_STEPS])
+    pos += rng.normal(0.0, 3e-4, pos.shape)
+    _, zones, _, _, figures = zone_figures(PointSeries.from_arrays(pos))
+    assert figures["max_gauge_error"] < 1e-5 and figures["max_radial_error"] < 1e-5
+    assert all(abs(r["nu"] - POISSON) <= 0.005 * POISSON for r in figures["table1"])
+    H = next(r for r in figures["table1"] if r["zone"] == "H")
+    assert abs(H["E_sec_mpa"] - 60.0) <= 0.02 * 60.0
+    assert {r["zone"] for r in figures["table1"]} == set(zones) == {"H", "H/3"} and NU_LEVEL >= 1e-3
 
 
 @pytest.mark.slow

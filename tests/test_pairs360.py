@@ -119,6 +119,31 @@ def test_merged_cloud_hoop_strain_unbiased_by_a_rigid_shift(run360, tmp_path, ca
     assert np.abs(s1.groupby(s1.id.map(pair)).e_radial.mean() - RADIAL).max() <= 1e-5  # each side as well
 
 
+
+def test_change_of_diameter_where_both_sides_are_seen(run360, tmp_path, capsys):
+    """Both sides in one cloud: the axis fitted in each frame is the specimen's own (the 0.5 mm shift
+    moves it, an expansion does not), so the change of distance to it (``--radial axis``) is the
+    change of diameter, right on each side; frame 0's axis reads the shift as +-1.3 % on the two
+    sides. The zone fit of ``triaxial`` (rigid motion + axisymmetric stretch) sees the same."""
+    out, _ = run360
+    pair = pd.read_csv(out / "points.csv").query("frame == 0").set_index("id").pair
+    side_error = {}
+    for axis in ("frame", "reference"):
+        strain = tmp_path / f"strain_{axis}.csv"
+        code, _, err = _run(["strain", "--points", str(out / "points.csv"), "--surface", "cylinder", "--radial", "axis",
+                             "--axis", axis, "-o", str(strain)], capsys)
+        assert code == 0, err
+        s1 = pd.read_csv(strain).query("frame == 1").dropna(subset=["e_radial"])
+        side_error[axis] = (s1.groupby(s1.id.map(pair)).e_radial.mean() - RADIAL).abs()
+    assert side_error["frame"].max() <= 1e-5
+    assert side_error["reference"].min() > 1e-2  # what a single pair about a fixed axis would report
+    code, _, err = _run(["triaxial", "--strain", str(tmp_path / "strain_frame.csv"), "-o", str(tmp_path / "zones.csv")],
+                        capsys)
+    assert code == 0, err
+    H = pd.read_csv(tmp_path / "zones.csv").query("frame == 1 and zone == 'H'").iloc[0]
+    assert abs(H.e_radial - RADIAL) <= 1e-5 and abs(H.e_radial_fit - RADIAL) <= 1e-5
+    assert abs(H.e_axial_fit - AXIAL) <= 1e-5
+
 def test_reordered_pairs_redo_what_changed_and_merge_the_same_points(run360, tmp_path, caplog):
     out, _ = run360
     rerun = tmp_path / "run"

@@ -9,7 +9,7 @@ intersection succeeded.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -170,7 +170,11 @@ class StereoReconstructor:
         self.rig = rig
         self.settings = settings
         self.reference = Reference.prepare(images0[0], settings, roi)
-        self.cross = self.reference.with_order(CROSS_ORDER)
+        # Between cameras the images are matched unfiltered: one low-pass width in two views of different
+        # magnification is not one filter on the surface (on the 360-degree cell rig it misplaced frame-0
+        # points by up to 1 um more); frame to frame within a camera the views agree and it removes bias.
+        self.cross = Reference.prepare(images0[0], replace(settings, order=CROSS_ORDER, prefilter_sigma=0.0),
+                                       grid=self.reference.grid)
         n = len(self.reference.grid.centres)
         views = [(self.reference.grid.centres.astype(float), np.ones(n, bool), np.ones(n))]
         for k, img in enumerate(images0[1:], start=1):
