@@ -4,8 +4,10 @@ A speckled specimen in a water-filled cell (the demo's rig) follows a hyperbolic
 curve, E_sec = E0 / (1 + |e_a| / e_ref), with Poisson bulging that turns into
 barrelling at large strain. Every stage is ray-traced into both cameras,
 reconstructed through the wall, and reported as the triaxial paper does: axial and
-radial strain over the whole height H and the middle third H/3, E_sec and nu per
-stage (its Table 1), E_sec against log axial strain, and strain maps at large strain.
+radial strain over the whole height H and the middle third H/3 (the gauge over the
+same material points in every stage and the zone-mean radial strain, both from the fit of
+the zone's displacement field; beside them the means of the point strains), E_sec and nu
+per stage (its Table 1), E_sec against log axial strain, and strain maps at large strain.
 Built on pcstrain's public API only.
 
     python apps/triaxial_report.py [OUTDIR] [--quick]
@@ -65,10 +67,14 @@ def run(outdir: Path, stages: tuple[float, ...], step: int = 14) -> list[dict]:
     E_global, _ = pcstrain.secant_modulus(stress, np.array(stages), np.full(len(stages), np.nan))
     moduli["global"] = E_global
     for name, z in zones.items():
-        E, nu = pcstrain.secant_modulus(stress, z.axial, z.radial)
-        axials[name], moduli[name] = z.axial, E
+        # The zone's gauge (the change of length between its end rings, the same material points in every
+        # stage, as LVDTs read it) and its radial strain, both from the fit of its whole displacement field.
+        gauge, radial = pcstrain.zone_axial(z), pcstrain.zone_radial(z)
+        E, nu = pcstrain.secant_modulus(stress, gauge, radial)
+        axials[name], moduli[name] = gauge, E
         for k, ea in enumerate(stages):
-            rows.append({"stage": k, "zone": name, "applied_axial": ea, "axial": z.axial[k], "radial": z.radial[k],
+            rows.append({"stage": k, "zone": name, "applied_axial": ea, "axial_gauge": gauge[k], "axial": z.axial[k],
+                         "radial": radial[k], "radial_mean": z.radial[k],
                          "deviator_kPa": stress[k], "E_sec_MPa": E[k] / 1000, "true_E_sec_MPa":
                          (E0_KPA / (1 + abs(ea) / E_REF)) / 1000 if ea else np.nan, "nu": nu[k]})
     with open(outdir / "table1.csv", "w", newline="") as fh:
@@ -92,10 +98,10 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="five stages instead of ten")
     args = ap.parse_args()
     rows = run(args.outdir, QUICK_STAGES if args.quick else STAGES)
-    print(f"{'stage':>5} {'zone':>4} {'applied':>9} {'axial':>9} {'radial':>9} {'E_sec MPa':>9} {'true':>6} {'nu':>6}")
+    print(f"{'stage':>5} {'zone':>4} {'applied':>9} {'gauge':>9} {'radial':>9} {'E_sec MPa':>9} {'true':>6} {'nu':>6}")
     for r in rows:
         if r["applied_axial"]:
-            print(f"{r['stage']:5d} {r['zone']:>4} {r['applied_axial']:+9.5f} {r['axial']:+9.5f} {r['radial']:+9.5f} "
+            print(f"{r['stage']:5d} {r['zone']:>4} {r['applied_axial']:+9.5f} {r['axial_gauge']:+9.5f} {r['radial']:+9.5f} "
                   f"{r['E_sec_MPa']:9.2f} {r['true_E_sec_MPa']:6.2f} {r['nu']:6.3f}")
     print(f"wrote {args.outdir / 'report.html'}, table1.csv, secant_modulus.png and the large-strain maps")
 

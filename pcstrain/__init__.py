@@ -50,6 +50,7 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "PointSeries": "series", "read_series": "series", "write_points_csv": "series",
     # strain
     "surface_strain": "analysis.strain", "secant_modulus": "analysis.cylinder", "zone_strains": "analysis.cylinder",
+    "zone_axial": "analysis.triaxial", "zone_radial": "analysis.triaxial", "table1": "analysis.triaxial",
     "find_section_peaks": "analysis.contact_patch", "force_correlation": "analysis.contact_patch",
     "section": "analysis.contact_patch",
     "smooth_series": "analysis.smoothing", "static_precision": "analysis.precision",

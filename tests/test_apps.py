@@ -36,7 +36,7 @@ def test_triaxial_report_app(tmp_path):
     rows = triaxial_report.run(tmp_path, (0.0, -0.01), step=28)
     for r in rows:
         if r["applied_axial"]:
-            assert abs(r["axial"] - r["applied_axial"]) < 2e-5
+            assert abs(r["axial"] - r["applied_axial"]) < 2e-5 and abs(r["axial_gauge"] - r["applied_axial"]) < 2e-5
             assert abs(r["E_sec_MPa"] / r["true_E_sec_MPa"] - 1) < 0.05
     # Barrelling at large strain: the middle third bulges more than the whole height.
     big = {r["zone"]: r["radial"] for r in rows if r["stage"] == 1}
