@@ -20,6 +20,7 @@ from pcstrain.analysis.strain import surface_strain
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.dic.engine import DICSettings
 from pcstrain.series import PointSeries
+from pcstrain.stereo import reconstruct
 from pcstrain.stereo.reconstruct import StereoReconstructor
 from pcstrain.synth.render import render
 from pcstrain.synth.rigs import triaxial_window_rig
@@ -44,16 +45,18 @@ def clean_images(rig: Rig) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--draws", type=int, default=10)
-    ap.add_argument("--prefilter", type=float, default=DICSettings().prefilter_sigma)
+    ap.add_argument("--prefilter", type=float, default=reconstruct.TRACK_PREFILTER,
+                    help="the tracking prefilter (px; 0 shows the interpolation bias it removes)")
     ap.add_argument("--seed", type=int, default=100)
     args = ap.parse_args()
+    reconstruct.TRACK_PREFILTER = args.prefilter
     rig = Rig(triaxial_window_rig().cameras, cell=CELL)
     clean = clean_images(rig)
     rng = np.random.default_rng(args.seed)
     errors: dict[tuple[str, str], list[np.ndarray]] = {}
     for _ in range(args.draws):
         images = np.clip(np.round(clean + rng.normal(0.0, 1.0, clean.shape)), 0, 255)
-        recon = StereoReconstructor(rig, list(images[0]), DICSettings(step=10, prefilter_sigma=args.prefilter))
+        recon = StereoReconstructor(rig, list(images[0]), DICSettings(step=10))
         frames = [recon.frame0] + [recon.frame(list(im))[0] for im in images[1:]]
         series = PointSeries.from_arrays(np.stack([f.points for f in frames]), valid=np.stack([f.valid for f in frames]))
         for zone, z in zone_strains(surface_strain(series, "cylinder")).items():

@@ -52,8 +52,10 @@ class DICSettings:
     pixel) becomes a strain error wherever a field spans less than a few pixels of
     displacement: its slope at zero displacement is a relative strain error. On speckle of
     1 px Gaussian radius it was 6e-4 px (quintic, noise-free) and put a +1.4 % bias on nu
-    at 0.1 % axial strain through the ray-traced cell; 0.8 px cuts both about 5 times at
-    no measurable cost in noise (0.0012 -> 0.0013 px per point at 1 grey level).
+    at 0.1 % axial strain through the ray-traced cell; 0.8 px cuts both about 5 times
+    (0.0012 -> 0.0013 px noise per point at 1 grey level), but costs precision on finer or
+    noisier patterns, so 2-D DIC leaves it to the caller; the stereo reconstruction tracks
+    each camera with at least :data:`pcstrain.stereo.reconstruct.TRACK_PREFILTER`.
     """
 
     subset: int = 31
@@ -63,7 +65,7 @@ class DICSettings:
     max_iterations: int = 40
     tolerance: float = 0.01
     zncc_min: float = 0.9
-    prefilter_sigma: float = 0.8
+    prefilter_sigma: float = 0.0
     contrast_window: int | None = None
     search: int | None = None
     seeds: int = 5

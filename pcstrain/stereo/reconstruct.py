@@ -34,6 +34,10 @@ MAX_FEATURE_REPROJ_PX = 2.0
 #: means the calibration does not fit the images (warned about, points kept).
 MAX_REPROJ_PX = 1.0
 RAY_MISFIT_FACTOR = 5.0
+#: Least Gaussian prefilter (px) of every camera's frames when matched against its own frame 0: the
+#: interpolant's sub-pixel error is otherwise a relative strain error where the displacement spans under
+#: a pixel (nu at 0.1 % axial strain through the ray-traced cell: +1.4 % bias without, +0.3 % with).
+TRACK_PREFILTER = 0.8
 
 
 @dataclass
@@ -169,12 +173,12 @@ class StereoReconstructor:
                                  f"{cam.image_size[0]}x{cam.image_size[1]}")
         self.rig = rig
         self.settings = settings
-        self.reference = Reference.prepare(images0[0], settings, roi)
-        # Between cameras the images are matched unfiltered: one low-pass width in two views of different
-        # magnification is not one filter on the surface (on the 360-degree cell rig it misplaced frame-0
-        # points by up to 1 um more); frame to frame within a camera the views agree and it removes bias.
-        self.cross = Reference.prepare(images0[0], replace(settings, order=CROSS_ORDER, prefilter_sigma=0.0),
-                                       grid=self.reference.grid)
+        track = replace(settings, prefilter_sigma=max(settings.prefilter_sigma, TRACK_PREFILTER))
+        self.reference = Reference.prepare(images0[0], track, roi)
+        # Between cameras the images are matched as the settings say (unfiltered by default): one low-pass
+        # width in two views of different magnification is not one filter on the surface (on the 360-degree
+        # cell rig it misplaced frame-0 points by up to 1 um more); within a camera the views agree.
+        self.cross = Reference.prepare(images0[0], replace(settings, order=CROSS_ORDER), grid=self.reference.grid)
         n = len(self.reference.grid.centres)
         views = [(self.reference.grid.centres.astype(float), np.ones(n, bool), np.ones(n))]
         for k, img in enumerate(images0[1:], start=1):
@@ -187,7 +191,7 @@ class StereoReconstructor:
                                  f"({exc}); check the ROI and that calibration.json{cell} fits these images") from None
             views.append((_pixels(res), res.valid, res.zncc))
         self.frame0 = self._assemble(views)
-        self.views = [_CameraView.prepare(img, self.frame0.pixels[k], self.frame0.valid, self.reference.grid, settings)
+        self.views = [_CameraView.prepare(img, self.frame0.pixels[k], self.frame0.valid, self.reference.grid, track)
                       for k, img in enumerate(images0[1:], start=1)]
         for ref in [self.reference] + [v.reference for v in self.views]:
             ref.hessian_factors()  # once here, shared by every frame and worker
