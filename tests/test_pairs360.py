@@ -179,3 +179,21 @@ def test_bad_pairs_refused_in_one_line(tmp_path, capsys, args, says):
                          "--image", f"left={tmp_path}/*.png", *args], capsys)
     assert code != 0 and says in err and len(err.strip().splitlines()) <= 3 and "Traceback" not in err
     assert not (tmp_path / "out" / "points.csv").exists()
+
+
+def test_unrolled_map_of_the_merged_cloud_keeps_each_side_whole(run360, tmp_path):
+    """The full circumference unrolled with the seam in a gap between the sides (never through one), and
+    drawn: both sides on one map, each spanning what it saw."""
+    from pcstrain.mesh.surfaces import fit_cylinder, unroll
+    from pcstrain.render.plots import unrolled_map
+
+    out, _ = run360
+    f0 = pd.read_csv(out / "points.csv").query("frame == 0 and valid == 1")
+    P = f0[list("XYZ")].to_numpy()
+    arc = unroll(P, fit_cylinder(P))[:, 0]
+    for p in (0, 1):
+        side = arc[f0.pair.to_numpy() == p]
+        assert np.ptp(side) < 0.5 * np.pi * 37.5, p  # each side about 90 degrees of arc, not cut in two
+    assert np.ptp(arc) > np.pi * 37.5  # the map spans more than half the circumference
+    unrolled_map(arc, P[:, 2], f0.zncc.to_numpy(), tmp_path / "map.png", "zncc")
+    assert cv2.imread(str(tmp_path / "map.png")).std() > 20

@@ -134,9 +134,14 @@ def unroll(points: np.ndarray, cyl: CylinderFit) -> np.ndarray:
     e1, e2 = _basis(cyl.axis)
     d = np.asarray(points, float) - cyl.point
     theta = np.arctan2(d @ e2, d @ e1)
-    # Cut the circle opposite the cloud's mean direction so a partial view never wraps.
-    mean = np.arctan2(np.nanmean(np.sin(theta)), np.nanmean(np.cos(theta)))
-    theta = np.angle(np.exp(1j * (theta - mean)))
+    # Cut the circle in the middle of the widest gap between the points, so no view is split by the seam:
+    # a partial arc stays whole (centred on 0), and so does each side of a 360-degree rig's cloud, whose
+    # mean direction (where the cut used to go, opposite) is anywhere.
+    t = np.sort(theta[np.isfinite(theta)])
+    if len(t):
+        gaps = np.diff(np.append(t, t[0] + 2 * np.pi))
+        k = int(np.argmax(gaps))
+        theta = np.angle(np.exp(1j * (theta - (t[k] + 0.5 * gaps[k] + np.pi))))
     return np.column_stack([cyl.radius * theta, d @ cyl.axis])
 
 
