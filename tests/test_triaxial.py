@@ -234,3 +234,13 @@ def test_a_frame_that_lost_most_points_is_left_out_not_the_material(caplog):
     keep = [0, 1, 3, 4]
     assert np.abs(z.axial_gauge - AXIAL)[keep].max() < 1e-12 and z.n_points[0] == pos.shape[1]
     assert "frames 2:" in caplog.text
+
+
+def test_zone_fit_warns_where_the_zone_is_no_stretched_cylinder(caplog):
+    """A shear band (the upper half slides 0.2 mm sideways in the last frame) is not a rigid motion of
+    an axisymmetric stretch: the fit's residual says so and a warning names the frame."""
+    pos, z = _compressed()
+    pos[-1, z > 75.0] += [0.0, 0.2, 0.0]
+    zones = zone_strains_of(pos, *np.zeros((3,) + pos.shape[:2]))
+    assert np.all(zones["H"].fit_rms_mm[1:-1] < 1e-9) and zones["H"].fit_rms_mm[-1] > 0.01
+    assert "frames 4: the zone's axisymmetric fit leaves" in caplog.text

@@ -47,6 +47,9 @@ ZONES = {"H": (0.0, 1.0), "H/3": (1.0 / 3.0, 2.0 / 3.0)}
 SECTORS = 8
 #: A zone whose fixed material set keeps less than this fraction of its frame-0 points is warned about.
 MIN_KEPT = 0.5
+#: A zone fit whose residual exceeds this many times its best frame's and FIT_MISFIT_MM is warned about.
+FIT_MISFIT_FACTOR = 10.0
+FIT_MISFIT_MM = 0.005
 
 
 @dataclass
@@ -201,6 +204,16 @@ def _fitted(positions: np.ndarray, members: np.ndarray, cyl, usable: np.ndarray,
                     int(members.sum()))
         return None, None, None
     fit = fit_zone(np.where(usable[:, None, None], positions, np.nan), members, cyl)
+    # Where the model holds the residual is the points' noise, alike in every frame; far above it the
+    # zone is no longer a stretched cylinder (a shear band, a bulge of its own) and the fit is a model's.
+    later = fit.rms_mm[1:]
+    if np.isfinite(later).sum() >= 2:
+        noise = float(np.nanmin(later))
+        odd = np.flatnonzero(fit.rms_mm > max(FIT_MISFIT_FACTOR * noise, FIT_MISFIT_MM))
+        if odd.size:
+            log.warning("frames %s: the zone's axisymmetric fit leaves %.3g mm RMS (%.2g mm in its best frame); "
+                        "the zone is not a stretched cylinder there, so its fitted strains describe a model",
+                        ", ".join(map(str, odd[:10])), float(fit.rms_mm[odd].max()), noise)
     return _from_stretch(1 + fit.radial, measure), _from_stretch(1 + fit.axial, measure), fit.rms_mm
 
 
