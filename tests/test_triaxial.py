@@ -109,12 +109,15 @@ def test_triaxial_command_zones_table1_global(tmp_path, capsys):
     assert code == 0 and "zones.csv" in stdout
     df = pd.read_csv(out)
     assert list(df.columns) == ["frame", "zone", "e_axial", "e_circ", "e_radial", "e_vol", "e_axial_gauge", "n_points",
-                                "E_sec_mpa", "nu"]
+                                "e_radial_fit", "e_axial_fit", "fit_rms_mm", "E_sec_mpa", "nu"]
     assert sorted(df.zone.unique()) == ["H", "H/3", "global", "top"]
     img = df[df.zone != "global"]
     truth = AXIAL[img.frame.to_numpy()]
     assert np.abs(img.e_axial_gauge - truth).max() < 1e-12 and np.abs(img.e_axial - truth).max() < 1e-9
     assert np.abs(img.e_radial + 0.3 * truth).max() < 1e-9
+    # From the positions strain.csv holds (rounded to 1e-7 mm): exact to that.
+    assert np.abs(img.e_radial_fit + 0.3 * truth).max() < 1e-8 and np.abs(img.e_axial_fit - truth).max() < 1e-8
+    assert df[df.zone == "global"].e_radial_fit.isna().all()
     later = df[df.frame > 0]
     assert np.allclose(later.E_sec_mpa, 60.0, rtol=1e-6)
     assert np.allclose(later[later.zone != "global"].nu, 0.3, atol=1e-6)
@@ -231,3 +234,13 @@ def test_a_frame_that_lost_most_points_is_left_out_not_the_material(caplog):
     keep = [0, 1, 3, 4]
     assert np.abs(z.axial_gauge - AXIAL)[keep].max() < 1e-12 and z.n_points[0] == pos.shape[1]
     assert "frames 2:" in caplog.text
+
+
+def test_zone_fit_warns_where_the_zone_is_no_stretched_cylinder(caplog):
+    """A shear band (the upper half slides 0.2 mm sideways in the last frame) is not a rigid motion of
+    an axisymmetric stretch: the fit's residual says so and a warning names the frame."""
+    pos, z = _compressed()
+    pos[-1, z > 75.0] += [0.0, 0.2, 0.0]
+    zones = zone_strains_of(pos, *np.zeros((3,) + pos.shape[:2]))
+    assert np.all(zones["H"].fit_rms_mm[1:-1] < 1e-9) and zones["H"].fit_rms_mm[-1] > 0.01
+    assert "frames 4: the zone's axisymmetric fit leaves" in caplog.text

@@ -19,7 +19,12 @@ The zone gives, per frame:
 - the gauge strain: the change of the distance along the specimen axis between the
   centroids of the set's points in the zone's top and bottom bands, as a pair of LVDTs
   fixed to the specimen would read it. The axis direction is the one fitted to the set
-  in that frame, so a tilting specimen does not shorten the gauge.
+  in that frame, so a tilting specimen does not shorten the gauge,
+- the fitted radial and axial strain (``radial_fit``, ``axial_fit``): one least-squares
+  fit of the set's whole displacement field by a rigid motion of an axisymmetric stretch
+  (:mod:`pcstrain.analysis.zonefit`), the zone-mean radial strain and the end-ring gauge
+  strain from every point of the zone, 2-3 times less noisy than the two above; E_sec and
+  nu are taken from these (:func:`pcstrain.analysis.triaxial.zone_axial`).
 """
 from __future__ import annotations
 
@@ -29,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pcstrain.analysis.strain import StrainField
+from pcstrain.analysis.zonefit import MIN_POINTS as FIT_MIN_POINTS, fit_zone
 from pcstrain.errors import InputError
 from pcstrain.mesh.surfaces import fit_cylinder, unroll
 
@@ -39,6 +45,9 @@ ZONES = {"H": (0.0, 1.0), "H/3": (1.0 / 3.0, 2.0 / 3.0)}
 SECTORS = 8
 #: A zone whose fixed material set keeps less than this fraction of its frame-0 points is warned about.
 MIN_KEPT = 0.5
+#: A zone fit whose residual exceeds this many times its best frame's and FIT_MISFIT_MM is warned about.
+FIT_MISFIT_FACTOR = 10.0
+FIT_MISFIT_MM = 0.005
 
 
 @dataclass
@@ -54,6 +63,9 @@ class ZoneStrains:
     n_points: np.ndarray
     members: np.ndarray | None = None  # (N,) bool: the zone's fixed material set
     axial_se: np.ndarray | None = None  # (F,) standard error of ``axial`` from its circumferential sectors
+    radial_fit: np.ndarray | None = None  # (F,) zone-mean radial strain of the zone's displacement fit
+    axial_fit: np.ndarray | None = None  # (F,) end-ring gauge strain of the zone's displacement fit
+    fit_rms_mm: np.ndarray | None = None  # (F,) RMS residual of that fit
 
 
 def parse_zones(text: str) -> dict[str, tuple[float, float]]:
@@ -175,8 +187,32 @@ def zone_strains_of(positions: np.ndarray, axial: np.ndarray, circ: np.ndarray, 
         count = np.where(usable, int(members.sum()), 0)
         se = _sector_error(strains[:, members, 0], arc[members])
         se[~usable] = np.nan
-        out[name] = ZoneStrains(name, mean[:, 0], mean[:, 1], mean[:, 2], vol, gauge, count, members, se)
+        fit = _fitted(positions, members, cyl, usable, measure)
+        out[name] = ZoneStrains(name, mean[:, 0], mean[:, 1], mean[:, 2], vol, gauge, count, members, se, *fit)
     return out
+
+
+def _fitted(positions: np.ndarray, members: np.ndarray, cyl, usable: np.ndarray,
+            measure: str) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """The zone's fitted radial and axial strain in ``measure`` and the fit's RMS residual (NaN where
+    a frame is not usable; None for a zone too small to fit, whose E_sec and nu then come from its
+    point-strain mean and band gauge)."""
+    if members.sum() < FIT_MIN_POINTS:
+        log.warning("zone of %d points: too few for the displacement fit; nu and E_sec from its point strains",
+                    int(members.sum()))
+        return None, None, None
+    fit = fit_zone(np.where(usable[:, None, None], positions, np.nan), members, cyl)
+    # Where the model holds the residual is the points' noise, alike in every frame; far above it the
+    # zone is no longer a stretched cylinder (a shear band, a bulge of its own) and the fit is a model's.
+    later = fit.rms_mm[1:]
+    if np.isfinite(later).sum() >= 2:
+        noise = float(np.nanmin(later))
+        odd = np.flatnonzero(fit.rms_mm > max(FIT_MISFIT_FACTOR * noise, FIT_MISFIT_MM))
+        if odd.size:
+            log.warning("frames %s: the zone's axisymmetric fit leaves %.3g mm RMS (%.2g mm in its best frame); "
+                        "the zone is not a stretched cylinder there, so its fitted strains describe a model",
+                        ", ".join(map(str, odd[:10])), float(fit.rms_mm[odd].max()), noise)
+    return _from_stretch(1 + fit.radial, measure), _from_stretch(1 + fit.axial, measure), fit.rms_mm
 
 
 def _sector_error(values: np.ndarray, arc: np.ndarray) -> np.ndarray:

@@ -63,7 +63,13 @@ class DICSettings:
     zncc_min : float
         A point with lower ZNCC is invalid and does not propagate.
     prefilter_sigma : float
-        Gaussian prefilter of both images, px (0: none).
+        Gaussian low-pass of both images before interpolation, px (0: none). The
+        interpolant's systematic sub-pixel error (periodic in the displacement's fraction
+        of a pixel) becomes a relative strain error wherever a field spans less than a few
+        pixels of displacement (+1.4 % on nu at 0.1 % axial strain through the ray-traced
+        cell); 0.8 px cuts it about 5 times but costs precision on finer or noisier
+        patterns, so 2-D DIC leaves it to the caller and the stereo reconstruction tracks
+        each camera with at least :data:`pcstrain.stereo.reconstruct.TRACK_PREFILTER`.
     contrast_window : int, optional
         Local contrast rescaling over windows of this many px.
     search : int, optional

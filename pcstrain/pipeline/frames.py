@@ -106,12 +106,15 @@ def frame_inputs(job: RunSettings) -> list[dict[str, str]]:
     """
     from pcstrain import __version__
     from pcstrain.io.calibration import rig_to_dict
+    from pcstrain.stereo.reconstruct import TRACK_PREFILTER
 
     cal, roi, previous = rig_to_dict(job.rig), job.roi, job.reference == "previous"
     shared = {
         "pcstrain": __version__,
         "calibration": digest({k: cal.get(k) for k in ("cameras", "cell")}),
-        "settings": digest({"dic": dataclasses.asdict(job.settings), "mode": job.mode, "reference": job.reference}),
+        # The tracking prefilter is the reconstruction's, not a setting, but it changes every frame.
+        "settings": digest({"dic": dataclasses.asdict(job.settings), "mode": job.mode, "reference": job.reference,
+                            "tracking prefilter": TRACK_PREFILTER}),
         "roi": "none" if roi is None else digest([list(roi.shape), hashlib.sha256(np.packbits(roi)).hexdigest()]),
     }
     images = [digest([file_digest(p) for p in cams]) for cams in job.frames]

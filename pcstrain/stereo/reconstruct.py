@@ -9,7 +9,7 @@ intersection succeeded.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -34,6 +34,10 @@ MAX_FEATURE_REPROJ_PX = 2.0
 #: means the calibration does not fit the images (warned about, points kept).
 MAX_REPROJ_PX = 1.0
 RAY_MISFIT_FACTOR = 5.0
+#: Least Gaussian prefilter (px) of every camera's frames when matched against its own frame 0: the
+#: interpolant's sub-pixel error is otherwise a relative strain error where the displacement spans under
+#: a pixel (nu at 0.1 % axial strain through the ray-traced cell: +1.4 % bias without, +0.3 % with).
+TRACK_PREFILTER = 0.8
 
 
 @dataclass
@@ -168,8 +172,12 @@ class StereoReconstructor:
                                  f"{cam.image_size[0]}x{cam.image_size[1]}")
         self.rig = rig
         self.settings = settings
-        self.reference = Reference.prepare(images0[0], settings, roi)
-        self.cross = self.reference.with_order(CROSS_ORDER)
+        track = replace(settings, prefilter_sigma=max(settings.prefilter_sigma, TRACK_PREFILTER))
+        self.reference = Reference.prepare(images0[0], track, roi)
+        # Between cameras the images are matched as the settings say (unfiltered by default): one low-pass
+        # width in two views of different magnification is not one filter on the surface (on the 360-degree
+        # cell rig it misplaced frame-0 points by up to 1 um more); within a camera the views agree.
+        self.cross = Reference.prepare(images0[0], replace(settings, order=CROSS_ORDER), grid=self.reference.grid)
         n = len(self.reference.grid.centres)
         views = [(self.reference.grid.centres.astype(float), np.ones(n, bool), np.ones(n))]
         stereo = [np.zeros((n, 2, 2))]  # the reference camera's subset centres are exact
@@ -192,7 +200,7 @@ class StereoReconstructor:
         self.stereo_covariance, self.stereo_warp = np.stack(stereo), np.stack(warps)
         self.frame0 = self._assemble(views, (self.stereo_covariance, np.zeros_like(self.stereo_covariance)),
                                      _largest_subset(cross, n))
-        self.views = [_CameraView.prepare(img, self.frame0.pixels[k], self.frame0.valid, self.reference.grid, settings)
+        self.views = [_CameraView.prepare(img, self.frame0.pixels[k], self.frame0.valid, self.reference.grid, track)
                       for k, img in enumerate(images0[1:], start=1)]
         for ref in [self.reference] + [v.reference for v in self.views]:
             ref.hessian_factors()  # once here, shared by every frame and worker
