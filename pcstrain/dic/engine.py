@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from pcstrain.dic.icgn import (MIN_TEXTURE, NOT_REACHED, OK, OUT_OF_IMAGE, STATUS_TEXT, basis, icgn, n_params, propagate,
-                               quadratic_projector, subset_hessians, subset_std)
+                               quadratic_projector, subset_hessians, subset_std, subset_sums)
 from pcstrain.dic.interpolation import MARGIN, BSplineImage
 from pcstrain.dic.preprocess import local_contrast, prefilter
 from pcstrain.dic.roi import Grid, roi_mask, subset_grid
@@ -231,8 +231,9 @@ class Reference:
         subset_std(img, np.array(box[:2], np.int64), np.ascontiguousarray(c), settings.half, texture)
         return cls(img, gx, gy, grid, settings, texture, (box[0], box[1]), shape, _intensity_scale(img))
 
-    def hessian_factors(self) -> tuple[np.ndarray, np.ndarray]:
-        """Cholesky factors (n, p, p) of the subsets' Gauss-Newton Hessians and their ok flags."""
+    def hessian_factors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cholesky factors (n, p, p) of the subsets' Gauss-Newton Hessians, their ok flags and the
+        subsets' reference sums (n, 2 + 2 p) (see :func:`pcstrain.dic.icgn.subset_sums`)."""
         order = self.settings.order
         if order not in self._factors:
             n, npar = len(self.grid.centres), n_params(order)
@@ -240,7 +241,10 @@ class Reference:
             ok = np.empty(n, np.bool_)
             subset_hessians(self.gx, self.gy, np.array(self.origin, np.int64), np.ascontiguousarray(self.grid.centres),
                             self.settings.half, basis(order), L, ok)
-            self._factors[order] = (L, ok)
+            sums = np.empty((n, 2 + 2 * npar))
+            subset_sums(self.image, self.gx, self.gy, np.array(self.origin, np.int64),
+                        np.ascontiguousarray(self.grid.centres), self.settings.half, order, sums)
+            self._factors[order] = (L, ok, sums)
         return self._factors[order]
 
     def with_order(self, order: int) -> "Reference":
@@ -429,7 +433,7 @@ class _Solver:
         self.ref = ref
         self.current = current
         self.projector = quadratic_projector(ref.settings.half)
-        self.chol, self.chol_ok = ref.hessian_factors()
+        self.chol, self.chol_ok, self.sums = ref.hessian_factors()
         self.imap = ref.grid.index_map()
         self.centres = np.ascontiguousarray(ref.grid.centres)
         self.min_std = MIN_TEXTURE * ref.scale
@@ -497,7 +501,7 @@ class _Solver:
         todo, start = idx, guess
         while len(todo):
             state.params[todo] = start
-            icgn(*self._args(), todo, self.chol, self.chol_ok, state.params, *self._tail(), state.zncc, state.iters,
+            icgn(*self._args(), todo, self.chol, self.chol_ok, self.sums, state.params, *self._tail(), state.zncc, state.iters,
                  state.status)
             state.tried[todo] = True
             # Subsets that went beyond the crop (not the image): grow it and start them again.
@@ -516,7 +520,7 @@ class _Solver:
         g = self.ref.grid
         while True:
             before = state.tried.copy()
-            propagate(self.imap, g.rows, g.cols, s.zncc_min, *self._args(), self.chol, self.chol_ok, state.params,
+            propagate(self.imap, g.rows, g.cols, s.zncc_min, *self._args(), self.chol, self.chol_ok, self.sums, state.params,
                       *self._tail(), state.zncc, state.iters, state.status, state.tried)
             again, extent = self._beyond_crop(state, np.flatnonzero(state.tried & ~before))
             if len(again) == 0:

@@ -256,38 +256,65 @@ def _row3(c, o, a0, a1, a2, a3):
     return a0 * c[o] + a1 * c[o + 1] + a2 * c[o + 2] + a3 * c[o + 3]
 
 
+@numba.njit(cache=True, inline="always", fastmath=_FAST)
+def _row_warp(p, order, cx, cy, j):
+    """Warped position of pixel i of subset row j: x = x0 + i (x1 + i x2), y likewise (crop px)."""
+    nb = 3 if order == 1 else 6
+    x0 = cx + p[0] + p[2] * j
+    x1 = 1.0 + p[1]
+    y0 = cy + j + p[nb] + p[nb + 2] * j
+    y1 = p[nb + 1]
+    x2 = y2 = 0.0
+    if order == 2:
+        x0 += 0.5 * p[5] * j * j
+        x1 += p[4] * j
+        x2 = 0.5 * p[3]
+        y0 += 0.5 * p[11] * j * j
+        y1 += p[10] * j
+        y2 = 0.5 * p[9]
+    return x0, x1, x2, y0, y1, y2
+
+
+@numba.njit(cache=True, inline="always", fastmath=_FAST)
+def _row_inside(a0, a1, a2, half, lo, hi):
+    """Whether floor(a0 + i (a1 + i a2)) lies in [lo, hi] for every i in -half..half: the
+    extremes of the quadratic are at the row's ends or at the samples either side of its vertex."""
+    for e in (-half, half):
+        v = a0 + e * (a1 + e * a2)
+        if v < lo or v >= hi + 1:
+            return False
+    if a2 != 0.0:
+        t = -a1 / (2.0 * a2)
+        if -half < t < half:
+            for e in (np.floor(t), np.floor(t) + 1.0):
+                v = a0 + e * (a1 + e * a2)
+                if v < lo or v >= hi + 1:
+                    return False
+    return True
+
+
 @numba.njit(cache=True, fastmath=_FAST)
-def _pass(coef, w, interp, window, half, order, p, cx, cy, f, fx, fy, offset, acc):
+def _pass(coef, w, interp, window, half, order, p, cx, cy, ref, gx, gy, rx, ry, fm, acc):
     """One pass over the warped subset: samples g of the current image and the sums
-    acc = (sum g, sum g^2, sum f g, sum fx g phi_a ..., sum fy g phi_a ...) with g less ``offset``
-    (the reference subset's mean, which keeps the sums well conditioned; f is zero-mean).
-    (cx, cy): subset centre in the crop's pixels. Returns False if a sample falls outside ``window``."""
+    acc = (sum g, sum g^2, sum f g, sum fx g phi_a ..., sum fy g phi_a ...), with f = ref - fm the
+    zero-mean reference subset at crop pixel (rx, ry), fx, fy its gradients, and g less ``fm``
+    (which keeps the sums well conditioned). (cx, cy): subset centre in the current crop's
+    pixels. Returns False if a sample falls outside ``window``; every row is checked before it
+    is sampled, so the sampling loop has no exit."""
     side = 2 * half + 1
     nb = 3 if order == 1 else 6
     for a in range(acc.size):
         acc[a] = 0.0
-    lo_x = window[0]
-    lo_y = window[1]
-    hi_x = window[2]
-    hi_y = window[3]
     tap = 2 if interp == 5 else 1
     for jj in range(side):
         j = float(jj - half)
-        # Warped position of the row's pixel i: x = x0 + i (x1 + i x2), y likewise (crop coordinates).
-        if order == 1:
-            x0 = cx + p[0] + p[2] * j
-            x1 = 1.0 + p[1]
-            x2 = 0.0
-            y0 = cy + j + p[3] + p[5] * j
-            y1 = p[4]
-            y2 = 0.0
-        else:
-            x0 = cx + p[0] + p[2] * j + 0.5 * p[5] * j * j
-            x1 = 1.0 + p[1] + p[4] * j
-            x2 = 0.5 * p[3]
-            y0 = cy + j + p[6] + p[8] * j + 0.5 * p[11] * j * j
-            y1 = p[7] + p[10] * j
-            y2 = 0.5 * p[9]
+        x0, x1, x2, y0, y1, y2 = _row_warp(p, order, cx, cy, j)
+        if not (_row_inside(x0, x1, x2, half, window[0], window[2])
+                and _row_inside(y0, y1, y2, half, window[1], window[3])):
+            return False
+        rr = ref[ry - half + jj]
+        rgx = gx[ry - half + jj]
+        rgy = gy[ry - half + jj]
         s0 = 0.0
         s1 = 0.0
         s2 = 0.0
@@ -297,18 +324,13 @@ def _pass(coef, w, interp, window, half, order, p, cx, cy, f, fx, fy, offset, ac
         b0 = 0.0
         b1 = 0.0
         b2 = 0.0
-        q0 = jj * side
         for ii in range(side):
             i = float(ii - half)
             x = x0 + i * (x1 + i * x2)
             y = y0 + i * (y1 + i * y2)
             fxf = np.floor(x)
             fyf = np.floor(y)
-            ix = int(fxf)
-            iy = int(fyf)
-            if ix < lo_x or iy < lo_y or ix > hi_x or iy > hi_y:
-                return False
-            o = (iy - tap) * w + ix - tap
+            o = (int(fyf) - tap) * w + int(fxf) - tap
             if interp == 5:
                 u0, u1, u2, u3, u4, u5 = quintic_weights(x - fxf)
                 v0, v1, v2, v3, v4, v5 = quintic_weights(y - fyf)
@@ -325,13 +347,13 @@ def _pass(coef, w, interp, window, half, order, p, cx, cy, f, fx, fy, offset, ac
                 g += v1 * _row3(coef, o + w, u0, u1, u2, u3)
                 g += v2 * _row3(coef, o + 2 * w, u0, u1, u2, u3)
                 g += v3 * _row3(coef, o + 3 * w, u0, u1, u2, u3)
-            q = q0 + ii
-            g -= offset
+            c = rx - half + ii
+            g -= fm
             s0 += g
             s1 += g * g
-            s2 += f[q] * g
-            gx_ = fx[q] * g
-            gy_ = fy[q] * g
+            s2 += (rr[c] - fm) * g
+            gx_ = rgx[c] * g
+            gy_ = rgy[c] * g
             a0 += gx_
             a1 += gx_ * i
             b0 += gy_
@@ -348,11 +370,14 @@ def _pass(coef, w, interp, window, half, order, p, cx, cy, f, fx, fy, offset, ac
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _reference_subset(ref, gx, gy, rx, ry, half, order, f, fx, fy, Jf, J1):
-    """Copy the subset at crop pixel (rx, ry) into f (made zero-mean), fx, fy; Jf = sum J_a f and
-    J1 = sum J_a, the reference halves of the ZNSSD gradient. Returns f's mean and norm."""
+def _reference_sums(ref, gx, gy, rx, ry, half, order, out):
+    """The reference halves of the ZNSSD gradient of the subset at crop pixel (rx, ry):
+    out = (mean f, norm of f - mean, sum J_a (f - mean) ..., sum J_a ...), J_a the steepest-descent images."""
     side = 2 * half + 1
     nb = 3 if order == 1 else 6
+    npar = 2 * nb
+    Jf = out[2:2 + npar]
+    J1 = out[2 + npar:2 + 2 * npar]
     Jf[:] = 0.0
     J1[:] = 0.0
     fsum = 0.0
@@ -365,39 +390,47 @@ def _reference_subset(ref, gx, gy, rx, ry, half, order, f, fx, fy, Jf, J1):
         c0 = c1 = c2 = d0 = d1 = d2 = 0.0
         for ii in range(side):
             i = float(ii - half)
-            q = jj * side + ii
             v = rr[rx - half + ii]
             ex = rgx[rx - half + ii]
             ey = rgy[rx - half + ii]
-            f[q] = v
-            fx[q] = ex
-            fy[q] = ey
             fsum += v
             a0 += ex
             a1 += ex * i
-            a2 += ex * i * i
             b0 += ey
             b1 += ey * i
-            b2 += ey * i * i
             c0 += ex * v
             c1 += ex * v * i
-            c2 += ex * v * i * i
             d0 += ey * v
             d1 += ey * v * i
-            d2 += ey * v * i * i
+            if order == 2:
+                a2 += ex * i * i
+                b2 += ey * i * i
+                c2 += ex * v * i * i
+                d2 += ey * v * i * i
         _add_row(J1, 0, j, order, a0, a1, a2)
         _add_row(J1, nb, j, order, b0, b1, b2)
         _add_row(Jf, 0, j, order, c0, c1, c2)
         _add_row(Jf, nb, j, order, d0, d1, d2)
-    m = side * side
-    fm = fsum / m
+    fm = fsum / (side * side)
     ss = 0.0
-    for q in range(m):
-        f[q] -= fm
-        ss += f[q] * f[q]
-    for a in range(Jf.size):
+    for jj in range(side):
+        rr = ref[ry - half + jj]
+        for ii in range(side):
+            d = rr[rx - half + ii] - fm
+            ss += d * d
+    for a in range(npar):
         Jf[a] -= fm * J1[a]  # sum J_a (f - fm)
-    return fm, np.sqrt(ss)
+    out[0] = fm
+    out[1] = np.sqrt(ss)
+
+
+@numba.njit(parallel=True, cache=True)
+def subset_sums(ref, gx, gy, origin, centres, half, order, out):
+    """Per subset (row of ``out``, 2 + 2 n_params(order) wide): the reference's mean, spread and
+    ZNSSD gradient halves (see :func:`_reference_sums`); like the Hessian they depend on the
+    reference alone, so a reference prepared once serves every current image."""
+    for k in numba.prange(centres.shape[0]):
+        _reference_sums(ref, gx, gy, centres[k, 0] - origin[0], centres[k, 1] - origin[1], half, order, out[k])
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -448,24 +481,20 @@ def _update(p, dp, order, half, projector, X, Y, XX, XY, YY, V):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _solve(ref, gx, gy, rx, ry, coef, window, interp, cx, cy, L, p, half, order, max_iter, tol, projector,
+def _solve(ref, gx, gy, rx, ry, coef, window, interp, cx, cy, L, sums, p, half, order, max_iter, tol, projector,
            zfloor, min_std):
     """IC-GN for one subset: reference crop pixel (rx, ry), current crop position (cx, cy) of its
-    centre, warp ``p`` updated in place. Returns (zncc, iterations, status)."""
+    centre, its Hessian factor ``L`` and reference sums ``sums`` (:func:`subset_sums`), warp ``p``
+    updated in place. Returns (zncc, iterations, status)."""
     side = 2 * half + 1
     m = side * side
     npar = L.shape[0]
-    f = np.empty(m)
-    fx = np.empty(m)
-    fy = np.empty(m)
-    Jf = np.empty(npar)
-    J1 = np.empty(npar)
-    fm, df = _reference_subset(ref, gx, gy, rx, ry, half, order, f, fx, fy, Jf, J1)
+    fm = sums[0]
+    df = sums[1]
+    Jf = sums[2:2 + npar]
+    J1 = sums[2 + npar:2 + 2 * npar]
     if df <= min_std * np.sqrt(m):
         return np.nan, 0, NO_TEXTURE
-    f0sum = 0.0
-    for q in range(m):
-        f0sum += f[q]
     acc = np.empty(3 + npar)
     bvec = np.empty(npar)
     zbuf = np.empty(npar)
@@ -480,15 +509,14 @@ def _solve(ref, gx, gy, rx, ry, coef, window, interp, cx, cy, L, p, half, order,
     flat = coef.ravel()
     zn = np.nan
     for it in range(1, max_iter + 1):
-        if not _pass(flat, w, interp, window, half, order, p, cx, cy, f, fx, fy, fm, acc):
+        if not _pass(flat, w, interp, window, half, order, p, cx, cy, ref, gx, gy, rx, ry, fm, acc):
             return zn, it, OUT_OF_IMAGE
         gm = acc[0] / m
         dg2 = acc[1] - acc[0] * gm
         if dg2 <= (1e-9 * df) ** 2:
             return zn, it, NO_TEXTURE
         dg = np.sqrt(dg2)
-        cross = acc[2] - gm * f0sum
-        zn = cross / (df * dg)
+        zn = acc[2] / (df * dg)  # sum f (g - gm) = sum f g: f is zero-mean
         if it > 10 and zn < zfloor:
             return zn, it, NOT_CONVERGED  # hopeless: not converging towards a match
         ratio = df / dg
@@ -508,12 +536,13 @@ def _solve(ref, gx, gy, rx, ry, coef, window, interp, cx, cy, L, p, half, order,
 
 
 @numba.njit(parallel=True, cache=True)
-def icgn(ref, gx, gy, ref_origin, coef, cur_origin, window, interp, centres, idx, chol, chol_ok, params, half, order,
-         max_iter, tol, projector, zfloor, min_std, zncc_out, iter_out, status_out):
+def icgn(ref, gx, gy, ref_origin, coef, cur_origin, window, interp, centres, idx, chol, chol_ok, sums, params, half,
+         order, max_iter, tol, projector, zfloor, min_std, zncc_out, iter_out, status_out):
     """Solve the subsets ``idx`` of ``centres`` (n, 2) integer image (x, y), each starting from and
     writing back its row of ``params``; per point results go to the ``*_out`` arrays (length n).
 
-    ``chol``, ``chol_ok``: the subsets' Hessian factors from :func:`subset_hessians`.
+    ``chol``, ``chol_ok``: the subsets' Hessian factors from :func:`subset_hessians`; ``sums``: their
+    reference sums from :func:`subset_sums`.
     A subset still correlating below ``zfloor`` after ten iterations is given up;
     one with an intensity spread below ``min_std`` has no texture.
     """
@@ -526,7 +555,7 @@ def icgn(ref, gx, gy, ref_origin, coef, cur_origin, window, interp, centres, idx
             continue
         z, it, st = _solve(ref, gx, gy, centres[k, 0] - ref_origin[0], centres[k, 1] - ref_origin[1], coef, window,
                            interp, float(centres[k, 0] - cur_origin[0]), float(centres[k, 1] - cur_origin[1]),
-                           chol[k], params[k], half, order, max_iter, tol, projector, zfloor, min_std)
+                           chol[k], sums[k], params[k], half, order, max_iter, tol, projector, zfloor, min_std)
         zncc_out[k] = z
         iter_out[k] = it
         status_out[k] = st
@@ -549,7 +578,7 @@ def shift_guess(p, dx, dy, order, out):
 
 @numba.njit(cache=True)
 def propagate(imap, rows, cols, zncc_min, ref, gx, gy, ref_origin, coef, cur_origin, window, interp, centres, chol,
-              chol_ok, params, half, order, max_iter, tol, projector, zfloor, min_std, zncc, iters, status, tried):
+              chol_ok, sums, params, half, order, max_iter, tol, projector, zfloor, min_std, zncc, iters, status, tried):
     """Reliability-guided propagation in waves: the untried grid neighbours of the points solved
     well in the last wave are solved next (in parallel), each starting from the shape function of
     its best-correlated well-solved neighbour. The order is fixed by the grid, so results do
@@ -593,8 +622,8 @@ def propagate(imap, rows, cols, zncc_min, ref, gx, gy, ref_origin, coef, cur_ori
             shift_guess(params[best], float(centres[k, 0] - centres[best, 0]), float(centres[k, 1] - centres[best, 1]),
                         order, params[k])
             tried[k] = True
-        icgn(ref, gx, gy, ref_origin, coef, cur_origin, window, interp, centres, wave, chol, chol_ok, params, half,
-             order, max_iter, tol, projector, zfloor, min_std, zncc, iters, status)
+        icgn(ref, gx, gy, ref_origin, coef, cur_origin, window, interp, centres, wave, chol, chol_ok, sums, params,
+             half, order, max_iter, tol, projector, zfloor, min_std, zncc, iters, status)
         nf = 0
         for k in wave:
             good[k] = (status[k] == OK) and (zncc[k] >= zncc_min)
