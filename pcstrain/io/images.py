@@ -28,8 +28,11 @@ def read_grey(path: str | os.PathLike, native: bool = False) -> np.ndarray:
         raise InputError(f"{path}: no such image file")
     if path.stat().st_size == 0:
         raise InputError(f"{path}: empty file")
-    raw = np.fromfile(str(path), dtype=np.uint8)
-    img = cv2.imdecode(raw, cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR)
+    flags = cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR
+    # Decoded from the file itself: holding the file's bytes as well would add its size to the peak.
+    img = cv2.imread(str(path), flags)
+    if img is None:  # a path OpenCV cannot open itself (e.g. non-ASCII on Windows): decode its bytes
+        img = cv2.imdecode(np.fromfile(str(path), dtype=np.uint8), flags)
     if img is None or img.size == 0:
         raise InputError(f"{path}: not a readable image (corrupt or unsupported format)")
     if img.ndim == 3:
