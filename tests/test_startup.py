@@ -98,3 +98,25 @@ def test_a_second_process_loads_kernels_from_the_cache():
                "k(np.zeros((3, 2)), 0, np.full(12, 0.01))\n"
                "print(sum(k.stats.cache_misses.values()), sum(k.stats.cache_hits.values()))")
     assert tuple(map(int, out.split())) == (0, 1)
+
+
+
+_TINY_DIC = """
+import numpy as np, cv2, numba
+import pcstrain.dic.icgn as a, pcstrain.dic.interpolation as b
+from pcstrain.dic.engine import DICSettings, correlate
+ref = cv2.GaussianBlur(np.random.default_rng(0).uniform(0, 255, (96, 96)), (0, 0), 1.2)
+cur = np.roll(ref, (1, 2), axis=(0, 1))
+for order in (1, 2):
+    res = correlate(ref, cur, DICSettings(subset=15, step=8, order=order))
+    assert res.valid.mean() > 0.9, res.summary()
+ds = [f for m in (a, b) for f in vars(m).values() if isinstance(f, numba.core.dispatcher.Dispatcher)]
+print(sum(sum(d.stats.cache_misses.values()) for d in ds), sum(sum(d.stats.cache_hits.values()) for d in ds))
+"""
+
+
+def test_a_second_process_loads_the_dic_kernels_from_the_cache():
+    # The first process compiles what this checkout's cache lacks; a second one compiles nothing.
+    _run(_TINY_DIC)
+    misses, hits = map(int, _run(_TINY_DIC).split())
+    assert misses == 0 and hits >= 7  # prefilter rows, columns; texture, Hessians, sums; icgn, propagate
