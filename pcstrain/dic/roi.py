@@ -81,10 +81,11 @@ def subset_grid(mask: np.ndarray, subset: int, step: int, margin: int = 3) -> Gr
     x0, x1, y0, y1 = cols[0], cols[-1] + 1, rows[0], rows[-1] + 1
     inside = cv2.erode(mask[y0:y1, x0:x1].astype(np.uint8), np.ones((subset, subset), np.uint8),
                        borderValue=0).astype(bool)
-    gy, gx = np.meshgrid(np.arange(len(ys)), np.arange(len(xs)), indexing="ij")
-    px, py = xs[gx], ys[gy]
-    ok = (px >= x0) & (px < x1) & (py >= y0) & (py < y1)
-    ok[ok] = inside[py[ok] - y0, px[ok] - x0]
+    # Only the grid nodes within the bounding box (a small ROI of a big image stays small here too).
+    i0, i1 = np.searchsorted(xs, [x0, x1])
+    j0, j1 = np.searchsorted(ys, [y0, y1])
+    gy, gx = np.meshgrid(np.arange(j0, j1), np.arange(i0, i1), indexing="ij")
+    ok = inside[ys[gy] - y0, xs[gx] - x0] if gy.size else np.zeros(gy.shape, bool)
     if not ok.any():
         raise InputError(f"--subset {subset} is larger than the region of interest: no subset fits inside it")
     rows, cols = gy[ok], gx[ok]
