@@ -28,14 +28,16 @@ def speckle_pair():
     return ref, cur
 
 
-@pytest.mark.parametrize("order", [1, pytest.param(2, marks=pytest.mark.slow)])  # ratios 1.04/1.02, 1.02/1.02
-def test_match_sigma_predicts_scatter(speckle_pair, order):
+@pytest.mark.parametrize("order, prefilter", [(1, 0.0), (1, 0.8), pytest.param(2, 0.0, marks=pytest.mark.slow)])
+def test_match_sigma_predicts_scatter(speckle_pair, order, prefilter):
+    """Also through a Gaussian prefilter, whose correlated noise the prediction must account for
+    (without that it predicted half the scatter)."""
     ref, cur = speckle_pair
     rng = np.random.default_rng(7)
     disp, sigma = [], []
     for _ in range(DRAWS):
         res = correlate(ref + rng.normal(0, NOISE, ref.shape), cur + rng.normal(0, NOISE, cur.shape),
-                        DICSettings(subset=21, step=12, order=order))
+                        DICSettings(subset=21, step=12, order=order, prefilter_sigma=prefilter))
         disp.append(np.column_stack([res.u, res.v]))
         sigma.append(res.sigma)
     disp, sigma = np.array(disp), np.array(sigma)

@@ -28,7 +28,7 @@ from pcstrain.dic.icgn import (MIN_TEXTURE, NOT_REACHED, OK, OUT_OF_IMAGE, STATU
 from pcstrain.dic.interpolation import MARGIN, BSplineImage
 from pcstrain.dic.preprocess import local_contrast, prefilter
 from pcstrain.dic.roi import Grid, roi_mask, subset_grid
-from pcstrain.dic.uncertainty import match_covariance
+from pcstrain.dic.uncertainty import match_covariance, noise_correlation
 from pcstrain.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -368,6 +368,11 @@ class Reference:
             solver.propagate(state)
         valid = state.tried & (state.status == OK) & (state.zncc >= s.zncc_min)
         cov = match_covariance(self.texture, state.zncc, solver.chol, state.params, valid, s.half, s.order)
+        if s.prefilter_sigma > 0:
+            if "noise" not in self._factors:  # once per reference, like the Hessians
+                self._factors["noise"] = noise_correlation(self.gx, self.gy, self.origin, self.grid.centres, s.half,
+                                                           s.prefilter_sigma)
+            cov *= self._factors["noise"][:, None, None]
         result = DICResult(self.grid.centres.copy(), state.params, state.zncc, valid, state.status, state.iters,
                            s.order, self.grid, cov)
         return grow_failed(self, raw, result) if s.subset_max else result

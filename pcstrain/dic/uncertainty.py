@@ -9,6 +9,11 @@ sigma_r^2 H^-1 with sigma_r^2 = SSD / (n - p), n pixels, p warp parameters: nois
 both images enters sigma_r^2, which is why one estimate serves both. The increment is
 composed inversely into the warp, so its translation maps through the warp's linear
 part A at the centre: cov(u, v) = A cov(du, dv) A^T.
+
+A Gaussian prefilter makes the noise of neighbouring pixels correlated (correlation
+rho, the filter's autocorrelation), so the increment's covariance becomes the sandwich
+sigma_r^2 H^-1 (J^T rho J) H^-1; :func:`noise_correlation` gives its inflation over
+sigma_r^2 H^-1 per subset from the reference's own gradients.
 """
 from __future__ import annotations
 
@@ -65,3 +70,51 @@ def match_covariance(texture: np.ndarray, zncc: np.ndarray, chol: np.ndarray, pa
     A[:, 1, 1] = 1.0 + p[:, nb + 2]
     out[k] = var[:, None, None] * (A @ Hinv @ np.swapaxes(A, 1, 2))
     return out
+
+
+def noise_correlation(gx: np.ndarray, gy: np.ndarray, origin: tuple[int, int], centres: np.ndarray, half: int,
+                      sigma: float) -> np.ndarray:
+    """Variance inflation (n,) of each subset's match from noise correlated by a Gaussian prefilter.
+
+    For white noise filtered by a Gaussian of ``sigma`` px the pixels' noise correlation is
+    rho = (k * k) / sum(k^2) per axis (k the filter's kernel), and the translation's variance
+    grows by kappa = sum g (rho * g) / sum g^2 over the subset (g the gradients): 1 for no
+    filter, up to 4 pi sigma^2 where the gradients vary slowly against rho.
+
+    Parameters
+    ----------
+    gx, gy : (H, W) ndarray
+        Gradients of the prefiltered reference, pixel [0, 0] at image position ``origin`` (x, y).
+    centres : (n, 2) int ndarray
+        Subset centres, image pixels.
+    half : int
+        Subset half-width, px.
+    sigma : float
+        The prefilter's standard deviation, px (0: none).
+
+    Returns
+    -------
+    (n,) ndarray, >= 1 where defined (1 without a prefilter).
+    """
+    import cv2
+
+    c = np.asarray(centres, np.int64)
+    if sigma <= 0 or len(c) == 0:
+        return np.ones(len(c))
+    r = int(4 * sigma + 0.5)  # scipy.ndimage.gaussian_filter's default truncation
+    x = np.arange(-r, r + 1)
+    k = np.exp(-0.5 * (x / sigma) ** 2)
+    k /= k.sum()
+    rho = np.convolve(k, k) / np.sum(k ** 2)
+    num = np.zeros_like(gx, dtype=np.float64)
+    den = np.zeros_like(gx, dtype=np.float64)
+    for g in (np.asarray(gx, np.float64), np.asarray(gy, np.float64)):
+        num += g * cv2.sepFilter2D(g, cv2.CV_64F, rho, rho, borderType=cv2.BORDER_REFLECT)
+        den += g * g
+    side = 2 * half + 1
+    box_num = cv2.boxFilter(num, cv2.CV_64F, (side, side), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    box_den = cv2.boxFilter(den, cv2.CV_64F, (side, side), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    col, row = c[:, 0] - origin[0], c[:, 1] - origin[1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        kappa = box_num[row, col] / box_den[row, col]
+    return np.where(np.isfinite(kappa), np.maximum(kappa, 1.0), 1.0)
