@@ -28,19 +28,23 @@ def _noise(u):
 
 
 def test_static_noise_no_worse_than_dice():
+    """Like for like (no prefilter, as DICe) no noisier than DICe; the default tracking prefilter, which
+    removes the interpolant's sub-pixel bias from small strains, costs at most 10 % more noise (1.06x)."""
     root = shared("dice_stereo_static_calB")
     rig = import_calibration(root / "cal.xml")
     images = [[read_grey(root / "images" / f"img_{k:04d}_{c}.tif") for c in (0, 1)] for k in range(FRAMES)]
     roi = roi_mask((800, 1280), rect=(160, 300, 1100, 540))  # DICe's roi.dat
-    recon = StereoReconstructor(rig, images[0], DICSettings(subset=27, step=10), roi)  # DICe's subset size
     gold = _gold_displacements(root / "gold" / "DICe_solution_list.e")
-    f0 = recon.frame0
-    assert f0.valid.mean() > 0.95
-    for k in range(1, FRAMES):
-        f, _ = recon.frame(images[k])
-        ok = f0.valid & f.valid
-        u = f.points[ok] - f0.points[ok]
-        assert ok.mean() > 0.95
-        assert _noise(u) <= _noise(gold[k])
-        # The rig's small drift between frames is measured alike by both.
-        assert np.abs(u.mean(axis=0) - gold[k].mean(axis=0)).max() < 0.001
+    for track, allowance in ((0.0, 1.0), (None, 1.1)):
+        extra = {} if track is None else {"track_prefilter": track}
+        recon = StereoReconstructor(rig, images[0], DICSettings(subset=27, step=10), roi, **extra)  # DICe's subset
+        f0 = recon.frame0
+        assert f0.valid.mean() > 0.95
+        for k in range(1, FRAMES):
+            f, _ = recon.frame(images[k])
+            ok = f0.valid & f.valid
+            u = f.points[ok] - f0.points[ok]
+            assert ok.mean() > 0.95
+            assert _noise(u) <= allowance * _noise(gold[k]), (track, k)
+            # The rig's small drift between frames is measured alike by both.
+            assert np.abs(u.mean(axis=0) - gold[k].mean(axis=0)).max() < 0.001

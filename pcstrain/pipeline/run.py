@@ -360,7 +360,8 @@ def _uncertainty_fields(frame: StereoFrame, ok: np.ndarray) -> dict[str, np.ndar
     cov, dcov = frame.covariance[ok], frame.displacement_covariance[ok]
     return {"sigma_mm": np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), "covariance_mm2": cov.reshape(-1, 9),
             "displacement_sigma_mm": np.sqrt(np.diagonal(dcov, axis1=1, axis2=2)),
-            "pixel_sigma_px": np.transpose(frame.pixel_sigma[:, ok], (1, 0, 2)).reshape(int(ok.sum()), -1)}
+            "pixel_sigma_px": np.transpose(frame.pixel_sigma[:, ok], (1, 0, 2)).reshape(int(ok.sum()),
+                                                                                     2 * len(frame.pixel_sigma))}
 
 
 def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, outdir: Path,

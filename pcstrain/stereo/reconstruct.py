@@ -37,6 +37,7 @@ RAY_MISFIT_FACTOR = 5.0
 #: Least Gaussian prefilter (px) of every camera's frames when matched against its own frame 0: the
 #: interpolant's sub-pixel error is otherwise a relative strain error where the displacement spans under
 #: a pixel (nu at 0.1 % axial strain through the ray-traced cell: +1.4 % bias without, +0.3 % with).
+#: The price is precision: on DICe's real static rig the displacement noise is 1.06x what it is without.
 TRACK_PREFILTER = 0.8
 
 
@@ -154,6 +155,10 @@ class StereoReconstructor:
     settings : DICSettings
     roi : (H, W) bool ndarray, optional
         In the reference camera's image.
+    track_prefilter : float
+        Least Gaussian prefilter (px) of each camera's frames when tracked against its own
+        frame 0 (:data:`TRACK_PREFILTER`; 0: as ``settings`` say): less sub-pixel bias, a little
+        more noise.
 
     Raises
     ------
@@ -162,7 +167,7 @@ class StereoReconstructor:
     """
 
     def __init__(self, rig: Rig, images0: list[np.ndarray], settings: DICSettings = DICSettings(),
-                 roi: np.ndarray | None = None) -> None:
+                 roi: np.ndarray | None = None, track_prefilter: float = TRACK_PREFILTER) -> None:
         if len(images0) != len(rig.cameras):
             raise InputError(f"{len(images0)} images for {len(rig.cameras)} cameras")
         for name, cam, img in zip(rig.names, rig.cameras.values(), images0):
@@ -172,7 +177,7 @@ class StereoReconstructor:
                                  f"{cam.image_size[0]}x{cam.image_size[1]}")
         self.rig = rig
         self.settings = settings
-        track = replace(settings, prefilter_sigma=max(settings.prefilter_sigma, TRACK_PREFILTER))
+        track = replace(settings, prefilter_sigma=max(settings.prefilter_sigma, track_prefilter))
         self.reference = Reference.prepare(images0[0], track, roi)
         # Between cameras the images are matched as the settings say (unfiltered by default): one low-pass
         # width in two views of different magnification is not one filter on the surface (on the 360-degree
