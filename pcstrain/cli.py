@@ -11,6 +11,7 @@ from typing import List, Optional
 
 import typer
 
+from pcstrain.choices import Axis, Lens, Measure, Mode, Radial, Reference, Surface, Weighting
 from pcstrain.errors import InputError
 from pcstrain._atomic import output_transaction
 from pcstrain.io.paths import check_outputs
@@ -124,17 +125,15 @@ def calibrate_stereo_cmd(
     right: str = typer.Option(..., help="glob of the right camera's board images"),
     output: Path = typer.Option(..., "-o", "--output", help="calibration.json to write"),
     fix_k3: bool = typer.Option(False, help="hold k3 at zero (narrow lenses, few views)"),
-    lens: str = typer.Option("standard", help="lens model: standard (Brown k1, k2, p1, p2, k3), rational "
-                             "(k1-k6 and thin prism, wide angle) or fisheye"),
+    lens: Lens = typer.Option(Lens.standard, help="lens model: standard (Brown k1, k2, p1, p2, k3), rational "
+                              "(k1-k6 and thin prism, wide angle) or fisheye"),
     debug_dir: Optional[Path] = typer.Option(None, help="folder for each view with its detected, labelled targets drawn"),
 ) -> None:
     """Stereo calibration from board images (one bundle adjustment); the world frame is the left camera's."""
     from pcstrain.io.images import expand_glob
 
-    if lens not in ("standard", "rational", "fisheye"):
-        raise InputError(f"--lens {lens}: choose standard, rational or fisheye")
     lf, rf = expand_glob(left, "left images"), expand_glob(right, "right images")
-    rig, report = _calibrate_board_rig(board, {"left": lf, "right": rf}, output, fix_k3, debug_dir, lens)
+    rig, report = _calibrate_board_rig(board, {"left": lf, "right": rf}, output, fix_k3, debug_dir, lens.value)
     _say(f"{output}: stereo RMS {report.rms_px:.4f} px, {len(report.view_names)} views, baseline {rig.baseline():.3f} mm")
 
 
@@ -313,10 +312,10 @@ def reconstruct_cmd(
     subset: int = typer.Option(31, help="subset size in px (odd)"),
     step: int = typer.Option(10, help="grid step in px"),
     roi: Optional[str] = typer.Option(None, help="x0,y0,x1,y1 in the reference camera's image"),
-    mode: str = typer.Option("dic", help="dic (speckle subsets), ptv (target dots by blob centroid) or hybrid "
-                                        "(target dots by blob-guided DIC)"),
-    reference: str = typer.Option("first", help="first (every frame against frame 0) or previous (each camera "
-                                                "tracked frame to frame, for large deformation)"),
+    mode: Mode = typer.Option(Mode.dic, help="dic (speckle subsets), ptv (target dots by blob centroid) or hybrid "
+                                             "(target dots by blob-guided DIC)"),
+    reference: Reference = typer.Option(Reference.first, help="first (every frame against frame 0) or previous "
+                                        "(each camera tracked frame to frame, for large deformation)"),
     order: int = typer.Option(1, help="shape function order of the reference camera's own matches (matches "
                                       "into the other cameras are always 2nd order)"),
     workers: int = typer.Option(1, help="parallel frames (dask processes)"),
@@ -338,10 +337,7 @@ def reconstruct_cmd(
     from pcstrain.pipeline.pairs import parse_pairs, reconstruct_pairs
     from pcstrain.pipeline.run import reconstruct_series
 
-    if mode not in ("dic", "ptv", "hybrid"):
-        raise InputError(f"--mode {mode}: choose dic, ptv or hybrid")
-    if reference not in ("first", "previous"):
-        raise InputError(f"--reference {reference}: choose first or previous")
+    mode, reference = mode.value, reference.value  # RunSettings checks how they combine
     if workers < 1:
         raise InputError(f"--workers {workers}: must be at least 1")
     unused = (_given(ctx, "subset", "step", "order", "subset_max") if mode != "dic" else []) + \
@@ -397,18 +393,18 @@ def reconstruct_cmd(
 def strain_cmd(
     ctx: typer.Context,
     points: Path = typer.Option(..., help="points.csv (frame,id,X,Y,Z[,zncc,valid]) or a pcstrain .h5 series"),
-    surface: str = typer.Option(..., help="plane or cylinder"),
+    surface: Surface = typer.Option(..., help="the surface the points lie on"),
     output: Path = typer.Option(..., "-o", "--output", help="strain.csv to write"),
     spacing: Optional[int] = typer.Option(None, help="triangles from neighbours K spacings away (tyre paper Fig. 38)"),
-    measure: str = typer.Option("stretch", help="stretch (U - I), green, log or small"),
-    axis: Optional[str] = typer.Option(None, help="with --radial axis: radial strain about each frame's fitted "
-                                                  "axis (frame, the default) or frame 0's (reference)"),
+    measure: Measure = typer.Option(Measure.stretch, help="stretch (U - I), green, log or small"),
+    axis: Optional[Axis] = typer.Option(None, help="with --radial axis: radial strain about each frame's fitted "
+                                                   "axis (frame, the default) or frame 0's (reference)"),
     normal: Optional[str] = typer.Option(None, help="nx,ny,nz: orientation of the plane normal"),
-    weighting: str = typer.Option("plain", help="plain or area average of the triangles at a point"),
-    radial: Optional[str] = typer.Option(None, help="cylinder e_radial estimator: hoop (default; the hoop stretch, "
-                                                    "which on a surface of revolution is the change of radius: no axis "
-                                                    "fit, immune to rigid motion) or axis (change of distance to an "
-                                                    "axis, see --axis; the default once --axis is given)"),
+    weighting: Weighting = typer.Option(Weighting.plain, help="plain or area average of the triangles at a point"),
+    radial: Optional[Radial] = typer.Option(None, help="cylinder e_radial estimator: hoop (default; the hoop stretch, "
+                                                       "which on a surface of revolution is the change of radius: no axis "
+                                                       "fit, immune to rigid motion) or axis (change of distance to an "
+                                                       "axis, see --axis; the default once --axis is given)"),
     smooth: int = typer.Option(1, help="average every point's position over N frames first (N odd; centred, "
                                        "shrinking at the ends so frame 0 stays the reference; lost points stay "
                                        "lost)"),
@@ -425,8 +421,8 @@ def strain_cmd(
     from pcstrain.io.vtk import write_strain_vtk
     from pcstrain.io.points_files import read_series
 
-    if surface not in ("plane", "cylinder"):
-        raise InputError(f"--surface {surface!r}: choose plane or cylinder")
+    surface, measure, weighting = surface.value, measure.value, weighting.value
+    axis, radial = axis and axis.value, radial and radial.value
     unused = _given(ctx, "normal") if surface == "cylinder" else _given(ctx, "axis")
     if unused:
         raise InputError(f"{unused[0]} does not apply to --surface {surface}")
@@ -471,7 +467,7 @@ def triaxial_cmd(
                                                                   "(ram compression positive, volume change negative "
                                                                   "when the specimen shrinks): rows zone=global"),
     height: Optional[float] = typer.Option(None, help="specimen height in mm (for --global)"),
-    measure: str = typer.Option("stretch", help="the strain measure strain.csv was written with"),
+    measure: Measure = typer.Option(Measure.stretch, help="the strain measure strain.csv was written with"),
     smooth: int = typer.Option(1, help="average the point strains and positions over N frames first (N odd, "
                                        "centred as in pcstrain strain --smooth)"),
     static: bool = typer.Option(False, help="the series is a static test: write OUT_precision.csv (per zone, "
@@ -503,10 +499,8 @@ def triaxial_cmd(
     from pcstrain.analysis.smoothing import smooth_frames
     from pcstrain.io.frame_tables import read_stress_csv
     from pcstrain.io.strain_table import read_strain_csv
-    from pcstrain.mesh.cst import MEASURES
 
-    if measure not in MEASURES:
-        raise InputError(f"--measure {measure!r}: choose one of {', '.join(MEASURES)}")
+    measure = measure.value
     if smooth < 1 or smooth % 2 == 0:
         raise InputError(f"--smooth {smooth}: the window must be an odd number of frames (a centred average)")
     siblings = (["table1.csv", "modulus.png"] if stress is not None else []) + \

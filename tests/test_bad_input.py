@@ -63,8 +63,8 @@ def test_reconstruct_bad_calibration(tyre_files, tmp_path, capsys, edit, needle)
 
 
 @pytest.mark.parametrize("extra, needle", [
-    (["--mode", "blobs"], "--mode blobs"),
-    (["--reference", "last"], "--reference last"),
+    (["--mode", "blobs"], ("'--mode'", "'blobs'", "Usage:")),  # a word outside the choices: a usage error
+    (["--reference", "last"], ("'--reference'", "'last'", "Usage:")),
     (["--mode", "ptv", "--reference", "previous"], "--reference previous"),
     (["--mode", "ptv", "--step", "10"], "--step does not apply"),
     (["--subset", "8"], "odd"),
@@ -73,7 +73,8 @@ def test_reconstruct_bad_calibration(tyre_files, tmp_path, capsys, edit, needle)
 def test_reconstruct_bad_options(tyre_files, tmp_path, capsys, extra, needle):  # noqa: F811
     out = tmp_path / "out"
     code, _, err = _run(_args(tyre_files[0], out) + extra, capsys)
-    _assert_one_line_error(code, err, needle)
+    _assert_one_line_error(code, err, *([needle] if isinstance(needle, str) else needle))
+    assert code == 2
     assert not (out / "points.csv").exists()
 
 

@@ -69,6 +69,24 @@ def _assert_one_line_error(code, err, *needles):
         assert needle in err
 
 
+def test_bad_lens_is_a_usage_error(tmp_path, capsys):
+    code, _, err = _run(["calibrate", "stereo", "--board", "chessboard:9:6:10", "--left", str(tmp_path / "l*.png"),
+                         "--right", str(tmp_path / "r*.png"), "-o", str(tmp_path / "c.json"), "--lens", "fish"], capsys)
+    _assert_one_line_error(code, err, "'--lens'", "'fish'", "Usage: pcstrain calibrate stereo")
+    assert code == 2 and not (tmp_path / "c.json").exists()
+
+
+@pytest.mark.parametrize("command, choices", [
+    (["calibrate", "stereo"], ["<standard|rational|fisheye>"]),
+    (["reconstruct"], ["<dic|ptv|hybrid>", "<first|previous>"]),
+    (["strain"], ["<plane|cylinder>", "<stretch|green|log|small>", "<frame|reference>", "<plain|area>", "<hoop|axis>"]),
+    (["triaxial"], ["<stretch|green|log|small>"]),
+])
+def test_help_lists_the_choices(capsys, command, choices):
+    code, out, _ = _run([*command, "--help"], capsys)
+    assert code == 0 and all(c in out for c in choices), out
+
+
 def test_empty_glob(tmp_path, capsys):
     code, _, err = _run(["calibrate", "stereo", "--board", "chessboard:9:6:10", "--left", str(tmp_path / "none*.png"),
                          "--right", str(tmp_path / "none*.png"), "-o", str(tmp_path / "c.json")], capsys)

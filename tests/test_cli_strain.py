@@ -49,8 +49,6 @@ def test_strain_plane_columns(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["--surface", "sphere"], "--surface 'sphere'"),
-    (["--surface", "plane", "--measure", "true"], "--measure 'true'"),
     (["--surface", "plane", "--normal", "1,2"], "--normal"),
     (["--surface", "plane", "--spacing", "0"], "--spacing"),
     (["--surface", "cylinder", "--axis", "sideways"], "--axis"),
@@ -59,6 +57,21 @@ def test_strain_bad_options(tmp_path, capsys, args, needle):
     path = _points(tmp_path)
     code, _, err = _run(["strain", "--points", str(path), "-o", str(tmp_path / "s.csv"), *args], capsys)
     _assert_one_line_error(code, err, needle)
+    assert not (tmp_path / "s.csv").exists()
+
+
+@pytest.mark.parametrize("args, flag, value", [
+    (["--surface", "sphere"], "--surface", "sphere"),
+    (["--surface", "plane", "--measure", "true"], "--measure", "true"),
+    (["--surface", "plane", "--weighting", "mean"], "--weighting", "mean"),
+    (["--surface", "cylinder", "--radial", "sideways"], "--radial", "sideways"),
+])
+def test_strain_bad_choice_is_a_usage_error(tmp_path, capsys, args, flag, value):
+    # A word outside an option's choices is a mistyped command line: exit 2, the flag, the value and the usage.
+    path = _points(tmp_path)
+    code, _, err = _run(["strain", "--points", str(path), "-o", str(tmp_path / "s.csv"), *args], capsys)
+    _assert_one_line_error(code, err, f"'{flag}'", f"'{value}'", "Usage: pcstrain strain")
+    assert code == 2
     assert not (tmp_path / "s.csv").exists()
 
 

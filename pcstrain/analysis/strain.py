@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pcstrain.choices import Axis, Radial, Surface, Weighting
 from pcstrain.errors import InputError
 from pcstrain.mesh.cst import MEASURES, TriangleFrames, components, strain_tensor, triangle_frames
 from pcstrain.mesh.noise import strain_sigma
@@ -117,17 +118,17 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
     InputError
         On an unknown option or a frame with too few valid points.
     """
-    if surface not in ("plane", "cylinder"):
+    if surface not in Surface.values():
         raise InputError(f"`surface` {surface!r}: choose plane or cylinder")
     if measure not in MEASURES:
         raise InputError(f"`measure` {measure!r}: choose one of {', '.join(MEASURES)}")
-    if axis not in ("frame", "reference"):
+    if axis not in Axis.values():
         raise InputError(f"`axis` {axis!r}: choose frame or reference")
-    if radial not in ("hoop", "axis"):
+    if radial not in Radial.values():
         raise InputError(f"`radial` {radial!r}: choose hoop or axis")
     if radial == "hoop" and axis != "frame":
         raise InputError(f"`axis` {axis}: applies to `radial` axis (the hoop estimator uses no axis)")
-    if weighting not in ("plain", "area"):
+    if weighting not in Weighting.values():
         raise InputError(f"weighting {weighting!r}: choose plain or area")
     ref = series.reference
     ref_valid = series.valid[0]

@@ -21,10 +21,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pcstrain.choices import Lens
 from pcstrain.errors import InputError
 
 #: Lens model name -> number of coefficients in calibration.json's ``dist``.
-LENS_MODELS = {"standard": 5, "rational": 12, "fisheye": 4}
+LENS_MODELS = {Lens.standard.value: 5, Lens.rational.value: 12, Lens.fisheye.value: 4}
 _FISHEYE = 2  # kernel code (pcstrain.camera.undistort.FISHEYE); standard and rational share code 0
 
 

@@ -20,9 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pcstrain.choices import Measure
 from pcstrain.errors import InputError
 
-MEASURES = ("stretch", "green", "log", "small")
+MEASURES = Measure.values()
 
 
 @dataclass

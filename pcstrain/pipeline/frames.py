@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from pcstrain._atomic import atomic_path
+from pcstrain.choices import Mode, Reference
 from pcstrain.errors import InputError
 from pcstrain.pipeline.resume import changed, digest, file_digest, inputs_key
 
@@ -22,9 +23,9 @@ if TYPE_CHECKING:
     from pcstrain.stereo.reconstruct import StereoFrame
 
 #: Matching modes: subset DIC, target dots by blob centroid, target dots by blob-guided DIC.
-MODES = ("dic", "ptv", "hybrid")
+MODES = Mode.values()
 #: What each frame is matched against: frame 0, or the previous frame (tracked).
-REFERENCES = ("first", "previous")
+REFERENCES = Reference.values()
 
 
 @dataclass
