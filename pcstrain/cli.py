@@ -401,10 +401,11 @@ def strain_cmd(
                                                    "axis (frame, the default) or frame 0's (reference)"),
     normal: Optional[str] = typer.Option(None, help="nx,ny,nz: orientation of the plane normal"),
     weighting: Weighting = typer.Option(Weighting.plain, help="plain or area average of the triangles at a point"),
-    radial: Optional[Radial] = typer.Option(None, help="cylinder e_radial estimator: hoop (default; the hoop stretch, "
-                                                       "which on a surface of revolution is the change of radius: no axis "
-                                                       "fit, immune to rigid motion) or axis (change of distance to an "
-                                                       "axis, see --axis; the default once --axis is given)"),
+    radial: Optional[Radial] = typer.Option(None, help="cylinder e_radial estimator: hoop (default; the hoop "
+                                                       "stretch, which on a surface of revolution is the change of "
+                                                       "radius: no axis fit, immune to rigid motion) or axis (change "
+                                                       "of distance to an axis, see --axis; the default once --axis "
+                                                       "is given)"),
     smooth: int = typer.Option(1, help="average every point's position over N frames first (N odd; centred, "
                                        "shrinking at the ends so frame 0 stays the reference; lost points stay "
                                        "lost)"),
