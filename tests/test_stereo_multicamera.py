@@ -1,5 +1,6 @@
 """More than two cameras: every listed camera's ray enters the intersection."""
 import numpy as np
+import pytest
 
 from pcstrain.camera.model import Camera
 from pcstrain.camera.rig import Rig
@@ -36,6 +37,7 @@ def _displacement_error(names):
     return ok.sum(), np.sqrt(np.mean(np.sum(err ** 2, axis=1))), frame
 
 
+@pytest.mark.slow  # 46 s of rendering; the 4-camera ring and 360-degree pair tests keep N-camera rays in CI
 def test_three_cameras_intersect_all_rays():
     n3, rms3, frame = _displacement_error(("a", "b", "c"))
     n2, rms2, _ = _displacement_error(("a", "c"))
