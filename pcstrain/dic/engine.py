@@ -308,6 +308,14 @@ class Reference:
             self._factors[order] = (L, ok, sums)
         return self._factors[order]
 
+    def noise_inflation(self) -> np.ndarray:
+        """Each subset's match variance inflation (n,) from the prefilter's correlated noise
+        (:func:`pcstrain.dic.uncertainty.noise_correlation`; 1 without a prefilter), computed once."""
+        if "noise" not in self._factors:
+            self._factors["noise"] = noise_correlation(self.gx, self.gy, self.origin, self.grid.centres,
+                                                       self.settings.half, self.settings.prefilter_sigma)
+        return self._factors["noise"]
+
     def with_order(self, order: int) -> "Reference":
         """The same prepared reference matched with another shape-function order."""
         return self if order == self.settings.order else replace(self, settings=replace(self.settings, order=order))
@@ -367,12 +375,8 @@ class Reference:
                 continue
             solver.propagate(state)
         valid = state.tried & (state.status == OK) & (state.zncc >= s.zncc_min)
-        cov = match_covariance(self.texture, state.zncc, solver.chol, state.params, valid, s.half, s.order)
-        if s.prefilter_sigma > 0:
-            if "noise" not in self._factors:  # once per reference, like the Hessians
-                self._factors["noise"] = noise_correlation(self.gx, self.gy, self.origin, self.grid.centres, s.half,
-                                                           s.prefilter_sigma)
-            cov *= self._factors["noise"][:, None, None]
+        cov = match_covariance(self.texture, state.zncc, solver.chol, state.params, valid, s.half, s.order,
+                               self.noise_inflation())
         result = DICResult(self.grid.centres.copy(), state.params, state.zncc, valid, state.status, state.iters,
                            s.order, self.grid, cov)
         return grow_failed(self, raw, result) if s.subset_max else result

@@ -23,7 +23,7 @@ from pcstrain.dic.icgn import basis, n_params
 
 
 def match_covariance(texture: np.ndarray, zncc: np.ndarray, chol: np.ndarray, params: np.ndarray,
-                     valid: np.ndarray, half: int, order: int) -> np.ndarray:
+                     valid: np.ndarray, half: int, order: int, inflation: np.ndarray | None = None) -> np.ndarray:
     """Covariance (n, 2, 2) of the displacement (u, v) at each subset centre, px^2.
 
     The converged residual needs no second pass over the images: with the ZNSSD's
@@ -43,6 +43,8 @@ def match_covariance(texture: np.ndarray, zncc: np.ndarray, chol: np.ndarray, pa
         Points to evaluate; the others get NaN.
     half, order
         Subset half-width and shape-function order.
+    inflation : (n,), optional
+        Variance factor per subset for correlated pixel noise (:func:`noise_correlation`).
 
     Returns
     -------
@@ -57,6 +59,8 @@ def match_covariance(texture: np.ndarray, zncc: np.ndarray, chol: np.ndarray, pa
         return out
     m = (2 * half + 1) ** 2
     var = 2.0 * m * texture[k] ** 2 * np.clip(1.0 - zncc[k], 0.0, None) / (m - npar)
+    if inflation is not None:
+        var = var * inflation[k]
     # Translation block of H^-1 = L^-T L^-1: inner products of the columns of L^-1 at u and v.
     e = np.zeros((npar, 2))
     e[0, 0] = e[nb, 1] = 1.0

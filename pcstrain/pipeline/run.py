@@ -399,12 +399,14 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
                     value = getattr(f, name)
                     dset[k] = np.nan if value is None else value
 
+    store = FrameStore(outdir)
+
     def cloud(k: int, f: StereoFrame):
         # Only the valid points, each with its id; a displacement with no frame-0 position stays NaN.
         ok = f.valid
         fields = {"id": series.ids[ok], "zncc": f.zncc[ok], "reprojection_px": f.reproj_px[ok],
                   "displacement_mm": (series.positions[k] - series.positions[0])[ok]}
-        write_ply(f.points[ok], fields, FrameStore(outdir).path(k, ".ply"))
+        write_ply(f.points[ok], fields, store.path(k, ".ply"))
         if f.covariance is not None:
             fields.update(_uncertainty_fields(f, ok))
         if f.subset is not None:
