@@ -409,26 +409,27 @@ def strain_cmd(
     smooth: int = typer.Option(1, help="average every point's position over N frames first (N odd; centred, "
                                        "shrinking at the ends so frame 0 stays the reference; lost points stay "
                                        "lost)"),
+    maps: bool = typer.Option(False, help="also write OUT_maps/COLUMN_FRAME.png: every strain column of every "
+                                          "frame on one colour scale, the cylinder unrolled (the whole "
+                                          "circumference of a 360-degree cloud)"),
 ) -> None:
     """Constant-strain-triangle strains per point and frame, relative to frame 0.
 
     cylinder columns: e_axial and e_circ are the CST stretches along the axis and the
-    circumference; e_radial is the hoop estimator by default (see --radial).
+    circumference; e_radial is the hoop estimator by default (see --radial). From a
+    series.h5 of a subset-DIC reconstruction, strain.csv also gets sigma_COLUMN: each
+    strain's standard deviation propagated from the points' displacement covariances
+    (not with --smooth).
     """
     import numpy as np
 
-    from pcstrain.analysis.strain import surface_strain
-    from pcstrain.io.strain_table import write_strain_csv
-    from pcstrain.io.vtk import write_strain_vtk
-    from pcstrain.io.points_files import read_series
+    from pcstrain.pipeline.strain import maps_folder, run_strain
 
-    surface, measure, weighting = surface.value, measure.value, weighting.value
-    axis, radial = axis and axis.value, radial and radial.value
-    unused = _given(ctx, "normal") if surface == "cylinder" else _given(ctx, "axis")
+    unused = _given(ctx, "normal") if surface == Surface.cylinder else _given(ctx, "axis")
     if unused:
-        raise InputError(f"{unused[0]} does not apply to --surface {surface}")
-    pvd_path = output.parent / f"{output.stem}.pvd"
-    check_outputs({"-o": output}, {"--points": points}, files=[pvd_path], owned=[output.parent / f"{output.stem}_frames"])
+        raise InputError(f"{unused[0]} does not apply to --surface {surface.value}")
+    check_outputs({"-o": output}, {"--points": points}, files=[output.parent / f"{output.stem}.pvd"],
+                  owned=[output.parent / f"{output.stem}_frames"] + ([maps_folder(output)] if maps else []))
     n = None
     if normal is not None:
         try:
@@ -436,24 +437,17 @@ def strain_cmd(
             assert n.shape == (3,) and np.linalg.norm(n) > 0
         except (ValueError, AssertionError):
             raise InputError(f"--normal {normal!r}: expected three numbers nx,ny,nz, not all zero") from None
-    series = read_series(points)
-    if smooth != 1:
-        from pcstrain.analysis.smoothing import smooth_series
-
-        series = smooth_series(series, smooth)
-    if surface != "cylinder" and (radial is not None or axis is not None):
-        raise InputError("--radial and --axis apply to --surface cylinder")
-    radial = radial or ("axis" if axis is not None else "hoop")
-    field = surface_strain(series, surface, measure, spacing=spacing, normal=n, axis=axis or "frame",
-                           weighting=weighting, radial=radial)
-    write_strain_csv(field, output)
-    pvd = write_strain_vtk(field.positions, field.mesh.triangles, {n: field[n] for n in field.names}, output.parent,
-                           output.stem, ids=field.ids)
-    last = field.values[-1]
+    run = run_strain(points, surface.value, output, measure=measure.value, spacing=spacing, normal=n,
+                     axis=axis and axis.value, weighting=weighting.value, radial=radial and radial.value,
+                     smooth=smooth, maps=maps)
+    field = run.field
+    F, N = field.valid.shape
     means = ", ".join(f"{c} {np.nanmean(field[c][-1]):+.6f}" for c in field.columns)
-    lost = int(np.sum(~np.isfinite(last[:, 0])))
-    _say(f"{output}: {series.n_frames} frames x {series.n_points} points, {len(field.mesh.triangles)} triangles; "
-         f"last frame mean {means}; {lost} points without strain there; ParaView series {pvd}")
+    lost = int(np.sum(~np.isfinite(field.values[-1, :, 0])))
+    _say(f"{output}: {F} frames x {N} points, {len(field.mesh.triangles)} triangles; "
+         f"last frame mean {means}; {lost} points without strain there"
+         + ("; with sigma columns" if run.sigmas else "") + f"; ParaView series {run.pvd}"
+         + (f"; maps in {run.maps}" if run.maps else ""))
 
 
 @app.command("triaxial")

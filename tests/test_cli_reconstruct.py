@@ -50,6 +50,7 @@ def test_reconstruct_outputs_and_resume(tyre_files, tmp_path, capsys, caplog):
     d = series.positions[2, ok] - series.positions[0, ok]
     assert np.allclose(d, R0 @ [0.2, 0, 0], atol=0.005)
     _assert_uncertainties(out, series)
+    _assert_strain_sigmas(out, capsys)
     first = (out / "points.csv").read_bytes()
     # Interrupted after frame 1: frame 2's file is gone; a rerun redoes only that and ends identical.
     (out / "frames" / "frame_00002.npz").unlink()
@@ -76,6 +77,34 @@ def _assert_uncertainties(out, series):
     cloud = pv.read(out / "frames" / "frame_00001.vtp")
     assert cloud["sigma_mm"].shape == (int(ok[1].sum()), 3) and cloud["covariance_mm2"].shape[1] == 9
     assert np.allclose(cloud["sigma_mm"], np.sqrt(var[ok[0].sum():][:int(ok[1].sum())]))
+
+
+def _assert_strain_sigmas(out, capsys):
+    """pcstrain strain on series.h5 writes sigma_COLUMN (the CST propagation of the stored covariances); on
+    points.csv, which has none, it writes no sigma columns; --maps draws every column of every later frame."""
+    import h5py
+
+    from pcstrain.analysis.strain import column_sigmas, surface_strain
+
+    code, stdout, err = _run(["strain", "--points", str(out / "series.h5"), "--surface", "plane", "-o",
+                              str(out / "strain.csv"), "--maps"], capsys)
+    assert code == 0 and "with sigma columns" in stdout, err
+    df = pd.read_csv(out / "strain.csv")
+    assert list(df.columns[-3:]) == ["sigma_e_xx", "sigma_e_yy", "sigma_e_xy"]
+    later = df[df.frame > 0]
+    has = later.e_xx.notna()
+    assert has.sum() > 50 and np.all(later.sigma_e_xx[has] > 0) and later.sigma_e_xx[~has].isna().all()
+    assert 1e-6 < later.sigma_e_xx[has].median() < 1e-3  # thousandths of a px over 24 px spacings
+    with h5py.File(out / "series.h5") as h5:
+        dcov = h5["displacement_covariance"][...]
+    expect = column_sigmas(surface_strain(read_series(out / "series.h5")), dcov)["e_yy"].ravel()
+    assert np.allclose(df.sigma_e_yy, expect, rtol=1e-6, equal_nan=True)
+    assert sorted(p.name for p in (out / "strain_maps").iterdir()) == [
+        f"{c}_{k:02d}.png" for c in ("e_xx", "e_xy", "e_yy") for k in (1, 2)]
+    code, stdout, err = _run(["strain", "--points", str(out / "points.csv"), "--surface", "plane", "-o",
+                              str(out / "strain_csv.csv")], capsys)
+    assert code == 0 and "sigma" not in stdout and not any(c.startswith("sigma") for c in
+                                                           pd.read_csv(out / "strain_csv.csv").columns)
 
 
 def test_reconstruct_bad_input(tyre_files, tmp_path, capsys):

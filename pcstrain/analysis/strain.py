@@ -54,7 +54,9 @@ class StrainField:
 
     ``names`` are the component names in the order of ``values`` (F, N, K) (see
     :data:`COMPONENTS`); ``valid`` (F, N) marks the points with a position, which
-    ``positions`` (F, N, 3, mm) holds (NaN elsewhere).
+    ``positions`` (F, N, 3, mm) holds (NaN elsewhere). ``domain`` (N, 2, mm) is each
+    point's reference position in the surface's flat domain, where the mesh was built:
+    plane coordinates, or arc length and height on the unrolled cylinder.
     """
 
     surface: str
@@ -67,8 +69,10 @@ class StrainField:
     mesh: Mesh
     frames0: TriangleFrames
     weights: np.ndarray | None
+    domain: np.ndarray
     rigid: list[RigidMotion] = field(default_factory=list)
     cylinders: list[CylinderFit | None] = field(default_factory=list)
+    radial: str = Radial.hoop.value
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.values[..., self.names.index(name)]
@@ -203,7 +207,7 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
                         "stretch; use `measure` stretch, green or log", 100 * peak, 100 * SMALL_STRAIN_LIMIT)
     valid = series.valid.copy()
     return StrainField(surface, measure, names, values, np.where(valid[..., None], series.positions, np.nan), valid,
-                       series.ids.copy(), mesh, frames0, weights, rigid, cylinders)
+                       series.ids.copy(), mesh, frames0, weights, uv, rigid, cylinders, radial)
 
 
 def strain_sigma_series(field: StrainField, covariance: np.ndarray) -> np.ndarray:
@@ -238,6 +242,41 @@ def strain_sigma_series(field: StrainField, covariance: np.ndarray) -> np.ndarra
         sigma = strain_sigma(field.mesh, field.frames0, covariance[f], ok, field.weights)
         out[f] = np.where(np.isfinite(field.values[f, :, :3]), sigma, np.nan)
     return out
+
+
+def column_sigmas(field: StrainField, covariance: np.ndarray) -> dict[str, np.ndarray]:
+    """Standard deviations of a strain table's columns (:attr:`StrainField.columns`), by name.
+
+    The CST components come from :func:`strain_sigma_series`. The hoop radial strain is
+    the circumferential one, so it has its sigma; the ``axis`` estimator's is the point's
+    own radial displacement sigma over its reference radius (the axis fit, from every
+    point, adds little).
+
+    Parameters
+    ----------
+    field : StrainField
+    covariance : (F, N, 3, 3)
+        Each point's displacement covariance from frame 0, mm^2.
+
+    Returns
+    -------
+    dict of str to (F, N) ndarray
+        NaN where the point has no strain.
+    """
+    cst = strain_sigma_series(field, covariance)
+    sigma = {name: cst[..., k] for k, name in enumerate(field.names[:3])}
+    if field.surface == "cylinder":
+        if field.radial == Radial.hoop.value:
+            sigma["e_radial"] = sigma["e_circ"]
+        else:
+            cyl = field.cylinders[0]
+            d = field.positions[0] - cyl.point
+            n = d - np.outer(d @ cyl.axis, cyl.axis)
+            r0 = np.linalg.norm(n, axis=1)
+            n /= r0[:, None]
+            var = np.einsum("ni,fnij,nj->fn", n, np.asarray(covariance, float), n)
+            sigma["e_radial"] = np.where(np.isfinite(field["e_radial"]), np.sqrt(var) / r0, np.nan)
+    return {name: sigma[name] for name in field.columns}
 
 
 def _radius(points: np.ndarray, cyl: CylinderFit) -> np.ndarray:

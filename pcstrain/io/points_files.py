@@ -110,6 +110,31 @@ def read_series_h5(path: str | os.PathLike) -> PointSeries:
         raise InputError(f"{path}: unreadable HDF5 file ({exc})") from None
 
 
+def read_displacement_covariance(path: str | os.PathLike) -> np.ndarray | None:
+    """The per-point displacement covariance (F, N, 3, 3, mm^2) of a series file, if it has one.
+
+    Parameters
+    ----------
+    path : path-like
+        A series.h5 (subset-DIC reconstructions store it) or points.csv (which has none).
+
+    Returns
+    -------
+    ndarray or None
+        None for a CSV, or a series without uncertainties (PTV-only, or an older file).
+    """
+    import h5py
+
+    path = Path(path)
+    if path.suffix.lower() not in (".h5", ".hdf5"):
+        return None
+    try:
+        with h5py.File(path, "r") as h5:
+            return h5["displacement_covariance"][...] if "displacement_covariance" in h5 else None
+    except OSError as exc:
+        raise InputError(f"{path}: unreadable HDF5 file ({exc})") from None
+
+
 def read_series(path: str | os.PathLike) -> PointSeries:
     """Read points.csv or a pcstrain HDF5 series, by extension."""
     path = Path(path)

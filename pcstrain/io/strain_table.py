@@ -10,7 +10,8 @@ from pcstrain.errors import InputError
 from pcstrain._atomic import atomic_open
 from pcstrain.io.tables import long_form, numeric, read_table, require
 
-def write_strain_csv(field: StrainField, path: str | os.PathLike) -> None:
+def write_strain_csv(field: StrainField, path: str | os.PathLike, sigmas: dict[str, np.ndarray] | None = None
+                     ) -> None:
     """Write ``frame,id,X,Y,Z,<strains>`` for every point and frame, atomically; lost points have empty values.
 
     Parameters
@@ -18,6 +19,8 @@ def write_strain_csv(field: StrainField, path: str | os.PathLike) -> None:
     field : StrainField
         Its :attr:`~pcstrain.analysis.strain.StrainField.columns` are the strain columns.
     path : path-like
+    sigmas : dict of str to (F, N) ndarray, optional
+        Standard deviations by strain column, written after the strains as ``sigma_<column>``.
     """
     import pandas as pd
 
@@ -27,6 +30,8 @@ def write_strain_csv(field: StrainField, path: str | os.PathLike) -> None:
             "X": pos[:, 0], "Y": pos[:, 1], "Z": pos[:, 2]}
     for name in field.columns:
         data[name] = field[name].ravel()
+    for name, value in (sigmas or {}).items():
+        data[f"sigma_{name}"] = value.ravel()
     with atomic_open(path, "w", newline="") as fh:
         pd.DataFrame(data).to_csv(fh, index=False, float_format="%.9g", na_rep="")
 
