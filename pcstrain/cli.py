@@ -488,75 +488,15 @@ def triaxial_cmd(
     gauge; global rows use the apparatus' strains). OUT_table1.csv: E_sec at --e-at and nu at --nu-at with
     E_sec's scatter (the zone's 8 circumferential sectors' spread: a lower bound).
     """
-    import numpy as np
+    from pcstrain.pipeline.triaxial import outputs, run_triaxial
 
-    from pcstrain.analysis.cylinder import parse_zones, zone_strains_of
-    from pcstrain.analysis.smoothing import smooth_frames
-    from pcstrain.io.frame_tables import read_stress_csv
-    from pcstrain.io.strain_table import read_strain_csv
-
-    measure = measure.value
-    if smooth < 1 or smooth % 2 == 0:
-        raise InputError(f"--smooth {smooth}: the window must be an odd number of frames (a centred average)")
-    siblings = (["table1.csv", "modulus.png"] if stress is not None else []) + \
-        (["precision.csv", "point_precision.csv"] if static else [])
     check_outputs({"-o": output}, {"--strain": strain, "--stress": stress, "--global": global_},
-                  files=[_sibling(output, s) for s in siblings])
-    if global_ is not None and (height is None or not height > 0):
-        raise InputError("--global needs --height (the specimen's initial height in mm, > 0)")
-    table = parse_zones(zones) if zones is not None else None
-    ids, pos, e = read_strain_csv(strain, "cylinder")
-    n_frames = len(pos)
-    stress_kpa = read_stress_csv(stress, n_frames) if stress is not None else None
-    if smooth > 1 and not static:  # a static series keeps its raw scatter: the window is the report's
-        pos = smooth_frames(pos, smooth)
-        e = {k: smooth_frames(v, smooth) for k, v in e.items()}
-    result = zone_strains_of(pos, e["e_axial"], e["e_circ"], e["e_radial"], measure, table)
-    if global_ is not None:
-        from pcstrain.analysis.triaxial import global_strains
-        from pcstrain.io.frame_tables import read_global_csv
-        from pcstrain.mesh.surfaces import fit_cylinder
-
-        ok = np.all(np.isfinite(pos[0]), axis=1)
-        apparatus = read_global_csv(global_, n_frames)
-        result["global"] = global_strains(apparatus["ram_mm"], apparatus["dvol_mm3"], height,
-                                          fit_cylinder(pos[0][ok]).radius)
-    precision = None
-    if static:  # computed before anything is written, so a refused report leaves no zones.csv either
-        from pcstrain.analysis.precision import point_precision, static_precision
-
-        window = smooth if smooth > 1 else 5
-        precision = (static_precision(pos, {k: v for k, v in result.items() if k != "global"}, window),
-                     point_precision(pos, window))
-    _write_zones(output, result, stress_kpa, e_at, nu_at)
-    if precision is not None:
-        from pcstrain.io.zone_table import write_point_precision_csv, write_precision_csv
-
-        write_precision_csv(_sibling(output, "precision.csv"), precision[0])
-        write_point_precision_csv(_sibling(output, "point_precision.csv"), ids, *precision[1])
+                  files=outputs(output, stress is not None, static))
+    result = run_triaxial(strain, output, zones=zones, stress=stress, apparatus=global_, height=height,
+                          measure=measure.value, smooth=smooth, static=static, e_at=e_at, nu_at=nu_at)
+    n_frames = len(next(iter(result.values())).axial)
     last = {k: v.axial[-1] for k, v in result.items()}
     _say(f"{output}: {n_frames} frames, zones " + ", ".join(f"{k} (e_axial {v:+.6f} last frame)" for k, v in last.items()))
-
-
-def _sibling(output: Path, suffix: str) -> Path:
-    return output.with_name(f"{output.stem}_{suffix}")
-
-
-def _write_zones(output: Path, result: dict, stress_kpa, e_at: float, nu_at: float) -> None:
-    """zones.csv, and with stress the Table-1 CSV and the E_sec plot beside it."""
-    from pcstrain.io.zone_table import write_table1_csv, write_zones_csv
-
-    if stress_kpa is None:
-        write_zones_csv(output, result)
-        return
-    from pcstrain.analysis.triaxial import modulus_scatter, moduli, table1
-    from pcstrain.render.plots import modulus_plot
-
-    mod = moduli(result, stress_kpa)
-    write_zones_csv(output, result, mod)
-    write_table1_csv(_sibling(output, "table1.csv"), table1(result, stress_kpa, e_at, nu_at), e_at, nu_at)
-    modulus_plot({k: z.axial for k, z in result.items()}, {k: m[0] for k, m in mod.items()},
-                 _sibling(output, "modulus.png"), {k: modulus_scatter(z) for k, z in result.items()})
 
 
 @app.command("gauge", help="""Virtual gauges on a strain.csv: strain-window filter, extensometers, point inspectors.
@@ -622,31 +562,14 @@ def contact_patch_cmd(
                                                     "(default: the reference points' centroid)"),
 ) -> None:
     """Tyre contact patch: sections along the rolling direction, peaks, maps per load, force correlation."""
-
     import numpy as np
 
-    from pcstrain.analysis.contact_patch import analyse_sections, force_correlation, patch_coordinates, vertical_stiffness
-    from pcstrain._atomic import make_folder
-    from pcstrain.io.jsonio import write_json
-    from pcstrain.io.patch_tables import write_peaks_csv, write_sections_csv
-    from pcstrain.io.strain_table import read_strain_csv
-    from pcstrain.io.tables import read_columns
-    from pcstrain.render.plots import field_map, load_plot, section_plot
+    from pcstrain.pipeline.contact_patch import FILES, run_contact_patch
 
     try:
         y0, y1 = (float(v) for v in band.split(":"))
-        assert y0 < y1
-    except (ValueError, AssertionError):
+    except ValueError:
         raise InputError(f"--band {band!r}: expected Y0:Y1 with Y0 < Y1 (mm)") from None
-    if smooth < 1:
-        raise InputError(f"--smooth {smooth}: must be at least 1")
-    check_outputs({}, {"--strain": strain, "--force": force}, folders={"-o": output},
-                  files=[output / n for n in ("sections.csv", "peaks.csv", "contact_patch.json")],
-                  owned=[output / "maps"])
-    ids, positions, strains = read_strain_csv(strain)
-    comps = [c for c in ("e_xx", "e_yy") if c in strains]
-    if not comps:
-        raise InputError(f"{strain}: no e_xx or e_yy column (contact-patch needs a plane strain.csv)")
     c0 = None
     if centre is not None:
         try:
@@ -654,46 +577,13 @@ def contact_patch_cmd(
             assert c0.shape == (3,) and np.all(np.isfinite(c0))
         except (ValueError, AssertionError):
             raise InputError(f"--centre {centre!r}: expected three numbers X,Y,Z") from None
-    coords = patch_coordinates(positions[0], c0)
-    results = {c: analyse_sections(coords, strains[c], (y0, y1), c, smooth) for c in comps}
-    F = positions.shape[0]
-    frames = np.arange(F)
-    fit, stiffness = {}, None
-    if force is not None:
-        fk, fv = read_columns(force, "frame")
-        for c, res in results.items():
-            for what, values in (("at_origin", res.at_origin), ("peak", res.peak_value)):
-                corr = force_correlation(values, frames, fv, fk)
-                fit[f"{c}_{what}"] = {"slope": corr.slope, "intercept": corr.intercept, "r2": corr.r2, "n": corr.n}
-        import pandas as pd
-
-        if "deflection_mm" in pd.read_csv(force, nrows=0).columns:
-            dk, dv = read_columns(force, "frame", "deflection_mm")
-            stiffness = vertical_stiffness(fv, dv, float(np.min(dv)), float(np.max(dv)))
-    make_folder(output / "maps")
-    write_sections_csv(output / "sections.csv", results, ids)
-    write_peaks_csv(output / "peaks.csv", results)
-    for c, res in results.items():
-        limits = tuple(np.nanpercentile(strains[c][1:], [1, 99])) if F > 1 else None
-        for k in range(1, F):  # every load on the same colour scale, so the maps compare
-            field_map(coords[:, 0], coords[:, 1], strains[c][k], output / "maps" / f"{c}_{k:02d}.png", c, limits,
-                      f"frame {k}", "longitudinal (mm)", "lateral (mm)")
-        section_plot({f"frame {k}": res.sections[k] for k in range(1, F)}, output / f"section_{c}.png", c,
-                     {f"frame {k}": res.peaks[k] for k in range(1, F)},
-                     f"{smooth}-point moving average, lateral band {y0:g}..{y1:g} mm")
-        if force is not None:
-            f = fit[f"{c}_peak"]
-            _, i, j = np.intersect1d(frames, fk.astype(int), return_indices=True)
-            load_plot(res.peak_value[i], fv[j], f["slope"], f["intercept"], f["r2"],
-                      output / f"force_vs_{c}_peak.png", f"peak {c}", "force")
-    summary = {"band_mm": [y0, y1], "smooth_points": smooth,
-               "at_origin": {c: r.at_origin.tolist() for c, r in results.items()},
-               "peak": {c: r.peak_value.tolist() for c, r in results.items()},
-               "force_correlation": fit, "vertical_stiffness_per_mm": stiffness}
-    write_json(summary, output / "contact_patch.json")
+    check_outputs({}, {"--strain": strain, "--force": force}, folders={"-o": output},
+                  files=[output / n for n in FILES], owned=[output / "maps"])
+    out = run_contact_patch(strain, output, (y0, y1), force=force, smooth=smooth, centre=c0)
+    fit, stiffness = out["force_correlation"], out["vertical_stiffness_per_mm"]
     best = max(fit.items(), key=lambda kv: kv[1]["r2"]) if fit else None
-    _say(f"{output}: {F} frames, sections of {', '.join(comps)} in band {y0:g}..{y1:g} mm, "
-         f"{sum(len(p) for r in results.values() for p in r.peaks)} peaks"
+    _say(f"{output}: {out['frames']} frames, sections of {', '.join(out['components'])} in band {y0:g}..{y1:g} mm, "
+         f"{out['n_peaks']} peaks"
          + (f"; best force fit {best[0]} R^2 {best[1]['r2']:.4f}" if best else "")
          + (f"; vertical stiffness {stiffness:.4g} per mm" if stiffness is not None else ""))
 

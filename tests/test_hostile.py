@@ -230,7 +230,7 @@ def test_strain_hostile(files, tmp_path, capsys, monkeypatch):
         (["cylinder", "-o", str(tmp_path / "s.csv"), "--normal", "0,0,1"], "--normal does not apply"),
         (["dome", "-o", str(tmp_path / "s.csv")], "--surface"),
     ]
-    import pcstrain.analysis.strain as strain
+    import pcstrain.pipeline.strain as strain
 
     with monkeypatch.context() as m:
         _must_not_run(m, strain, "surface_strain")
