@@ -43,7 +43,7 @@ def read_grey(path: str | os.PathLike, native: bool = False) -> np.ndarray:
         raise InputError(f"{path}: empty file")
     flags = cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR
     # Decoded from the file itself: holding the file's bytes as well would add its size to the peak.
-    img = cv2.imread(str(path), flags)
+    img = _read_into(path, flags)
     if img is None:  # a path OpenCV cannot open itself (e.g. non-ASCII on Windows): decode its bytes
         img = cv2.imdecode(np.fromfile(str(path), dtype=np.uint8), flags)
     if img is None or img.size == 0:
@@ -52,6 +52,35 @@ def read_grey(path: str | os.PathLike, native: bool = False) -> np.ndarray:
         code = cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
         img = cv2.cvtColor(img, code)
     return img if native else img.astype(np.float64)
+
+
+#: PIL's modes of the grey images OpenCV decodes into an array of the same shape, and their types.
+_GREY_MODES = {"L": np.uint8, "I;16": np.uint16, "I;16L": np.uint16, "I;16B": np.uint16}
+
+
+def _read_into(path: Path, flags: int) -> np.ndarray | None:
+    """``cv2.imread``, into an array made beforehand for a grey file: left to allocate its own,
+    OpenCV decodes into a buffer and copies it out (twice the image's size at the peak)."""
+    import warnings
+
+    from PIL import Image
+
+    dst = None
+    if cv2.haveImageReader(str(path)):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+                with Image.open(path) as im:  # the header only
+                    if im.mode in _GREY_MODES:
+                        dst = np.empty(im.size[::-1], _GREY_MODES[im.mode])
+        except Exception:  # noqa: BLE001 -- whatever PIL cannot read, OpenCV is asked alone
+            dst = None
+    if dst is not None:
+        try:
+            return cv2.imread(str(path), dst, flags)  # None when the data do not decode
+        except cv2.error:  # another shape or type than the header said (e.g. an EXIF rotation)
+            pass
+    return cv2.imread(str(path), flags)
 
 
 def read_grey_u8(path: str | os.PathLike) -> np.ndarray:

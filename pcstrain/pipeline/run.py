@@ -24,6 +24,7 @@ from pcstrain.pipeline.cluster import check_address, cluster, host_threads
 from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
 from pcstrain._atomic import atomic_path, make_folder
+from pcstrain._heap import release_freed
 from pcstrain.io.clouds import write_ply
 from pcstrain.io.vtk import write_vtk_series
 from pcstrain.io.jsonio import write_json
@@ -58,8 +59,8 @@ def _report_redone(outdir: Path, redone: dict[int, list[str]]) -> None:
 RESIDUAL_JUMP = 3.0
 RESIDUAL_FLOOR_PX = 0.1
 
-def _read_checked(path: Path, shape: tuple[int, int]) -> np.ndarray:
-    img = read_grey(path)
+def _read_checked(path: Path, shape: tuple[int, int], native: bool = False) -> np.ndarray:
+    img = read_grey(path, native=native)
     if img.shape != shape:
         raise InputError(f"{path}: image is {img.shape[1]}x{img.shape[0]}, frame 0 of this camera is "
                          f"{shape[1]}x{shape[0]}")
@@ -78,7 +79,7 @@ def _frame_task(recon: StereoReconstructor, paths: list[Path], shapes: list[tupl
         if not Path(p).is_file():
             raise InputError(f"dask worker {get_worker().address} cannot read {p}: the workers need the images at the "
                              f"same path as this machine (a shared filesystem)")
-    frame, _ = recon.frame([_read_checked(p, shape) for p, shape in zip(paths, shapes)])
+    frame, _ = recon.frame([_read_checked(p, shape, native=True) for p, shape in zip(paths, shapes)])
     return k, frame
 
 
@@ -132,14 +133,15 @@ def run(job: RunSettings) -> PointSeries:
 
 
 class _Images:
-    """Frame 0's images in memory, every other frame's read (and checked against them) when asked for."""
+    """Frame 0's images in memory, every other frame's read (and checked against them) when asked for;
+    ``native``: in the file's own type (subset DIC takes any), a fraction of float64's memory."""
 
-    def __init__(self, frames: list[list[Path]]) -> None:
-        self.frames = frames
-        self.first = [read_grey(p) for p in frames[0]]
+    def __init__(self, frames: list[list[Path]], native: bool = False) -> None:
+        self.frames, self.native = frames, native
+        self.first = [read_grey(p, native=native) for p in frames[0]]
 
     def __call__(self, k: int, c: int) -> np.ndarray:
-        return self.first[c] if k == 0 else _read_checked(self.frames[k][c], self.first[c].shape)
+        return self.first[c] if k == 0 else _read_checked(self.frames[k][c], self.first[c].shape, self.native)
 
     def camera(self, c: int, start: int = 0):
         """Camera ``c``'s images from frame ``start`` on."""
@@ -150,7 +152,7 @@ class _Images:
 def _reconstruct_locked(job: RunSettings) -> PointSeries:
     rig, frames = job.rig, job.frames
     _check_cell(rig)
-    images = _Images(frames)
+    images = _Images(frames, native=job.mode == "dic")
     inputs = frame_inputs(job)
     if job.mode in ("ptv", "hybrid"):
         # Dots are tracked frame to frame with their velocities; deterministic, so a rerun
@@ -164,6 +166,7 @@ def _reconstruct_locked(job: RunSettings) -> PointSeries:
     else:
         ordered = _dic_frames(job, images, inputs)
     _check_frames(rig, ordered, frames)
+    release_freed()  # the frames' working arrays are gone: the writers start from a small heap
     series = _series_of(ordered)
     write_outputs(series, ordered, rig, job.outdir)
     job.store.remove_beyond(len(frames))

@@ -22,6 +22,45 @@ def _u8(img: np.ndarray) -> np.ndarray:
     return np.clip((a - lo) * 255.0 / max(hi - lo, 1e-9), 0, 255).astype(np.uint8)
 
 
+#: SIFT runs on tiles of this many px a side (plus :data:`SIFT_APRON` around): its scale space of a
+#: whole frame, upsampled 2x, holds ~200 bytes a pixel (over 400 MB at 2 MP).
+SIFT_TILE = 512
+#: Context around each tile, so a small feature near the tile's edge is found and described as in the
+#: whole image (SIFT's descriptor reaches ~10 scales; a speckle feature's scale is a few px).
+SIFT_APRON = 48
+#: At most this many features per image, the strongest (as SIFT's own ``nfeatures`` keeps them).
+MAX_FEATURES = 8000
+
+
+def _features(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """SIFT keypoint positions (k, 2) and descriptors (k, 128) of an 8-bit image, tile by tile.
+
+    Each keypoint is kept by the tile whose core holds it, so none is found twice; of all
+    tiles' keypoints the :data:`MAX_FEATURES` strongest are described (in their own tiles).
+    """
+    sift = cv2.SIFT_create(nfeatures=MAX_FEATURES)
+    H, W = image.shape
+    tiles, found = [], []
+    for y0 in range(0, H, SIFT_TILE):
+        for x0 in range(0, W, SIFT_TILE):
+            X0, Y0 = max(x0 - SIFT_APRON, 0), max(y0 - SIFT_APRON, 0)
+            tile = (X0, Y0, x0 + SIFT_TILE + SIFT_APRON, y0 + SIFT_TILE + SIFT_APRON)
+            kps = sift.detect(image[Y0:tile[3], X0:tile[2]], None)
+            p = np.array([k.pt for k in kps]).reshape(-1, 2) + (X0, Y0)
+            own = np.all((p >= (x0, y0)) & (p < (x0 + SIFT_TILE, y0 + SIFT_TILE)), axis=1)
+            tiles.append(tile)
+            found += [(-k.response, len(tiles) - 1, k) for k, mine in zip(kps, own) if mine]
+    found.sort(key=lambda f: f[0])  # stable: ties keep the tiles' order
+    pts, des = [np.zeros((0, 2))], [np.zeros((0, 128), np.float32)]
+    for t, (X0, Y0, X1, Y1) in enumerate(tiles):
+        kps = [k for _, tt, k in found[:MAX_FEATURES] if tt == t]
+        if kps:
+            kps, d = sift.compute(image[Y0:Y1, X0:X1], kps)
+            pts.append(np.array([k.pt for k in kps]).reshape(-1, 2) + (X0, Y0))
+            des.append(d)
+    return np.concatenate(pts), np.concatenate(des)
+
+
 def feature_seeds(reference: Reference, other: np.ndarray, n_seeds: int = 12, ratio: float = 0.75,
                   accept: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Starting guesses (indices, params) for up to ``n_seeds`` subsets from SIFT matches.
@@ -30,17 +69,16 @@ def feature_seeds(reference: Reference, other: np.ndarray, n_seeds: int = 12, ra
     rays meet): random speckle gives look-alike features, and a local affine fitted to
     a handful of false matches would seed a wrong solution.
     """
-    sift = cv2.SIFT_create(nfeatures=8000)
-    ka, da = sift.detectAndCompute(_u8(reference.image), None)
-    kb, db = sift.detectAndCompute(_u8(other), None)
-    if da is None or db is None or len(ka) < 8 or len(kb) < 8:
+    ka, da = _features(_u8(reference.image))
+    kb, db = _features(_u8(other))
+    if len(ka) < 8 or len(kb) < 8:
         return np.zeros(0, np.int64), np.zeros((0, n_params(reference.settings.order)))
     pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(da, db, k=2)
     good = [m for m, n2 in (p for p in pairs if len(p) == 2) if m.distance < ratio * n2.distance]
     if len(good) < 8:
         return np.zeros(0, np.int64), np.zeros((0, n_params(reference.settings.order)))
-    pa = np.array([ka[m.queryIdx].pt for m in good]) + reference.origin  # the reference image is a crop
-    pb = np.array([kb[m.trainIdx].pt for m in good])
+    pa = ka[[m.queryIdx for m in good]] + reference.origin  # the reference image is a crop
+    pb = kb[[m.trainIdx for m in good]]
     if accept is not None:
         keep = accept(pa, pb)
         pa, pb = pa[keep], pb[keep]

@@ -182,16 +182,16 @@ class StereoReconstructor:
         # Between cameras the images are matched as the settings say (unfiltered by default): one low-pass
         # width in two views of different magnification is not one filter on the surface (on the 360-degree
         # cell rig it misplaced frame-0 points by up to 1 um more); within a camera the views agree.
-        self.cross = Reference.prepare(images0[0], replace(settings, order=CROSS_ORDER), grid=self.reference.grid)
+        cross_ref = Reference.prepare(images0[0], replace(settings, order=CROSS_ORDER), grid=self.reference.grid)
         n = len(self.reference.grid.centres)
         views = [(self.reference.grid.centres.astype(float), np.ones(n, bool), np.ones(n))]
         stereo = [np.zeros((n, 2, 2))]  # the reference camera's subset centres are exact
         cross = []
         warps = [np.broadcast_to(np.eye(2), (n, 2, 2))]
         for k, img in enumerate(images0[1:], start=1):
-            seeds = feature_seeds(self.cross, img, accept=self._consistent(k))
+            seeds = feature_seeds(cross_ref, img, accept=self._consistent(k))
             try:
-                res = self.cross.match(img, initial=seeds if len(seeds[0]) else None)
+                res = cross_ref.match(img, initial=seeds if len(seeds[0]) else None)
             except NoSeedError as exc:
                 cell = " and its cell block" if rig.cell is not None else ""
                 raise InputError(f"camera {rig.names[k]}: the first image matches nothing of camera {rig.names[0]}'s "
@@ -205,10 +205,12 @@ class StereoReconstructor:
         self.stereo_covariance, self.stereo_warp = np.stack(stereo), np.stack(warps)
         self.frame0 = self._assemble(views, (self.stereo_covariance, np.zeros_like(self.stereo_covariance)),
                                      _largest_subset(cross, n))
+        del cross_ref, cross  # frame 0's alone: not held through the series
         self.views = [_CameraView.prepare(img, self.frame0.pixels[k], self.frame0.valid, self.reference.grid, track)
                       for k, img in enumerate(images0[1:], start=1)]
         for ref in [self.reference] + [v.reference for v in self.views]:
             ref.hessian_factors()  # once here, shared by every frame and worker
+            ref.noise_inflation()
 
     def _consistent(self, camera: int):
         """Feature matches into ``camera`` at frame 0 whose rays meet the reference camera's."""

@@ -1,0 +1,54 @@
+"""Memory bounds that hold whatever the machine's load: peak RSS of small steps in fresh processes."""
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _peak_growth_mb(imports: str, code: str, *args: str) -> float:
+    """MB by which the peak RSS of a fresh process exceeds its RSS after ``imports`` while it runs ``code``."""
+    script = (f"import os, resource, sys\nimport numpy as np, cv2\n{imports}\n"
+              "before = int(open('/proc/self/statm').read().split()[1]) * os.sysconf('SC_PAGE_SIZE') / 2**20\n"
+              f"{code}\nprint(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 - before)\n")
+    out = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, check=True,
+                         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    return float(out.stdout.split()[-1])
+
+
+def test_read_grey_holds_one_copy_of_the_image(tmp_path):
+    # OpenCV left to allocate decodes into its own buffer and copies it out: twice the image at the peak.
+    path = tmp_path / "big.png"
+    cv2.imwrite(str(path), np.full((6000, 10000), 7, np.uint8))  # 60 MB decoded, a small file
+    grown = _peak_growth_mb("from pcstrain.io.images import read_grey\nfrom PIL import Image; Image.init()  # the header reader's imports",
+                           "img = read_grey(sys.argv[1], native=True); assert img.shape == (6000, 10000)", str(path))
+    assert grown < 1.3 * 60, grown
+
+
+def test_sift_features_tile_by_tile_hold_a_fraction_of_the_frame():
+    # SIFT's scale space of a whole 1 MP frame is ~190 MB (over 400 MB at 2 MP); tiles of 512 px hold ~80 MB.
+    grown = _peak_growth_mb("from pcstrain.stereo.matching import _features",
+                            "rng = np.random.default_rng(0)\n"
+                            "img = cv2.GaussianBlur((rng.random((1024, 1024)) * 255).astype(np.uint8), (0, 0), 1.5)\n"
+                            "pts, des = _features(img); assert len(pts) > 1000")
+    assert grown < 130, grown
+
+
+def test_tiled_features_are_the_whole_images():
+    from scipy.spatial import cKDTree
+
+    from pcstrain.stereo.matching import MAX_FEATURES, _features
+
+    rng = np.random.default_rng(1)
+    img = cv2.GaussianBlur((rng.random((300, 800)) * 255).astype(np.uint8), (0, 0), 1.5)
+    pts, des = _features(img)
+    kps, whole = cv2.SIFT_create(nfeatures=MAX_FEATURES).detectAndCompute(img, None)
+    # Nearly every whole-image keypoint is found at the same place with the same descriptor (a place
+    # can hold several keypoints, one per dominant orientation: the closest descriptor among them).
+    dist, near = cKDTree(pts).query(np.array([k.pt for k in kps]), k=4)
+    same = (dist < 1e-3) & (np.linalg.norm(whole[:, None, :] - des[near], axis=2) < 1.0)
+    assert same.any(axis=1).mean() > 0.95, same.any(axis=1).mean()
+    assert abs(len(pts) - len(kps)) < 0.05 * len(kps)
