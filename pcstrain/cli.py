@@ -409,6 +409,8 @@ def strain_cmd(
     smooth: int = typer.Option(1, help="average every point's position over N frames first (N odd; centred, "
                                        "shrinking at the ends so frame 0 stays the reference; lost points stay "
                                        "lost)"),
+    workers: int = typer.Option(1, help="parallel chunks of frames (dask processes)"),
+    scheduler: Optional[str] = typer.Option(None, help="address of a dask distributed scheduler"),
 ) -> None:
     """Constant-strain-triangle strains per point and frame, relative to frame 0.
 
@@ -417,7 +419,7 @@ def strain_cmd(
     """
     import numpy as np
 
-    from pcstrain.analysis.strain import surface_strain
+    from pcstrain.pipeline.strain import strain_series
     from pcstrain.io.strain_table import write_strain_csv
     from pcstrain.io.vtk import write_strain_vtk
     from pcstrain.io.points_files import read_series
@@ -444,8 +446,10 @@ def strain_cmd(
     if surface != "cylinder" and (radial is not None or axis is not None):
         raise InputError("--radial and --axis apply to --surface cylinder")
     radial = radial or ("axis" if axis is not None else "hoop")
-    field = surface_strain(series, surface, measure, spacing=spacing, normal=n, axis=axis or "frame",
-                           weighting=weighting, radial=radial)
+    if workers < 1:
+        raise InputError(f"--workers {workers}: must be at least 1")
+    field = strain_series(series, workers, scheduler, surface=surface, measure=measure, spacing=spacing, normal=n,
+                          axis=axis or "frame", weighting=weighting, radial=radial)
     write_strain_csv(field, output)
     pvd = write_strain_vtk(field.positions, field.mesh.triangles, {n: field[n] for n in field.names}, output.parent,
                            output.stem, ids=field.ids)

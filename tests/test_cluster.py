@@ -161,3 +161,25 @@ def test_bad_scheduler_is_one_line_within_seconds(scene, tmp_path, capsys, addre
                         capsys)
     assert time.perf_counter() - t < 10
     _assert_one_line_error(code, err, address, needle)
+
+
+def test_strain_in_chunks_on_the_cluster_is_identical_to_one_pass(dask_cluster, serial, tmp_path, capsys,
+                                                                  monkeypatch):
+    import pcstrain.pipeline.strain as stage
+
+    points = tmp_path / "points.csv"
+    points.write_bytes(serial)
+    monkeypatch.setattr(stage, "VALUES_PER_TASK", 1)  # one frame a task: N_FRAMES chunks
+    here, there = tmp_path / "here", tmp_path / "there"
+    here.mkdir()
+    there.mkdir()
+    args = ["strain", "--points", str(points), "--surface", "plane", "-o"]
+    code, _, err = _run(args + [str(here / "strain.csv")], capsys)
+    assert code == 0, err
+    code, _, err = _run(args + [str(there / "strain.csv"), "--scheduler", dask_cluster.address], capsys)
+    assert code == 0, err
+    assert err == ""
+    written = sorted(p.relative_to(here) for p in here.rglob("*") if p.is_file())
+    assert len(written) > N_FRAMES  # strain.csv, the PVD and a VTP per frame
+    for name in written:
+        assert (there / name).read_bytes() == (here / name).read_bytes(), name

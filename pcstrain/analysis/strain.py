@@ -118,92 +118,176 @@ def surface_strain(series: PointSeries, surface: str = "plane", measure: str = "
     InputError
         On an unknown option or a frame with too few valid points.
     """
-    if surface not in Surface.values():
-        raise InputError(f"`surface` {surface!r}: choose plane or cylinder")
-    if measure not in MEASURES:
-        raise InputError(f"`measure` {measure!r}: choose one of {', '.join(MEASURES)}")
-    if axis not in Axis.values():
-        raise InputError(f"`axis` {axis!r}: choose frame or reference")
-    if radial not in Radial.values():
-        raise InputError(f"`radial` {radial!r}: choose hoop or axis")
-    if radial == "hoop" and axis != "frame":
-        raise InputError(f"`axis` {axis}: applies to `radial` axis (the hoop estimator uses no axis)")
-    if weighting not in Weighting.values():
-        raise InputError(f"weighting {weighting!r}: choose plain or area")
-    ref = series.reference
-    ref_valid = series.valid[0]
-    if ref_valid.sum() < MIN_POINTS:
-        raise InputError(f"frame 0: {int(ref_valid.sum())} valid points, too few for a mesh")
+    plan = StrainPlan.prepare(series, surface, measure, spacing, normal, axis, weighting, remove_rigid, rigid_mask,
+                              radial)
+    return plan.field(series, *plan.frames(series.positions, series.valid))
 
-    if surface == "plane":
-        plane = fit_plane(ref[ref_valid])
-        check_plane(ref[ref_valid], plane)
-        n_ref = plane.normal if normal is None else np.asarray(normal, float) / np.linalg.norm(normal)
-        uv = plane_coords(ref, plane)
 
-        def axes_for(points):  # noqa: ANN001 - local helper
-            return n_ref, _world_x(n_ref)
-        cyl0 = None
-    else:
-        cyl0 = fit_cylinder(ref[ref_valid])
-        check_cylinder(ref[ref_valid], cyl0)  # frame 0's model; later frames may barrel
-        uv = unroll(ref, cyl0)
+@dataclass
+class StrainPlan:
+    """Frame 0's part of a series' strain (mesh, reference triangles, surface fit), shared by every
+    frame: :meth:`frames` computes any run of frames from it alone, in any order or process, and
+    :meth:`field` assembles the runs. Make one with :meth:`prepare`."""
 
-        def axes_for(points, cyl=cyl0):  # noqa: ANN001
-            d = points - cyl.point
-            out = d - np.outer(d @ cyl.axis, cyl.axis)
-            out /= np.linalg.norm(out, axis=1, keepdims=True)
-            return out, np.cross(cyl.axis, out)
+    surface: str
+    measure: str
+    axis: str
+    radial: str
+    remove_rigid: bool
+    rigid_mask: np.ndarray | None
+    ref: np.ndarray
+    ref_valid: np.ndarray
+    mesh: Mesh
+    frames0: TriangleFrames
+    weights: np.ndarray | None
+    normal: np.ndarray | None  # plane: the reference normal
+    cylinder: CylinderFit | None  # cylinder: frame 0's fit
+    r0: np.ndarray | None  # cylinder: frame 0's radii
 
-    mesh = star_mesh(uv, spacing, ref_valid) if spacing is not None else delaunay_mesh(uv, ref_valid)
-    tri = mesh.triangles
-    cent0 = ref[tri].mean(axis=1)
-    orient0, xdir0 = axes_for(cent0)
-    frames0 = triangle_frames(ref, tri, orient0, xdir0)
-    weights = frames0.area if weighting == "area" else None
+    @classmethod
+    def prepare(cls, series: PointSeries, surface: str = "plane", measure: str = "stretch",
+                spacing: int | None = None, normal: np.ndarray | None = None, axis: str = "frame",
+                weighting: str = "plain", remove_rigid: bool = False, rigid_mask: np.ndarray | None = None,
+                radial: str = "hoop") -> "StrainPlan":
+        """Check the options and set up frame 0 (parameters as :func:`surface_strain`).
 
-    names = COMPONENTS[surface]
-    F, N = series.valid.shape
-    values = np.full((F, N, len(names)), np.nan)
-    rigid: list[RigidMotion] = []
-    cylinders: list[CylinderFit | None] = []
-    r0 = _radius(ref, cyl0) if surface == "cylinder" else None
-    for f in range(F):
-        valid = series.valid[f] & ref_valid
-        pos = np.where(valid[:, None], series.positions[f], np.nan)
-        if valid.sum() < MIN_POINTS:
-            raise InputError(f"frame {f}: {int(valid.sum())} valid points, too few for a mesh")
-        motion = fit_rigid(ref, pos, rigid_mask)
-        rigid.append(motion)
-        if remove_rigid:
-            pos = motion.remove(pos)
-        # This frame's cylinder, fitted once, where the radial strain or the small-strain axes need it.
-        current = cyl0
-        if surface == "cylinder" and f > 0 and (measure == "small" or (radial == "axis" and axis == "frame")):
-            current = fit_cylinder(pos[valid], axis_guess=cyl0.axis)
-        cur = None
-        if measure == "small":
-            cent = pos[tri].mean(axis=1)
-            orient, xdir = axes_for(cent, current) if surface == "cylinder" else axes_for(cent)
-            cur = triangle_frames(pos, tri, orient, xdir)
-        eps, ok = strain_tensor(frames0, pos, tri, measure, cur)
-        values[f, :, :5] = mesh.average(components(eps), ok, weights)
-        if surface == "cylinder":
-            about = cyl0 if axis == "reference" else current
-            cylinders.append(about)
-            if radial == "hoop":
-                values[f, :, 5] = values[f, :, 0]
-            else:
-                values[f, :, 5] = np.where(valid, _radial_stretch(_radius(pos, about), r0, measure), np.nan)
-                values[f, ~np.isfinite(values[f, :, 0]), 5] = np.nan
-    if measure == "small":
-        peak = float(np.nanmax(np.abs(values[..., :3]), initial=0.0))
-        if peak > SMALL_STRAIN_LIMIT:
-            log.warning("small (linear) strain reaches %.1f %%: beyond about %.0f %% it misstates rotation and "
-                        "stretch; use `measure` stretch, green or log", 100 * peak, 100 * SMALL_STRAIN_LIMIT)
-    valid = series.valid.copy()
-    return StrainField(surface, measure, names, values, np.where(valid[..., None], series.positions, np.nan), valid,
-                       series.ids.copy(), mesh, frames0, weights, rigid, cylinders)
+        Returns
+        -------
+        StrainPlan
+
+        Raises
+        ------
+        InputError
+            On an unknown option or a frame 0 with too few valid points.
+        """
+        if surface not in Surface.values():
+            raise InputError(f"`surface` {surface!r}: choose plane or cylinder")
+        if measure not in MEASURES:
+            raise InputError(f"`measure` {measure!r}: choose one of {', '.join(MEASURES)}")
+        if axis not in Axis.values():
+            raise InputError(f"`axis` {axis!r}: choose frame or reference")
+        if radial not in Radial.values():
+            raise InputError(f"`radial` {radial!r}: choose hoop or axis")
+        if radial == "hoop" and axis != "frame":
+            raise InputError(f"`axis` {axis}: applies to `radial` axis (the hoop estimator uses no axis)")
+        if weighting not in Weighting.values():
+            raise InputError(f"weighting {weighting!r}: choose plain or area")
+        ref = series.reference
+        ref_valid = series.valid[0]
+        if ref_valid.sum() < MIN_POINTS:
+            raise InputError(f"frame 0: {int(ref_valid.sum())} valid points, too few for a mesh")
+        n_ref = cyl0 = r0 = None
+        if surface == "plane":
+            plane = fit_plane(ref[ref_valid])
+            check_plane(ref[ref_valid], plane)
+            n_ref = plane.normal if normal is None else np.asarray(normal, float) / np.linalg.norm(normal)
+            uv = plane_coords(ref, plane)
+        else:
+            cyl0 = fit_cylinder(ref[ref_valid])
+            check_cylinder(ref[ref_valid], cyl0)  # frame 0's model; later frames may barrel
+            uv = unroll(ref, cyl0)
+            r0 = _radius(ref, cyl0)
+        mesh = star_mesh(uv, spacing, ref_valid) if spacing is not None else delaunay_mesh(uv, ref_valid)
+        plan = cls(surface, measure, axis, radial, remove_rigid, rigid_mask, ref, ref_valid, mesh, None, None, n_ref,
+                   cyl0, r0)
+        tri = mesh.triangles
+        plan.frames0 = triangle_frames(ref, tri, *plan._axes(ref[tri].mean(axis=1)))
+        plan.weights = plan.frames0.area if weighting == "area" else None
+        return plan
+
+    def _axes(self, points: np.ndarray, cyl: CylinderFit | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Each triangle's local normal (or radial) direction and x direction at ``points``."""
+        if self.surface == "plane":
+            return self.normal, _world_x(self.normal)
+        cyl = cyl or self.cylinder
+        d = points - cyl.point
+        out = d - np.outer(d @ cyl.axis, cyl.axis)
+        out /= np.linalg.norm(out, axis=1, keepdims=True)
+        return out, np.cross(cyl.axis, out)
+
+    def frames(self, positions: np.ndarray, valid: np.ndarray, first: int = 0
+               ) -> tuple[np.ndarray, list[RigidMotion], list[CylinderFit | None]]:
+        """Strains of a run of frames.
+
+        Parameters
+        ----------
+        positions : (k, N, 3) ndarray
+            The frames' positions, mm.
+        valid : (k, N) bool ndarray
+        first : int
+            The series index of the run's first frame (frame 0 is the reference).
+
+        Returns
+        -------
+        values : (k, N, C) ndarray
+            The components of :data:`COMPONENTS`, NaN where a point has no strain.
+        rigid : list of RigidMotion
+            Each frame's rigid motion from frame 0.
+        cylinders : list of CylinderFit or None
+            With ``cylinder``: the axis each frame's radial strain is about.
+
+        Raises
+        ------
+        InputError
+            On a frame with too few valid points (named by its series index).
+        """
+        names, tri, measure = COMPONENTS[self.surface], self.mesh.triangles, self.measure
+        values = np.full((len(positions), positions.shape[1], len(names)), np.nan)
+        rigid: list[RigidMotion] = []
+        cylinders: list[CylinderFit | None] = []
+        cyl0 = self.cylinder
+        for i, (points, ok) in enumerate(zip(positions, valid)):
+            f = first + i
+            ok = ok & self.ref_valid
+            pos = np.where(ok[:, None], points, np.nan)
+            if ok.sum() < MIN_POINTS:
+                raise InputError(f"frame {f}: {int(ok.sum())} valid points, too few for a mesh")
+            motion = fit_rigid(self.ref, pos, self.rigid_mask)
+            rigid.append(motion)
+            if self.remove_rigid:
+                pos = motion.remove(pos)
+            # This frame's cylinder, fitted once, where the radial strain or the small-strain axes need it.
+            current = cyl0
+            if cyl0 is not None and f > 0 and (measure == "small" or (self.radial == "axis" and self.axis == "frame")):
+                current = fit_cylinder(pos[ok], axis_guess=cyl0.axis)
+            cur = None
+            if measure == "small":
+                cur = triangle_frames(pos, tri, *self._axes(pos[tri].mean(axis=1), current))
+            eps, good = strain_tensor(self.frames0, pos, tri, measure, cur)
+            values[i, :, :5] = self.mesh.average(components(eps), good, self.weights)
+            if cyl0 is not None:
+                about = cyl0 if self.axis == "reference" else current
+                cylinders.append(about)
+                if self.radial == "hoop":
+                    values[i, :, 5] = values[i, :, 0]
+                else:
+                    values[i, :, 5] = np.where(ok, _radial_stretch(_radius(pos, about), self.r0, measure), np.nan)
+                    values[i, ~np.isfinite(values[i, :, 0]), 5] = np.nan
+        return values, rigid, cylinders
+
+    def field(self, series: PointSeries, values: np.ndarray, rigid: list[RigidMotion],
+              cylinders: list[CylinderFit | None]) -> StrainField:
+        """The series' strain field from the :meth:`frames` of all its frames, in order.
+
+        Parameters
+        ----------
+        series : PointSeries
+        values, rigid, cylinders
+            As :meth:`frames` returns them, joined over the series.
+
+        Returns
+        -------
+        StrainField
+        """
+        if self.measure == "small":
+            peak = float(np.nanmax(np.abs(values[..., :3]), initial=0.0))
+            if peak > SMALL_STRAIN_LIMIT:
+                log.warning("small (linear) strain reaches %.1f %%: beyond about %.0f %% it misstates rotation and "
+                            "stretch; use `measure` stretch, green or log", 100 * peak, 100 * SMALL_STRAIN_LIMIT)
+        valid = series.valid.copy()
+        return StrainField(self.surface, self.measure, COMPONENTS[self.surface], values,
+                           np.where(valid[..., None], series.positions, np.nan), valid, series.ids.copy(), self.mesh,
+                           self.frames0, self.weights, rigid, cylinders)
 
 
 def strain_sigma_series(field: StrainField, covariance: np.ndarray) -> np.ndarray:

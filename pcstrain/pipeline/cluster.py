@@ -60,14 +60,20 @@ def cluster(workers: int = 1, scheduler: str | None = None) -> Iterator[object |
         yield None
         return
     # dask's own notices (workers joining, leaving, closing) are not the user's business; its errors are.
-    chatter = logging.getLogger("distributed")
-    level = chatter.level
-    chatter.setLevel(logging.ERROR)
+    # Its modules' loggers have levels of their own (dask's logging config), so each is quietened.
+    import distributed  # noqa: F401 -- its loggers exist from here on
+
+    chatter = [logging.getLogger(name) for name in list(logging.root.manager.loggerDict)
+               if name.split(".")[0] == "distributed"]
+    levels = [logger.level for logger in chatter]
+    for logger in chatter:
+        logger.setLevel(logging.ERROR)
     try:
         with _client(workers, scheduler) as client:
             yield client
     finally:
-        chatter.setLevel(level)
+        for logger, level in zip(chatter, levels):
+            logger.setLevel(level)
 
 
 @contextmanager
