@@ -412,6 +412,8 @@ def strain_cmd(
     maps: bool = typer.Option(False, help="also write OUT_maps/COLUMN_FRAME.png: every strain column of every "
                                           "frame on one colour scale, the cylinder unrolled (the whole "
                                           "circumference of a 360-degree cloud)"),
+    workers: int = typer.Option(1, help="parallel chunks of frames (dask processes)"),
+    scheduler: Optional[str] = typer.Option(None, help="address of a dask distributed scheduler"),
 ) -> None:
     """Constant-strain-triangle strains per point and frame, relative to frame 0.
 
@@ -439,7 +441,7 @@ def strain_cmd(
             raise InputError(f"--normal {normal!r}: expected three numbers nx,ny,nz, not all zero") from None
     run = run_strain(points, surface.value, output, measure=measure.value, spacing=spacing, normal=n,
                      axis=axis and axis.value, weighting=weighting.value, radial=radial and radial.value,
-                     smooth=smooth, maps=maps)
+                     smooth=smooth, maps=maps, workers=workers, scheduler=scheduler)
     field = run.field
     F, N = field.valid.shape
     means = ", ".join(f"{c} {np.nanmean(field[c][-1]):+.6f}" for c in field.columns)

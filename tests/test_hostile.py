@@ -233,7 +233,7 @@ def test_strain_hostile(files, tmp_path, capsys, monkeypatch):
     import pcstrain.pipeline.strain as strain
 
     with monkeypatch.context() as m:
-        _must_not_run(m, strain, "surface_strain")
+        _must_not_run(m, strain, "strain_series")
         for extra, needle in cases:
             code, _, err = _run(base + extra, capsys)
             _assert_one_line_error(code, err, needle)
