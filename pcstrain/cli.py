@@ -145,6 +145,7 @@ def calibrate_rig_cmd(
     output: Path = typer.Option(..., "-o", "--output", help="calibration.json to write"),
     fix_k3: bool = typer.Option(False, help="hold k3 at zero (narrow lenses, few views)"),
     debug_dir: Optional[Path] = typer.Option(None, help="folder for each view with its detected, labelled targets drawn"),
+    lens: Lens = typer.Option(Lens.standard, help="lens model of every camera, as for calibrate stereo"),
 ) -> None:
     """Calibrate N cameras jointly from board views not every camera sees (one bundle adjustment)."""
     from pcstrain.io.images import expand_glob
@@ -153,7 +154,7 @@ def calibrate_rig_cmd(
     if len(globs) < 2:
         raise InputError("calibrate rig needs at least two cameras (--image CAMERA=GLOB twice or more)")
     files = {n: expand_glob(g, f"images for camera {n}") for n, g in globs.items()}
-    rig, report = _calibrate_board_rig(board, files, output, fix_k3, debug_dir)
+    rig, report = _calibrate_board_rig(board, files, output, fix_k3, debug_dir, lens.value)
     centres = ", ".join(f"{n} ({c.center[0]:.1f}, {c.center[1]:.1f}, {c.center[2]:.1f})" for n, c in rig.cameras.items())
     _say(f"{output}: {len(rig.cameras)} cameras, RMS {report.rms_px:.4f} px, {len(report.view_names)} views; "
          f"centres mm {centres}")
@@ -169,7 +170,7 @@ def _calibrate_board_rig(board: str, files: dict, output: Path, fix_k3: bool, de
     """Detect, calibrate and write calibration.json; the per-view lines of the report are printed."""
     import cv2
 
-    from pcstrain.camera.boards import calibrate_rig, calibrate_stereo, parse_board
+    from pcstrain.camera.boards import calibrate_rig, parse_board
     from pcstrain.io.calibration import save_rig
     from pcstrain.io.images import pair_frames, read_grey_u8
 
@@ -178,12 +179,8 @@ def _calibrate_board_rig(board: str, files: dict, output: Path, fix_k3: bool, de
     spec = parse_board(board)
     images = {n: [read_grey_u8(f) for f in fs] for n, fs in files.items()}
     names = {n: [f.name for f in fs] for n, fs in files.items()}
-    if lens == "standard":
-        rig, report = calibrate_rig(spec, images, names, flags=cv2.CALIB_FIX_K3 if fix_k3 else 0, debug_dir=debug_dir)
-    else:
-        flags = (cv2.fisheye.CALIB_FIX_K3 if lens == "fisheye" else cv2.CALIB_FIX_K3) if fix_k3 else 0
-        rig, report = calibrate_stereo(spec, images["left"], images["right"], names["left"], flags=flags, lens=lens,
-                                       right_names=names["right"], debug_dir=debug_dir)
+    rig, report = calibrate_rig(spec, images, names, flags=cv2.CALIB_FIX_K3 if fix_k3 else 0, debug_dir=debug_dir,
+                                lens=lens)
     save_rig(rig, output)
     if debug_dir is not None:
         from pcstrain.render.plots import epipolar_plot, reprojection_plot

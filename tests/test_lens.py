@@ -8,10 +8,11 @@ import pytest
 
 from pcstrain.camera.model import Camera
 from pcstrain.errors import InputError
+from pcstrain.camera.rig import Rig
 from pcstrain.io.calibration import load_rig, rig_from_dict, rig_to_dict, save_rig
 from pcstrain.synth.rigs import WIDE_LENSES, wide_angle_camera, wide_angle_stereo_rig
 
-#: Board-corner noise (px): what sub-pixel detection leaves on rendered boards (test_boards.py).
+#: Board-corner noise (px): what sub-pixel detection leaves on rendered boards through a 90-degree lens.
 NOISE = 0.02
 POSE = dict(R=cv2.Rodrigues(np.array([0.1, -0.25, 0.05]))[0], t=[10.0, -5.0, 200.0])
 
@@ -109,65 +110,88 @@ def test_opencv_file_with_rational_coefficients_imports_as_rational(tmp_path):
     assert np.allclose(got.cameras["right"].dist, WIDE_LENSES["rational"])
 
 
-@pytest.mark.parametrize("lens", ["rational", "fisheye"])
-def test_stereo_calibration_through_a_90_degree_lens(lens):
-    """The tyre paper's rig with 90-degree lenses, calibrated from board corners (exact projections
-    plus 0.02 px noise, the sub-pixel detection of rendered boards; benchmarks/bench_lens.py renders
-    and detects them): each camera's own views span its whole field, corners included, and shared
-    views lie on the patch. The fit reprojects within 0.1 px and triangulates within 0.01 mm over
-    the whole common field."""
-    from pcstrain.camera.boards import _calibrate_pair, object_points, parse_board
-    from pcstrain.camera.rig import Rig
-    from pcstrain.stereo.triangulate import triangulate
-    from pcstrain.synth.boards import look_at_pose
-    from pcstrain.synth.rigs import field_board_poses
-    from pcstrain.synth.tyre import paper_rig
+def _paper_rig_board_views(lens: str, repeats: int):
+    """The tyre paper's rig with 90-degree lenses and its board detections at NOISE px: the precision
+    rendered chessboards through this lens detect to (0.019 / 0.011 px rms in x / y,
+    benchmarks/bench_lens_budget.py prints it)."""
+    from pcstrain.synth.tyre import paper_board_detections, paper_rig
 
     rig, R0, t0 = paper_rig(lens)
-    spec = parse_board("chessboard:11:8:12")
-    obj = object_points(spec).astype(np.float32)
-    rng = np.random.default_rng(2)
-    cams = list(rig.cameras.values())
-    size = rig.reference.image_size
-    w, h = size
+    spec, _, dets = paper_board_detections(rig, R0, t0, NOISE, repeats)
+    return rig, R0, t0, spec, dets
 
-    def seen(c, X):
-        uv = c.project(X)
-        return uv, bool(np.all((uv >= 1) & (uv <= [w - 2, h - 2])))
 
-    def corners(c, R, t):
-        return (c.project(obj @ R.T + t) + rng.normal(0, NOISE, (len(obj), 2))).astype(np.float32)
+def _liner_error(rig, R0, t0, est) -> np.ndarray:
+    """Triangulation error (mm) through ``est`` of exact pixels of the liner near the patch, round and
+    deflected 20 mm, wherever both cameras see it (the common field's corners included)."""
+    from pcstrain.stereo.triangulate import triangulate
 
-    singles = []
-    for c in cams:
-        own = [(R, t) for R, t in field_board_poses(Rig({"c": c}), spec, distance=250.0, reach=0.57, grid=(4, 3))]
-        own = [p for p in own if seen(c, obj @ p[0].T + p[1])[1]]
-        singles.append(([obj] * len(own), [corners(c, *p) for p in own]))
-    middle = np.mean([c.center for c in cams], axis=0)
-    shared = []
-    for x in np.linspace(-60, 60, 5):
-        for y in np.linspace(-60, 60, 5):
-            for z in (0.0, 25.0):
-                R, t = look_at_pose(middle, R0 @ np.array([x, y, z]) + t0, tuple(rng.uniform(-20, 20, 2)),
-                                    rng.uniform(-30, 30), obj[:, :2].mean(axis=0))
-                if all(seen(c, obj @ R.T + t)[1] for c in cams):
-                    shared.append((R, t))
-    assert len(shared) >= 30
-    il, ir = ([corners(c, R, t) for R, t in shared] for c in cams)
-    rms, K1, d1, K2, d2, R, T, _, _, _ = _calibrate_pair([obj] * len(shared), il, ir, size, size, lens, 0, tuple(singles))
-    assert rms <= 0.1
-    est = [Camera(K=K1, dist=d1, image_size=size, model=lens), Camera(K=K2, dist=d2, R=R, t=T, image_size=size, model=lens)]
-    # The liner near the patch, round and deflected 20 mm, wherever both cameras see it.
+    w, h = rig.reference.image_size
     a, b = np.meshgrid(np.linspace(-200, 200, 81), np.linspace(-150, 150, 61))
     X = np.vstack([(np.column_stack([a.ravel(), b.ravel(), np.full(a.size, z)])) @ R0.T + t0 for z in (0.0, 20.0)])
-    uv = [c.project(X) for c in cams]
+    uv = [c.project(X) for c in rig.cameras.values()]
     both = np.all([np.all((q >= 0) & (q <= [w - 1, h - 1]), axis=1) for q in uv], axis=0)
-    Xe, _ = triangulate(Rig({"left": est[0], "right": est[1]}), [q[both] for q in uv])
-    err = np.linalg.norm(Xe - X[both], axis=1)
-    print(f"{lens}: RMS {rms:.4f} px, {both.sum()} points, triangulation error rms "
-          f"{np.sqrt(np.mean(err ** 2)):.4f} mm, max {err.max():.4f} mm")
-    # Floors measured at 0.02 px corner noise. The brief's 0.01 mm is not reached: with the noise
-    # removed the error is below 1e-6 mm, so it is the estimate's scatter, not the lens model.
-    assert np.sqrt(np.mean(err ** 2)) <= 0.025
-    # The rational model (14 free terms) bends away past the outermost board corners.
-    assert err.max() <= (0.04 if lens == "fisheye" else 0.3)
+    assert both.sum() > 5000
+    Xe, _ = triangulate(est, [q[both] for q in uv])
+    return np.linalg.norm(Xe - X[both], axis=1)
+
+
+def _opencv_fisheye_stereo(spec, dets, size) -> Rig:
+    """The reference fit: OpenCV's fisheye calibration of each camera alone (all its views), then its
+    stereo calibration on the shared views with those intrinsics held."""
+    from pcstrain.camera.boards import target_points
+
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+    o = lambda d: target_points(spec, d.ids).reshape(-1, 1, 3)  # noqa: E731
+    p = lambda d: d.image_points.reshape(-1, 1, 2)  # noqa: E731
+    intr = [cv2.fisheye.calibrate([o(d) for d in ds if d], [p(d) for d in ds if d], size, None, None, flags=flags,
+                                  criteria=crit)[1:3] for ds in dets.values()]
+    left, right = dets.values()
+    both = [(a, b) for a, b in zip(left, right) if a and b]
+    out = cv2.fisheye.stereoCalibrate([o(a) for a, _ in both], [p(a) for a, _ in both], [p(b) for _, b in both],
+                                      *intr[0], *intr[1], size, flags=flags | cv2.fisheye.CALIB_FIX_INTRINSIC,
+                                      criteria=crit)
+    R, T = np.asarray(out[5], float), np.ravel(out[6])
+    return Rig({"left": Camera(K=intr[0][0], dist=np.ravel(intr[0][1]), image_size=size, model="fisheye"),
+                "right": Camera(K=intr[1][0], dist=np.ravel(intr[1][1]), R=R, t=T, image_size=size, model="fisheye")})
+
+
+def _bundle(spec, dets, size, lens):
+    from pcstrain.camera.boards import calibrate_detections
+
+    files = {n: [f"{n}_{k}.png" for k in range(len(ds))] for n, ds in dets.items()}
+    return calibrate_detections(spec, dets, {n: size for n in dets}, files, lens=lens)
+
+
+def test_90_degree_lens_calibrates_through_the_bundle_better_than_opencv():
+    """One calibration path for every lens model: the bundle adjustment fits the fisheye model of
+    both cameras with their relative pose (59 views), reprojects within 0.1 px, reports sigmas of
+    every coefficient, and triangulates the whole common field at least as well as OpenCV's
+    fisheye stereo calibration of the same views (measured 0.011 against 0.022 mm rms)."""
+    rig, R0, t0, spec, dets = _paper_rig_board_views("fisheye", repeats=1)
+    size = rig.reference.image_size
+    est, report = _bundle(spec, dets, size, "fisheye")
+    assert report.rms_px <= 0.1 and not report.rejected
+    assert all(c.model == "fisheye" for c in est.cameras.values())
+    sigma = est.extra["sigma"]["right"]
+    assert len(sigma["dist"]) == 4 and all(0 < s < 0.01 for s in sigma["dist"]) and max(sigma["center"]) > 0
+    assert "left-right" in report.epipolar
+    err = _liner_error(rig, R0, t0, est)
+    ref = _liner_error(rig, R0, t0, _opencv_fisheye_stereo(spec, dets, size))
+    rms, ref_rms = np.sqrt(np.mean(err ** 2)), np.sqrt(np.mean(ref ** 2))
+    print(f"bundle {rms:.4f} mm rms, max {err.max():.4f}; OpenCV {ref_rms:.4f} mm rms, max {ref.max():.4f}")
+    assert rms <= ref_rms and err.max() <= ref.max()
+    assert rms <= 0.012 and err.max() <= 0.015
+
+
+@pytest.mark.slow
+def test_90_degree_lens_triangulates_within_0_01_mm_across_the_field():
+    """Issue item: triangulation within 0.01 mm across the whole common field, corners included,
+    reprojection RMS <= 0.1 px. Twice the views of the test above (117) at the same corner
+    precision halve the calibration's scatter (measured 0.0049 mm rms, 0.0061 max)."""
+    rig, R0, t0, spec, dets = _paper_rig_board_views("fisheye", repeats=2)
+    est, report = _bundle(spec, dets, rig.reference.image_size, "fisheye")
+    assert report.rms_px <= 0.1
+    err = _liner_error(rig, R0, t0, est)
+    assert err.max() <= 0.01

@@ -334,50 +334,16 @@ def _check_lens(lens: str) -> None:
 
 
 def _calibrate_mono(obj: list, img: list, size: tuple[int, int], lens: str, flags: int):
-    """One camera's (rms, K, dist, rvecs, tvecs) by OpenCV's calibration for ``lens``."""
+    """One camera's (rms, K, dist, rvecs, tvecs) by OpenCV's calibration for ``lens``; of ``flags``
+    (``cv2.calibrateCamera``'s) the fisheye model takes ``CALIB_FIX_K3`` only."""
     if lens == "fisheye":
+        fix = cv2.fisheye.CALIB_FIX_K3 if flags & cv2.CALIB_FIX_K3 else 0
         rms, K, dist, rvecs, tvecs = cv2.fisheye.calibrate(
             [o.reshape(-1, 1, 3).astype(np.float64) for o in obj], [p.reshape(-1, 1, 2).astype(np.float64) for p in img],
-            size, None, None, flags=_FISHEYE_FLAGS | flags, criteria=_CRITERIA)
+            size, None, None, flags=_FISHEYE_FLAGS | fix, criteria=_CRITERIA)
     else:
         rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, size, None, None, flags=flags | _LENS_FLAGS[lens])
     return rms, K, np.ravel(dist)[:LENS_MODELS[lens]], rvecs, tvecs
-
-
-def _calibrate_pair(obj: list, il: list, ir: list, size_l, size_r, lens: str, flags: int,
-                    singles: tuple[tuple[list, list], tuple[list, list]] = (([], []), ([], []))):
-    """(rms, K1, d1, K2, d2, R, T, per-view RMS, left RMS alone, right RMS alone) of a stereo pair:
-    each camera alone, then refined together.
-
-    ``singles`` holds, per camera, (object points, image points) of views only that camera
-    saw: they enter its intrinsics (a wide lens's corners are often seen by one camera
-    only), which the joint fit then holds fixed.
-    """
-    rms_l, K1, d1, _, _ = _calibrate_mono(obj + singles[0][0], il + singles[0][1], size_l, lens, flags)
-    rms_r, K2, d2, _, _ = _calibrate_mono(obj + singles[1][0], ir + singles[1][1], size_r, lens, flags)
-    if singles[0][0] or singles[1][0]:
-        flags |= cv2.fisheye.CALIB_FIX_INTRINSIC if lens == "fisheye" else cv2.CALIB_FIX_INTRINSIC
-    if lens == "fisheye":
-        o64 = [o.reshape(-1, 1, 3).astype(np.float64) for o in obj]
-        out = cv2.fisheye.stereoCalibrate(
-            o64, [p.reshape(-1, 1, 2).astype(np.float64) for p in il], [p.reshape(-1, 1, 2).astype(np.float64) for p in ir],
-            K1, d1, K2, d2, size_l, flags=_FISHEYE_FLAGS | cv2.fisheye.CALIB_USE_INTRINSIC_GUESS | flags,
-            criteria=_CRITERIA)
-        rms, K1, d1, K2, d2, R, T, rvecs, tvecs = out
-        R, T = np.asarray(R, float), np.ravel(T)
-        Rv = [cv2.Rodrigues(np.asarray(r, float))[0] for r in rvecs]
-        errs = np.array([np.hypot(_view_rms(o, a, r, t, K1, d1, lens), _view_rms(o, b, cv2.Rodrigues(R @ Rr)[0],
-                                                                                    R @ np.ravel(t) + T, K2, d2, lens))
-                         / np.sqrt(2) for o, a, b, r, t, Rr in zip(obj, il, ir, rvecs, tvecs, Rv)])
-        return rms, K1, np.ravel(d1), K2, np.ravel(d2), R, T, errs, rms_l, rms_r
-    out = cv2.stereoCalibrateExtended(
-        obj, il, ir, K1, d1, K2, d2, size_l, None, None,
-        flags=flags | _LENS_FLAGS[lens] | cv2.CALIB_USE_INTRINSIC_GUESS, criteria=_CRITERIA)
-    rms, K1, d1, K2, d2, R, T = out[:7]
-    per_view = np.asarray(out[-1], float).reshape(len(obj), -1)
-    n = LENS_MODELS[lens]
-    return (rms, K1, np.ravel(d1)[:n], K2, np.ravel(d2)[:n], R, np.ravel(T), np.sqrt(np.mean(per_view ** 2, axis=1)),
-            rms_l, rms_r)
 
 
 def _detect_all(spec: BoardSpec, images: list[np.ndarray], names: list[str]) -> tuple[list, dict[str, str]]:
@@ -498,11 +464,8 @@ def calibrate_stereo(spec: BoardSpec, left: list[np.ndarray], right: list[np.nda
                      right_names: list[str] | None = None, debug_dir=None) -> tuple[Rig, CalibrationReport]:
     """Calibrate a stereo pair; the world frame is the left camera's.
 
-    The standard lens is the two-camera case of :func:`calibrate_rig` (one bundle
-    adjustment); the rational and fisheye models are fitted by OpenCV's stereo
-    calibration for that model: each camera alone first (views where only that camera
-    found the board included, its intrinsics then held fixed), then both together on
-    the views both see.
+    The two-camera case of :func:`calibrate_rig` (one bundle adjustment, for every lens
+    model); views where only one camera found the board enter its intrinsics.
 
     Parameters
     ----------
@@ -533,66 +496,13 @@ def calibrate_stereo(spec: BoardSpec, left: list[np.ndarray], right: list[np.nda
     names = names or [f"pair {i}" for i in range(len(left))]
     right_names = right_names or [f"{n} (right)" for n in names]
     left_names = names if right_names != [f"{n} (right)" for n in names] else [f"{n} (left)" for n in names]
-    if lens != "standard":
-        return _calibrate_stereo_lens(spec, left, right, names, left_names, right_names, flags, lens, debug_dir)
     return calibrate_rig(spec, {"left": left, "right": right}, {"left": left_names, "right": right_names},
-                         flags=flags, view_names=names, debug_dir=debug_dir)
-
-
-def _calibrate_stereo_lens(spec: BoardSpec, left: list[np.ndarray], right: list[np.ndarray], names: list[str],
-                           left_names: list[str], right_names: list[str], flags: int,
-                           lens: str, debug_dir=None) -> tuple[Rig, CalibrationReport]:
-    """A stereo pair through a rational or fisheye lens, by OpenCV's calibration for that model."""
-    size_l = _image_size(left, left_names)
-    size_r = _image_size(right, right_names)
-    dl, missing_l = _detect_all(spec, left, left_names)
-    dr, missing_r = _detect_all(spec, right, right_names)
-    _report_missing(missing_l, len(left), sum(d is not None for d in dl), "camera left")
-    _report_missing(missing_r, len(right), sum(d is not None for d in dr), "camera right")
-    skipped = list(missing_l) + list(missing_r)
-    if debug_dir is not None:
-        _draw_detections(spec, {"left": left, "right": right}, {"left": left_names, "right": right_names},
-                         {"left": dl, "right": dr}, debug_dir)
-    pairs = []
-    for i, (a, b) in enumerate(zip(dl, dr)):
-        if a is None or b is None:
-            continue
-        common, ia, ib = np.intersect1d(a.ids, b.ids, return_indices=True)
-        if len(common) >= 6:
-            pairs.append((i, target_points(spec, common).astype(np.float32), a.image_points[ia].astype(np.float32),
-                          b.image_points[ib].astype(np.float32)))
-    paired = {p[0] for p in pairs}
-    singles = tuple(([target_points(spec, d.ids).astype(np.float32) for i, d in enumerate(ds) if d is not None and i not in paired],
-                     [d.image_points.astype(np.float32) for i, d in enumerate(ds) if d is not None and i not in paired])
-                    for ds in (dl, dr))
-    rejected: list[str] = []
-    while True:
-        _need_views(len(pairs), "stereo calibration")
-        obj = [p[1] for p in pairs]
-        il = [p[2] for p in pairs]
-        ir = [p[3] for p in pairs]
-        rms, K1, d1, K2, d2, R, T, errs, rms_l, rms_r = _calibrate_pair(obj, il, ir, size_l, size_r, lens, flags,
-                                                                        singles)
-        bad = _outliers(errs)
-        if not bad.any():
-            break
-        dropped = [names[p[0]] for p, b in zip(pairs, bad) if b]
-        log.warning("outlier views rejected: %s", ", ".join(dropped))
-        rejected += dropped
-        pairs = [p for p, b in zip(pairs, bad) if not b]
-    check_pairing(float(rms), {"left": float(rms_l), "right": float(rms_r)})
-    cams = {
-        "left": Camera(K=K1, dist=d1, image_size=size_l, model=lens),
-        "right": Camera(K=K2, dist=d2, R=R, t=T, image_size=size_r, model=lens),
-    }
-    rig = Rig(cameras=cams, rms_px=float(rms))
-    rig.extra["views_used"] = [names[p[0]] for p in pairs]
-    report = CalibrationReport(float(rms), [names[p[0]] for p in pairs], errs.tolist(), skipped, rejected)
-    return rig, report
+                         flags=flags, view_names=names, debug_dir=debug_dir, lens=lens)
 
 
 def calibrate_rig(spec: BoardSpec, images: dict[str, list[np.ndarray]], files: dict[str, list[str]] | None = None,
-                  flags: int = 0, view_names: list[str] | None = None, debug_dir=None) -> tuple[Rig, CalibrationReport]:
+                  flags: int = 0, view_names: list[str] | None = None, debug_dir=None,
+                  lens: str = "standard") -> tuple[Rig, CalibrationReport]:
     """Calibrate any number of cameras jointly from board views (one bundle adjustment).
 
     Parameters
@@ -611,6 +521,9 @@ def calibrate_rig(spec: BoardSpec, images: dict[str, list[np.ndarray]], files: d
         A name per view (default: the reference camera's file names).
     debug_dir : path, optional
         Folder to write each image with its detected, labelled targets drawn.
+    lens : str
+        Lens model of every camera: standard, rational or fisheye (its starting values
+        come from OpenCV's calibration of each camera alone for that model).
 
     Returns
     -------
@@ -622,6 +535,7 @@ def calibrate_rig(spec: BoardSpec, images: dict[str, list[np.ndarray]], files: d
     InputError
         Too few usable views for a camera, a camera sharing no view with the others, image sizes that differ.
     """
+    _check_lens(lens)
     cams = list(images)
     n_views = {len(v) for v in images.values()}
     if len(n_views) != 1:
@@ -638,14 +552,14 @@ def calibrate_rig(spec: BoardSpec, images: dict[str, list[np.ndarray]], files: d
         skipped += list(missing)
     if debug_dir is not None:
         _draw_detections(spec, images, files, dets, debug_dir)
-    rig, report = calibrate_detections(spec, dets, sizes, files, flags, view_names)
+    rig, report = calibrate_detections(spec, dets, sizes, files, flags, view_names, lens)
     report.skipped = skipped
     return rig, report
 
 
 def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str, tuple[int, int]],
                          files: dict[str, list[str]], flags: int = 0,
-                         view_names: list[str] | None = None) -> tuple[Rig, CalibrationReport]:
+                         view_names: list[str] | None = None, lens: str = "standard") -> tuple[Rig, CalibrationReport]:
     """The bundle adjustment behind :func:`calibrate_rig`, from detections (``None`` where a camera
     did not see the board); every camera must have at least :data:`MIN_VIEWS` detections."""
     from pcstrain.camera.bundle import Observations, adjust, parameter_sigma
@@ -654,10 +568,10 @@ def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str
     nv = len(dets[cams[0]])
     view_names = view_names or list(files[cams[0]])
     fix_k3 = bool(flags & cv2.CALIB_FIX_K3)
-    init = {c: _calibrate_alone(spec, dets[c], sizes[c], flags, c) for c in cams}
+    init = {c: _calibrate_alone(spec, dets[c], sizes[c], flags, c, lens) for c in cams}
     alternatives = symmetric_labellings(spec)
     if len(alternatives) > 1:
-        _resolve_symmetry(spec, cams, dets, init, alternatives)
+        _resolve_symmetry(spec, cams, dets, init, alternatives, lens)
     rel = _relative_poses(cams, init)
     view_poses = {}
     for v in range(nv):
@@ -666,7 +580,8 @@ def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str
             R_cv, t_cv = init[seen[0]][2][v]
             R_c, t_c = rel[seen[0]]
             view_poses[v] = (R_c.T @ R_cv, R_c.T @ (t_cv - t_c))
-    start = [Camera(K=init[c][0], dist=init[c][1], R=rel[c][0], t=rel[c][1], image_size=sizes[c]) for c in cams]
+    start = [Camera(K=init[c][0], dist=init[c][1], R=rel[c][0], t=rel[c][1], image_size=sizes[c], model=lens)
+             for c in cams]
     use = {(c, v) for c in cams for v in range(nv) if dets[c][v] is not None and v in view_poses}
     rejected: list[str] = []
     bias = {}
@@ -734,17 +649,26 @@ def _epipolar_report(cams, solved, dets, bias, use, view_names) -> dict[str, dic
     return out
 
 
-def _calibrate_alone(spec: BoardSpec, dets: list, size: tuple[int, int], flags: int, name: str):
+def _calibrate_alone(spec: BoardSpec, dets: list, size: tuple[int, int], flags: int, name: str,
+                     lens: str = "standard"):
     """One camera's intrinsics, its board pose in each view it sees (the bundle's start) and its RMS alone."""
     keep = [v for v, d in enumerate(dets) if d is not None]
     obj = [target_points(spec, dets[v].ids).astype(np.float32) for v in keep]
     img = [dets[v].image_points.astype(np.float32) for v in keep]
     try:
-        rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, size, None, None, flags=flags)
+        rms, K, dist, rvecs, tvecs = _calibrate_mono(obj, img, size, lens, flags)
     except cv2.error as exc:
         raise InputError(f"camera {name}: calibration failed ({exc.err})") from None
-    poses = {v: (cv2.Rodrigues(r)[0], np.ravel(t)) for v, r, t in zip(keep, rvecs, tvecs)}
-    return K, np.ravel(dist)[:5], poses, float(rms)
+    poses = {v: (cv2.Rodrigues(np.asarray(r, float))[0], np.ravel(t)) for v, r, t in zip(keep, rvecs, tvecs)}
+    return K, dist, poses, float(rms)
+
+
+def _board_pose(K, dist, lens: str, X: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Board-to-camera (R, t) from its targets' pixels, through any lens model (PnP on undistorted rays)."""
+    xn = Camera(K=K, dist=dist, model=lens).pixels_to_normalized(uv)
+    ok = np.all(np.isfinite(xn), axis=1)
+    _, r, t = cv2.solvePnP(X[ok], xn[ok], np.eye(3), None)
+    return cv2.Rodrigues(r)[0], np.ravel(t)
 
 
 def _compose_rel(Ra, ta, Rb, tb):
@@ -768,7 +692,7 @@ def _consensus(cands: list[tuple[np.ndarray, np.ndarray]]) -> int:
     return best
 
 
-def _resolve_symmetry(spec, cams, dets, init, alternatives) -> None:
+def _resolve_symmetry(spec, cams, dets, init, alternatives, lens: str) -> None:
     """Relabel each camera's symmetric-board detections to agree with the view's first camera.
 
     A half-turned labelling in one camera gives a relative camera pose that differs
@@ -787,9 +711,8 @@ def _resolve_symmetry(spec, cams, dets, init, alternatives) -> None:
                 d = dets[c][v]
                 options[v] = []
                 for perm in alternatives:
-                    ok, r, t = cv2.solvePnP(target_points(spec, perm[d.ids]), d.image_points, K, dist)
-                    Rcv = cv2.Rodrigues(r)[0]
-                    options[v].append((perm, Rcv, np.ravel(t), _compose_rel(*init[a][2][v], Rcv, np.ravel(t))))
+                    Rcv, tcv = _board_pose(K, dist, lens, target_points(spec, perm[d.ids]), d.image_points)
+                    options[v].append((perm, Rcv, tcv, _compose_rel(*init[a][2][v], Rcv, tcv)))
             cands = [o[3] for v in shared for o in options[v]]
             Rref, tref = cands[_consensus(cands)]
             for v in shared:
@@ -840,7 +763,8 @@ def _board_camera(sol, ci: int, v: int) -> Camera:
     """Camera ``ci`` of a solution with view ``v``'s board frame as its world frame."""
     cam = sol.cameras[ci]
     Rv, tv = sol.view_poses[v]
-    return Camera(K=cam.K, dist=cam.dist, R=cam.R @ Rv, t=cam.R @ tv + cam.t, image_size=cam.image_size)
+    return Camera(K=cam.K, dist=cam.dist, R=cam.R @ Rv, t=cam.R @ tv + cam.t, image_size=cam.image_size,
+                  model=cam.model)
 
 
 def _on_board(a, b):

@@ -1,7 +1,7 @@
 """Bundle adjustment of a camera rig from board views: one least-squares problem.
 
-Unknowns: every camera's intrinsics (fx, fy, cx, cy, k1, k2, p1, p2, k3), every
-camera's pose relative to the reference (first) camera, and every board view's pose
+Unknowns: every camera's intrinsics (fx, fy, cx, cy and the distortion coefficients of
+the rig's lens model, :func:`intrinsic_names`), every camera's pose relative to the reference (first) camera, and every board view's pose
 in the reference camera's frame. A view need not be seen by every camera, so rigs
 whose cameras never all see the board at once (front and rear pairs around a cell)
 are solved jointly as long as the views chain them together. The Jacobian is
@@ -19,9 +19,30 @@ from scipy.spatial.transform import Rotation
 
 from pcstrain.camera.model import Camera, distort_normalized
 
-#: Intrinsic parameters per camera, in this order.
-INTRINSICS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
-_NI = len(INTRINSICS)
+#: Distortion coefficients of each lens model, in OpenCV's (and calibration.json's) order.
+_DIST_NAMES = {"standard": ("k1", "k2", "p1", "p2", "k3"),
+               "rational": ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4"),
+               "fisheye": ("k1", "k2", "k3", "k4")}
+
+
+def intrinsic_names(model: str = "standard") -> tuple[str, ...]:
+    """Intrinsic parameters per camera of a lens model, in the bundle's order.
+
+    Parameters
+    ----------
+    model : str
+        Lens model (:data:`pcstrain.camera.model.LENS_MODELS`).
+
+    Returns
+    -------
+    tuple of str
+        ``fx, fy, cx, cy`` then the model's distortion coefficients.
+    """
+    return ("fx", "fy", "cx", "cy") + _DIST_NAMES[model]
+
+
+#: Intrinsic parameters per camera of the standard lens, in this order.
+INTRINSICS = intrinsic_names()
 
 
 @dataclass
@@ -69,8 +90,10 @@ def _pose(rvec: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Problem:
-    def __init__(self, obs: Observations, n_cams: int, views: np.ndarray, free: np.ndarray):
+    def __init__(self, obs: Observations, n_cams: int, views: np.ndarray, free: np.ndarray, model: str = "standard"):
         self.obs = obs
+        self.model = model
+        self.ni = len(intrinsic_names(model))
         self.n_cams = n_cams
         self.views = views  # view ids, in parameter order
         self.view_index = {int(v): k for k, v in enumerate(views)}
@@ -78,13 +101,13 @@ class _Problem:
         self.slices = [np.flatnonzero(obs.camera == c) for c in range(n_cams)]
         self.slices = [slice(s[0], s[-1] + 1) if len(s) else slice(0, 0) for s in self.slices]
         self.free = free
-        self.n_params = _NI * n_cams + 6 * (n_cams - 1) + 6 * len(views)
+        self.n_params = self.ni * n_cams + 6 * (n_cams - 1) + 6 * len(views)
 
     def unpack(self, p: np.ndarray):
-        nc = self.n_cams
-        intr = p[:_NI * nc].reshape(nc, _NI)
-        cam = np.vstack([np.zeros(6), p[_NI * nc:_NI * nc + 6 * (nc - 1)].reshape(nc - 1, 6)])
-        view = p[_NI * nc + 6 * (nc - 1):].reshape(-1, 6)
+        nc, ni = self.n_cams, self.ni
+        intr = p[:ni * nc].reshape(nc, ni)
+        cam = np.vstack([np.zeros(6), p[ni * nc:ni * nc + 6 * (nc - 1)].reshape(nc - 1, 6)])
+        view = p[ni * nc + 6 * (nc - 1):].reshape(-1, 6)
         return intr, cam, view
 
     def project(self, p: np.ndarray) -> np.ndarray:
@@ -98,7 +121,7 @@ class _Problem:
                 continue
             Rc = Rotation.from_rotvec(cam[c, :3]).as_matrix()
             Xc = Xr[sl] @ Rc.T + cam[c, 3:]
-            xd = distort_normalized(Xc[:, :2] / Xc[:, 2:3], intr[c, 4:])
+            xd = distort_normalized(Xc[:, :2] / Xc[:, 2:3], intr[c, 4:], self.model)
             out[sl, 0] = intr[c, 0] * xd[:, 0] + intr[c, 2]
             out[sl, 1] = intr[c, 1] * xd[:, 1] + intr[c, 3]
         return out
@@ -106,24 +129,24 @@ class _Problem:
     def groups(self) -> np.ndarray:
         """Each parameter's finite-difference group: parameters of one kind in different cameras
         (or views) touch disjoint residuals, so one evaluation perturbs them all."""
-        nc = self.n_cams
-        return np.concatenate([np.tile(np.arange(_NI), nc), _NI + np.tile(np.arange(6), nc - 1),
-                               _NI + 6 + np.tile(np.arange(6), len(self.views))])
+        nc, ni = self.n_cams, self.ni
+        return np.concatenate([np.tile(np.arange(ni), nc), ni + np.tile(np.arange(6), nc - 1),
+                               ni + 6 + np.tile(np.arange(6), len(self.views))])
 
     def sparsity(self) -> coo_matrix:
         o = self.obs
         rows, cols = [], []
         r = np.arange(len(o))
-        nc = self.n_cams
-        for k in range(_NI):
+        nc, ni = self.n_cams, self.ni
+        for k in range(ni):
             rows.append(r)
-            cols.append(o.camera * _NI + k)
+            cols.append(o.camera * ni + k)
         moving = o.camera > 0
         for k in range(6):
             rows.append(r[moving])
-            cols.append(_NI * nc + (o.camera[moving] - 1) * 6 + k)
+            cols.append(ni * nc + (o.camera[moving] - 1) * 6 + k)
             rows.append(r)
-            cols.append(_NI * nc + 6 * (nc - 1) + self.vk * 6 + k)
+            cols.append(ni * nc + 6 * (nc - 1) + self.vk * 6 + k)
         rows = np.concatenate(rows)
         cols = np.concatenate(cols)
         rows = np.concatenate([2 * rows, 2 * rows + 1])
@@ -141,22 +164,34 @@ def adjust(obs: Observations, cameras: list[Camera], view_poses: dict[int, tuple
         Every camera's measured targets.
     cameras : list of Camera
         Starting values; ``cameras[0]`` is the reference (its R, t are held at the identity),
-        the others' R, t are relative to it.
+        the others' R, t are relative to it. All share one lens model, whose distortion
+        coefficients are refined.
     view_poses : dict
         Starting board-to-reference-camera (R, t) of every view index in ``obs``.
     fix : tuple of str
-        Intrinsic names (:data:`INTRINSICS`) held at their starting values in every camera.
+        Intrinsic names (:func:`intrinsic_names` of the lens model) held at their starting
+        values in every camera.
 
     Returns
     -------
     Solution
         With the covariance of the free parameters from the Jacobian at the solution.
+
+    Raises
+    ------
+    ValueError
+        When the cameras' lens models differ, or ``fix`` names a parameter the model lacks.
     """
     nc = len(cameras)
+    model = cameras[0].model
+    if any(c.model != model for c in cameras):
+        raise ValueError(f"`cameras` mix lens models {sorted({c.model for c in cameras})}; the bundle takes one")
+    names = intrinsic_names(model)
+    ni = len(names)
     views = np.array(sorted(view_poses), int)
     p0 = []
     for c in cameras:
-        p0.append([c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2], *c.dist[:5]])
+        p0.append([c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2], *c.dist])
     p0 = [np.ravel(p0)]
     for c in cameras[1:]:
         p0.append(np.concatenate([Rotation.from_matrix(c.R).as_rotvec(), c.t]))
@@ -166,8 +201,10 @@ def adjust(obs: Observations, cameras: list[Camera], view_poses: dict[int, tuple
     p0 = np.concatenate(p0)
     free = np.ones(len(p0), bool)
     for name in fix:
-        free[INTRINSICS.index(name):_NI * nc:_NI] = False
-    prob = _Problem(obs, nc, views, free)
+        if name not in names:
+            raise ValueError(f"`fix`: {name!r} is not an intrinsic of the {model} lens model")
+        free[names.index(name):ni * nc:ni] = False
+    prob = _Problem(obs, nc, views, free, model)
     full = p0.copy()
 
     def fun(q):
@@ -192,7 +229,7 @@ def adjust(obs: Observations, cameras: list[Camera], view_poses: dict[int, tuple
         fx, fy, cx, cy = intr[c, :4]
         R, t = _pose(cam[c, :3], cam[c, 3:])
         out_cams.append(Camera(K=[[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dist=intr[c, 4:], R=R, t=t,
-                               image_size=cameras[c].image_size))
+                               image_size=cameras[c].image_size, model=model))
     poses = {int(v): _pose(view[k, :3], view[k, 3:]) for k, v in enumerate(views)}
     residuals = prob.project(full) - obs.uv
     return Solution(out_cams, poses, residuals, cov, free, nc)
@@ -257,16 +294,17 @@ def parameter_sigma(sol: Solution) -> list[dict]:
     vector's covariance; the reference camera's pose is exact by definition.
     """
     nc = sol.n_cameras
+    ni = len(intrinsic_names(sol.cameras[0].model))
     full_cov = np.zeros((len(sol.free), len(sol.free)))
     idx = np.flatnonzero(sol.free)
     full_cov[np.ix_(idx, idx)] = sol.covariance
     out = []
     for c, cam in enumerate(sol.cameras):
-        s = np.sqrt(np.clip(np.diag(full_cov)[c * _NI:(c + 1) * _NI], 0, None))
+        s = np.sqrt(np.clip(np.diag(full_cov)[c * ni:(c + 1) * ni], 0, None))
         entry = {"K": [[s[0], 0.0, s[2]], [0.0, s[1], s[3]], [0.0, 0.0, 0.0]], "dist": s[4:].tolist(),
                  "R": np.zeros((3, 3)).tolist(), "t": [0.0, 0.0, 0.0], "center": [0.0, 0.0, 0.0]}
         if c > 0:
-            k = _NI * nc + 6 * (c - 1)
+            k = ni * nc + 6 * (c - 1)
             C = full_cov[k:k + 6, k:k + 6]
             rvec = Rotation.from_matrix(cam.R).as_rotvec()
             # Jacobians of R (9 entries) and of the centre -R^T t with respect to (rvec, t), numerically.

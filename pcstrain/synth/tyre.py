@@ -21,6 +21,7 @@ import numpy as np
 from scipy.integrate import cumulative_simpson
 from scipy.interpolate import CubicSpline
 
+from pcstrain.camera.boards import BoardSpec, Detection, object_points, parse_board
 from pcstrain.camera.model import Camera
 from pcstrain.camera.rig import Rig
 from pcstrain.synth.render import render
@@ -52,6 +53,74 @@ def paper_rig(lens: str = "rational") -> tuple[Rig, np.ndarray, np.ndarray]:
     for name, cam in rig.cameras.items():
         rig.cameras[name] = wide_angle_camera(lens, PAPER_F_PX, cam.image_size, cam.R, cam.t)
     return rig, R0, t0
+
+
+def paper_board_detections(rig: Rig, R0: np.ndarray, t0: np.ndarray, noise: float, repeats: int = 1,
+                           seed: int = 2, grid: tuple[int, int] = (4, 3),
+                           distances: tuple[float, ...] = (250.0,)) -> tuple[BoardSpec, list, dict[str, list]]:
+    """Board views of :func:`paper_rig` for calibrating it: poses and their exact corner projections plus noise.
+
+    An 11 x 8 chessboard (12 mm squares). Each camera's own views (a ``grid`` of poses at each
+    of ``distances``, tilted up to 30 degrees) span its field; shared views lie on the patch
+    (5 x 5 positions at 0 and 25 mm height, tilted up to 20 degrees). A view is kept for
+    the cameras that see the whole board.
+
+    Parameters
+    ----------
+    rig : Rig
+        The two cameras (from :func:`paper_rig`).
+    R0, t0 : ndarray
+        Its layout-to-camera transform.
+    noise : float
+        Standard deviation (px) of the Gaussian noise added to each corner coordinate.
+    repeats : int
+        How many times each pose is taken (with fresh noise).
+    seed : int
+        Seed of the tilts and the noise.
+    grid : (int, int)
+        Columns and rows of each camera's own board positions across its image.
+    distances : tuple of float
+        Distances (mm) of those positions from the rig.
+
+    Returns
+    -------
+    spec : BoardSpec
+    poses : list of (R, t, list of int)
+        Board-to-reference-camera pose and the indices of the cameras that see it.
+    detections : dict
+        Camera name -> a Detection per pose (None where it does not see the board).
+    """
+    from pcstrain.synth.boards import look_at_pose
+    from pcstrain.synth.rigs import field_board_poses
+
+    spec = parse_board("chessboard:11:8:12")
+    obj = object_points(spec)
+    rng = np.random.default_rng(seed)
+    cams = list(rig.cameras.values())
+    w, h = rig.reference.image_size
+
+    def seen(c, R, t):
+        uv = c.project(obj @ R.T + t)
+        return bool(np.all((uv >= 1) & (uv <= [w - 2, h - 2])))
+
+    middle = np.mean([c.center for c in cams], axis=0)
+    poses = []
+    for _ in range(repeats):
+        for k, c in enumerate(cams):
+            for d in distances:
+                poses += [(R, t, [k]) for R, t in field_board_poses(Rig({"c": c}), spec, distance=d, reach=0.57,
+                                                                    grid=grid) if seen(c, R, t)]
+        for x in np.linspace(-60, 60, 5):
+            for y in np.linspace(-60, 60, 5):
+                for z in (0.0, 25.0):
+                    R, t = look_at_pose(middle, R0 @ np.array([x, y, z]) + t0, tuple(rng.uniform(-20, 20, 2)),
+                                        rng.uniform(-30, 30), obj[:, :2].mean(axis=0))
+                    seers = [k for k, c in enumerate(cams) if seen(c, R, t)]
+                    if len(seers) == len(cams):
+                        poses.append((R, t, seers))
+    dets = {name: [Detection(np.arange(len(obj)), c.project(obj @ R.T + t) + rng.normal(0, noise, (len(obj), 2)))
+                   if k in who else None for R, t, who in poses] for k, (name, c) in enumerate(rig.cameras.items())}
+    return spec, poses, dets
 
 
 @dataclass
