@@ -161,3 +161,30 @@ def test_missing_output_folder(tmp_path, capsys):
     assert code == 0 and "baseline 100.000 mm" in out
     code, _, err = _run(["calibrate", "import", str(src), "-o", str(tmp_path / "no" / "dir" / "c.json")], capsys)
     _assert_one_line_error(code, err, "output folder does not exist")
+
+
+@pytest.mark.parametrize("command", [["stereo", "--left", "{d}/l_*.png", "--right", "{d}/r_*.png"],
+                                     ["rig", "--image", "left={d}/l_*.png", "--image", "right={d}/r_*.png"]])
+def test_every_lens_model_goes_through_the_bundle(tmp_path, capsys, monkeypatch, command):
+    """calibrate stereo and calibrate rig hand --lens to the one bundle-adjusted calibration."""
+    from pcstrain.camera import boards
+    from pcstrain.camera.boards import CalibrationReport
+    from pcstrain.synth.rigs import wide_angle_stereo_rig
+
+    for k in range(4):
+        for side in "lr":
+            cv2.imwrite(str(tmp_path / f"{side}_{k}.png"), np.zeros((8, 8), np.uint8))
+    seen = []
+
+    def fake(spec, images, names, **kw):
+        seen.append((list(images), kw["lens"]))
+        return wide_angle_stereo_rig(kw["lens"]), CalibrationReport(0.01, ["v"], [0.01])
+
+    monkeypatch.setattr(boards, "calibrate_rig", fake)
+    out = tmp_path / "c.json"
+    argv = ["calibrate", *[a.format(d=tmp_path) for a in command], "--board", "chessboard:9:6:10", "-o", str(out),
+            "--lens", "fisheye"]
+    code, _, err = _run(argv, capsys)
+    assert code == 0, err
+    assert seen == [(["left", "right"], "fisheye")]
+    assert json.loads(out.read_text())["cameras"]["right"]["model"] == "fisheye"
