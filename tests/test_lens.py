@@ -14,6 +14,8 @@ from pcstrain.synth.rigs import WIDE_LENSES, wide_angle_camera, wide_angle_stere
 
 #: Board-corner noise (px): what sub-pixel detection leaves on rendered boards through a 90-degree lens.
 NOISE = 0.02
+#: ... and what it leaves on boards rendered closer to a sensor's integration (6x supersampled).
+SUBPIXEL = 0.01
 POSE = dict(R=cv2.Rodrigues(np.array([0.1, -0.25, 0.05]))[0], t=[10.0, -5.0, 200.0])
 
 
@@ -112,8 +114,8 @@ def test_opencv_file_with_rational_coefficients_imports_as_rational(tmp_path):
 
 def _paper_rig_board_views(lens: str, repeats: int):
     """The tyre paper's rig with 90-degree lenses and its board detections at NOISE px: the precision
-    rendered chessboards through this lens detect to (0.019 / 0.011 px rms in x / y,
-    benchmarks/bench_lens_budget.py prints it)."""
+    chessboards rendered 2x supersampled through this lens detect to (about 0.02 / 0.01 px rms in x / y,
+    test_rendered_corners_through_a_90_degree_lens)."""
     from pcstrain.synth.tyre import paper_board_detections, paper_rig
 
     rig, R0, t0 = paper_rig(lens)
@@ -186,12 +188,41 @@ def test_90_degree_lens_calibrates_through_the_bundle_better_than_opencv():
 
 
 @pytest.mark.slow
+def test_rendered_corners_through_a_90_degree_lens():
+    """The corner precision behind the calibration tests' noise: 11 x 8 chessboards rendered through
+    the 90-degree fisheye lens (4 views of the left camera spanning its field, 0.5 grey-level noise,
+    8-bit), detected and refined as ``calibrate`` does, against the exact projections. Rendered 2x
+    supersampled the edges alias and the corners are off by about 0.02 / 0.01 px rms (x / y, up to
+    0.11 px, the same without noise); 6x supersampled, closer to a sensor's integration over each
+    pixel, by 0.0078 / 0.0051 px (max 0.048)."""
+    from pcstrain.camera.boards import find_board, target_points
+    from pcstrain.synth.rigs import field_board_views
+    from pcstrain.synth.tyre import paper_board_detections, paper_rig
+
+    rig, R0, t0 = paper_rig("fisheye")
+    spec, poses, _ = paper_board_detections(rig, R0, t0, 0.0)
+    cam = rig.reference
+    own = [(R, t) for R, t, who in poses if who == [0]][:4]
+    images, = field_board_views(Rig({"left": cam}), spec, own, noise=0.5, supersample=6)
+    err = np.vstack([find_board(spec, img).image_points - cam.project(target_points(spec, np.arange(88)) @ R.T + t)
+                     for img, (R, t) in zip(images, own)])
+    rms = np.sqrt(np.mean(err ** 2, axis=0))
+    print(f"corner error rms x {rms[0]:.4f} y {rms[1]:.4f} px, bias {err.mean(axis=0)}, max {np.abs(err).max():.4f}")
+    assert np.all(rms <= SUBPIXEL) and np.all(np.abs(err.mean(axis=0)) <= 0.005)
+
+
+@pytest.mark.slow
 def test_90_degree_lens_triangulates_within_0_01_mm_across_the_field():
     """Issue item: triangulation within 0.01 mm across the whole common field, corners included,
-    reprojection RMS <= 0.1 px. Twice the views of the test above (117) at the same corner
-    precision halve the calibration's scatter (measured 0.0049 mm rms, 0.0061 max)."""
-    rig, R0, t0, spec, dets = _paper_rig_board_views("fisheye", repeats=2)
+    reprojection RMS <= 0.1 px. Corners at SUBPIXEL noise (what rendered corners through the lens
+    measure, above) and four times the views of the fast test (about 230): the calibration's scatter
+    falls as 1 / sqrt(views) (benchmarks/bench_lens_budget.py)."""
+    from pcstrain.synth.tyre import paper_board_detections, paper_rig
+
+    rig, R0, t0 = paper_rig("fisheye")
+    spec, _, dets = paper_board_detections(rig, R0, t0, SUBPIXEL, repeats=4)
     est, report = _bundle(spec, dets, rig.reference.image_size, "fisheye")
     assert report.rms_px <= 0.1
     err = _liner_error(rig, R0, t0, est)
+    print(f"triangulation rms {np.sqrt(np.mean(err ** 2)):.4f} mm, max {err.max():.4f} mm")
     assert err.max() <= 0.01

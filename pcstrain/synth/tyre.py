@@ -56,12 +56,11 @@ def paper_rig(lens: str = "rational") -> tuple[Rig, np.ndarray, np.ndarray]:
 
 
 def paper_board_detections(rig: Rig, R0: np.ndarray, t0: np.ndarray, noise: float, repeats: int = 1,
-                           seed: int = 2, grid: tuple[int, int] = (4, 3),
-                           distances: tuple[float, ...] = (250.0,)) -> tuple[BoardSpec, list, dict[str, list]]:
+                           seed: int = 2) -> tuple[BoardSpec, list, dict[str, list]]:
     """Board views of :func:`paper_rig` for calibrating it: poses and their exact corner projections plus noise.
 
-    An 11 x 8 chessboard (12 mm squares). Each camera's own views (a ``grid`` of poses at each
-    of ``distances``, tilted up to 30 degrees) span its field; shared views lie on the patch
+    An 11 x 8 chessboard (12 mm squares). Each camera's own views (a 4 x 3 grid of poses
+    250 mm away, tilted up to 30 degrees) span its field; shared views lie on the patch
     (5 x 5 positions at 0 and 25 mm height, tilted up to 20 degrees). A view is kept for
     the cameras that see the whole board.
 
@@ -77,10 +76,6 @@ def paper_board_detections(rig: Rig, R0: np.ndarray, t0: np.ndarray, noise: floa
         How many times each pose is taken (with fresh noise).
     seed : int
         Seed of the tilts and the noise.
-    grid : (int, int)
-        Columns and rows of each camera's own board positions across its image.
-    distances : tuple of float
-        Distances (mm) of those positions from the rig.
 
     Returns
     -------
@@ -107,9 +102,8 @@ def paper_board_detections(rig: Rig, R0: np.ndarray, t0: np.ndarray, noise: floa
     poses = []
     for _ in range(repeats):
         for k, c in enumerate(cams):
-            for d in distances:
-                poses += [(R, t, [k]) for R, t in field_board_poses(Rig({"c": c}), spec, distance=d, reach=0.57,
-                                                                    grid=grid) if seen(c, R, t)]
+            poses += [(R, t, [k]) for R, t in field_board_poses(Rig({"c": c}), spec, distance=250.0, reach=0.57,
+                                                                grid=(4, 3)) if seen(c, R, t)]
         for x in np.linspace(-60, 60, 5):
             for y in np.linspace(-60, 60, 5):
                 for z in (0.0, 25.0):
