@@ -1,13 +1,13 @@
 """Bundle adjustment of a camera rig from board views: one least-squares problem.
 
 Unknowns: every camera's intrinsics (fx, fy, cx, cy and the distortion coefficients of
-the rig's lens model, :func:`intrinsic_names`), every camera's pose relative to the reference (first) camera, and every board view's pose
-in the reference camera's frame. A view need not be seen by every camera, so rigs
-whose cameras never all see the board at once (front and rear pairs around a cell)
-are solved jointly as long as the views chain them together. The Jacobian is
-sparse (a residual depends on one camera and one view) and computed by grouped
-finite differences; its value at the solution gives each parameter's standard
-deviation.
+the rig's lens model, :func:`intrinsic_names`), every camera's pose relative to the
+reference (first) camera, and every board view's pose in the reference camera's frame.
+A view need not be seen by every camera, so rigs whose cameras never all see the board
+at once (front and rear pairs around a cell) are solved jointly as long as the views
+chain them together. The Jacobian is sparse (a residual depends on one camera and one
+view) and computed by grouped finite differences; its value at the solution gives each
+parameter's standard deviation.
 """
 from __future__ import annotations
 
@@ -39,10 +39,6 @@ def intrinsic_names(model: str = "standard") -> tuple[str, ...]:
         ``fx, fy, cx, cy`` then the model's distortion coefficients.
     """
     return ("fx", "fy", "cx", "cy") + _DIST_NAMES[model]
-
-
-#: Intrinsic parameters per camera of the standard lens, in this order.
-INTRINSICS = intrinsic_names()
 
 
 @dataclass
