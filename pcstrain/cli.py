@@ -171,12 +171,12 @@ def _calibrate_board_rig(board: str, files: dict, output: Path, fix_k3: bool, de
 
     from pcstrain.camera.boards import calibrate_rig, calibrate_stereo, parse_board
     from pcstrain.io.calibration import save_rig
-    from pcstrain.io.images import pair_frames, read_grey_u8
+    from pcstrain.io.images import pair_frames, read_grey_u8_all
 
     pair_frames(files)  # refuses different counts (views pair by order), warns of names that disagree
     check_outputs({"-o": output}, {f"{_camera_flag(n, len(files))} {f}": f for n, fs in files.items() for f in fs})
     spec = parse_board(board)
-    images = {n: [read_grey_u8(f) for f in fs] for n, fs in files.items()}
+    images = {n: read_grey_u8_all(fs) for n, fs in files.items()}
     names = {n: [f.name for f in fs] for n, fs in files.items()}
     if lens == "standard":
         rig, report = calibrate_rig(spec, images, names, flags=cv2.CALIB_FIX_K3 if fix_k3 else 0, debug_dir=debug_dir)

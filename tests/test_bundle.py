@@ -91,6 +91,24 @@ def test_four_camera_ring_centres_and_sigmas(ring):
     assert len(rig.extra["views_used"]) == 12 and report.rms_px < 0.05
 
 
+def test_view_poses_eliminated_block_by_block_give_the_dense_solution_and_covariance():
+    """The normal equations solved through the Schur complement of the 6 x 6 view-pose blocks agree
+    with the dense solve, and the inverted complement is the rig block of the inverse."""
+    from pcstrain.camera.bundle import Observations, _Problem, _schur, _solve_normal
+
+    rng = np.random.default_rng(4)
+    nc, nv, per = 3, 5, 30
+    cam, view = np.divmod(np.arange(nc * nv * per) // per, nv)
+    obs = Observations(cam, view, rng.normal(size=(len(cam), 3)), rng.normal(size=(len(cam), 2)))
+    prob = _Problem(obs, nc, np.arange(nv), np.ones(9 * nc + 6 * (nc - 1) + 6 * nv, bool))
+    pattern = prob.sparsity()
+    J = pattern.tocsr().multiply(rng.normal(size=pattern.shape)).toarray()
+    A, g = J.T @ J, J.T @ rng.normal(size=len(J))
+    n_rig = 9 * nc + 6 * (nc - 1)
+    assert np.allclose(_solve_normal(A, g, n_rig), np.linalg.solve(A, -g), rtol=1e-8, atol=1e-10)
+    assert np.allclose(np.linalg.inv(_schur(A, n_rig)[0]), np.linalg.inv(A)[:n_rig, :n_rig], rtol=1e-6, atol=1e-12)
+
+
 def test_outlier_view_is_named_and_dropped(ring):
     cams, ij, X, poses = ring
     dets = _detections(cams, ij, X, poses, 0.03, np.random.default_rng(0))
@@ -108,6 +126,8 @@ def test_outlier_view_is_named_and_dropped(ring):
     d = np.concatenate(list(report.epipolar["cam2-cam3"].values()))
     assert 0.01 < np.sqrt(np.mean(d ** 2)) < 0.06  # 0.03 px of noise in both images
     assert any(line.startswith("epipolar error cam0-cam1: RMS") for line in report.lines())
+    assert set(report.seconds) == {"initial estimates", "bundle adjustment"}
+    assert all(wall > 0 and cpu >= 0 for wall, cpu in report.seconds.values())
 
 
 def test_epipolar_distance_is_the_offset_across_the_line():

@@ -7,11 +7,14 @@ view's error, the rejected list and the final RMS.
 from __future__ import annotations
 
 import logging
+import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
+from pcstrain._cores import usable_cores
 from pcstrain.camera.corners import corner_sigma, refine_corners
 from pcstrain.camera.markerdots import PlateNotFound, detect_plate
 from pcstrain.camera.model import LENS_MODELS, Camera
@@ -289,6 +292,8 @@ class CalibrationReport:
     #: Camera pair "a-b" -> view name -> distance (px) of each board point b saw to the
     #: epipolar line of its match in a.
     epipolar: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    #: Stage ("detection", "initial estimates", "bundle adjustment") -> (wall, process CPU) seconds it took.
+    seconds: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def lines(self) -> list[str]:
         out = [f"{name}: {err:.3f} px" for name, err in zip(self.view_names, self.view_rms_px)]
@@ -303,6 +308,19 @@ class CalibrationReport:
                        f"max {d.max():.3f} px ({worst}) over {len(d)} points in {len(views)} views")
         out.append(f"RMS reprojection error {self.rms_px:.4f} px over {len(self.view_names)} views")
         return out
+
+
+class _Stopwatch:
+    """Wall and process CPU seconds of consecutive stages."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, tuple[float, float]] = {}
+        self._start = (time.perf_counter(), time.process_time())
+
+    def lap(self, stage: str) -> None:
+        now = (time.perf_counter(), time.process_time())
+        self.seconds[stage] = (now[0] - self._start[0], now[1] - self._start[1])
+        self._start = now
 
 
 def _outliers(errors: np.ndarray) -> np.ndarray:
@@ -381,15 +399,20 @@ def _calibrate_pair(obj: list, il: list, ir: list, size_l, size_r, lens: str, fl
 
 
 def _detect_all(spec: BoardSpec, images: list[np.ndarray], names: list[str]) -> tuple[list, dict[str, str]]:
-    """Detections (None where not found) and, for each image without a board, why."""
-    dets, missing = [], {}
-    for img, name in zip(images, names):
+    """Detections (None where not found) and, for each image without a board, why.
+
+    Views are detected in a thread per core: OpenCV and the detection's numba kernels
+    release the GIL, so the threads run in parallel.
+    """
+    def one(img):
         try:
-            dets.append(find_board(spec, img))
+            return find_board(spec, img), None
         except BoardNotFound as exc:
-            dets.append(None)
-            missing[name] = str(exc)
-    return dets, missing
+            return None, str(exc)
+
+    with ThreadPoolExecutor(max_workers=max(1, min(len(images), usable_cores()))) as pool:
+        found = list(pool.map(one, images))
+    return [d for d, _ in found], {name: why for name, (_, why) in zip(names, found) if why is not None}
 
 
 def _report_missing(missing: dict[str, str], total: int, usable: int, what: str) -> None:
@@ -631,15 +654,18 @@ def calibrate_rig(spec: BoardSpec, images: dict[str, list[np.ndarray]], files: d
     files = files or {c: [f"{c} view {k}" for k in range(nv)] for c in cams}
     view_names = view_names or list(files[cams[0]])
     sizes = {c: _image_size(images[c], files[c]) for c in cams}
+    clock = _Stopwatch()
     dets, skipped = {}, []
     for c in cams:
         dets[c], missing = _detect_all(spec, images[c], files[c])
         _report_missing(missing, nv, sum(d is not None for d in dets[c]), f"camera {c}")
         skipped += list(missing)
+    clock.lap("detection")
     if debug_dir is not None:
         _draw_detections(spec, images, files, dets, debug_dir)
     rig, report = calibrate_detections(spec, dets, sizes, files, flags, view_names)
     report.skipped = skipped
+    report.seconds = {**clock.seconds, **report.seconds}
     return rig, report
 
 
@@ -654,6 +680,7 @@ def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str
     nv = len(dets[cams[0]])
     view_names = view_names or list(files[cams[0]])
     fix_k3 = bool(flags & cv2.CALIB_FIX_K3)
+    clock = _Stopwatch()
     init = {c: _calibrate_alone(spec, dets[c], sizes[c], flags, c) for c in cams}
     alternatives = symmetric_labellings(spec)
     if len(alternatives) > 1:
@@ -667,6 +694,7 @@ def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str
             R_c, t_c = rel[seen[0]]
             view_poses[v] = (R_c.T @ R_cv, R_c.T @ (t_cv - t_c))
     start = [Camera(K=init[c][0], dist=init[c][1], R=rel[c][0], t=rel[c][1], image_size=sizes[c]) for c in cams]
+    clock.lap("initial estimates")
     use = {(c, v) for c in cams for v in range(nv) if dets[c][v] is not None and v in view_poses}
     rejected: list[str] = []
     bias = {}
@@ -710,6 +738,8 @@ def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str
     view_rms = [sol.rms(np.isin(obs.view, [v])) for v in used_views]
     report = CalibrationReport(sol.rms(), [view_names[v] for v in used_views], view_rms, [], rejected)
     report.epipolar = _epipolar_report(cams, sol.cameras, dets, bias, use, view_names)
+    clock.lap("bundle adjustment")
+    report.seconds = clock.seconds
     return rig, report
 
 

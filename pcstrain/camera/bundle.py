@@ -11,6 +11,7 @@ deviation.
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,7 +51,8 @@ class Observations:
 
 @dataclass
 class Solution:
-    """A solved rig: cameras (the reference at the identity), view poses, residuals and covariance."""
+    """A solved rig: cameras (the reference at the identity), view poses, residuals and the covariance
+    of the free rig parameters (intrinsics and camera poses, in parameter order; not the view poses)."""
 
     cameras: list[Camera]
     view_poses: dict[int, tuple[np.ndarray, np.ndarray]]
@@ -150,7 +152,7 @@ def adjust(obs: Observations, cameras: list[Camera], view_poses: dict[int, tuple
     Returns
     -------
     Solution
-        With the covariance of the free parameters from the Jacobian at the solution.
+        With the covariance of the free rig parameters from the Jacobian at the solution.
     """
     nc = len(cameras)
     views = np.array(sorted(view_poses), int)
@@ -182,10 +184,13 @@ def adjust(obs: Observations, cameras: list[Camera], view_poses: dict[int, tuple
     def jac(q, f0):
         return _grouped_differences(fun, q, f0, rows, cols, groups)
 
-    x, J, cost = _levenberg_marquardt(fun, jac, p0[free])
+    n_rig = int(free[:_NI * nc + 6 * (nc - 1)].sum())  # free intrinsics and camera poses; view poses follow
+    # The distortion kernel's threads cost more to wake than its few thousand points take.
+    with _numba_threads(1):
+        x, J, cost = _levenberg_marquardt(fun, jac, p0[free], n_rig)
     full[free] = x
     dof = max(2 * len(obs) - int(free.sum()), 1)
-    cov = np.linalg.pinv((J.T @ J).toarray()) * (cost / dof)
+    cov = np.linalg.pinv(_schur((J.T @ J).toarray(), n_rig)[0]) * (cost / dof)
     intr, cam, view = prob.unpack(full)
     out_cams = []
     for c in range(nc):
@@ -217,9 +222,56 @@ def _grouped_differences(fun, x: np.ndarray, f0: np.ndarray, rows: np.ndarray, c
     return csr_matrix((vals, (rows, cols)), shape=(len(f0), len(x)))
 
 
-def _levenberg_marquardt(fun, jac, x: np.ndarray, max_iter: int = 100, tol: float = 1e-12):
+@contextmanager
+def _numba_threads(n: int):
+    """Run numba's parallel kernels on ``n`` threads inside the block."""
+    import numba
+
+    old = numba.get_num_threads()
+    numba.set_num_threads(n)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(old)
+
+
+def _schur(A: np.ndarray, n_rig: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Schur complement of the view-pose blocks of normal matrix ``A``.
+
+    The first ``n_rig`` unknowns are the rig's, then 6 per view; views share no
+    residual, so their block of ``A`` is block diagonal and inverts 6 x 6 at a time.
+    Every matrix left is small: LAPACK never starts its threads, which on a busy
+    machine cost a hundred times the arithmetic.
+
+    Returns
+    -------
+    S : (n_rig, n_rig) ndarray
+        ``U - W V^-1 W^T``, the normal matrix of the rig unknowns alone.
+    WVi : (n_rig, 6 n_views) ndarray
+        ``W V^-1``.
+    Vi : (n_views, 6, 6) ndarray
+        The inverted view blocks.
+    """
+    nv = (len(A) - n_rig) // 6
+    idx = n_rig + 6 * np.arange(nv)[:, None] + np.arange(6)
+    Vi = np.linalg.inv(A[idx[:, :, None], idx[:, None, :]])
+    W = A[:n_rig, n_rig:]
+    WVi = np.einsum("cvj,vjk->cvk", W.reshape(n_rig, nv, 6), Vi).reshape(n_rig, -1)
+    return A[:n_rig, :n_rig] - WVi @ W.T, WVi, Vi
+
+
+def _solve_normal(A: np.ndarray, g: np.ndarray, n_rig: int) -> np.ndarray:
+    """The solution of ``A x = -g`` through :func:`_schur`."""
+    S, WVi, Vi = _schur(A, n_rig)
+    g_rig, g_view = g[:n_rig], g[n_rig:]
+    x_rig = np.linalg.solve(S, WVi @ g_view - g_rig)
+    x_view = np.einsum("vjk,vk->vj", Vi, (-g_view - A[n_rig:, :n_rig] @ x_rig).reshape(len(Vi), 6))
+    return np.concatenate([x_rig, x_view.ravel()])
+
+
+def _levenberg_marquardt(fun, jac, x: np.ndarray, n_rig: int, max_iter: int = 100, tol: float = 1e-12):
     """Minimise ||fun(x)||^2 by Levenberg-Marquardt on the normal equations (few unknowns, many residuals);
-    ``jac(x, fun(x))`` is the Jacobian.
+    ``jac(x, fun(x))`` is the Jacobian; the first ``n_rig`` unknowns are the rig's, then 6 per view.
 
     Returns the solution, the (sparse) Jacobian there and the sum of squared residuals.
     """
@@ -233,7 +285,7 @@ def _levenberg_marquardt(fun, jac, x: np.ndarray, max_iter: int = 100, tol: floa
         d = np.diag(A).copy()
         d[d <= 0] = 1.0
         while True:
-            step = np.linalg.solve(A + lam * np.diag(d), -g)
+            step = _solve_normal(A + lam * np.diag(d), g, n_rig)
             r_new = fun(x + step)
             c_new = float(r_new @ r_new)
             if np.isfinite(c_new) and c_new <= cost:
@@ -257,8 +309,9 @@ def parameter_sigma(sol: Solution) -> list[dict]:
     vector's covariance; the reference camera's pose is exact by definition.
     """
     nc = sol.n_cameras
-    full_cov = np.zeros((len(sol.free), len(sol.free)))
-    idx = np.flatnonzero(sol.free)
+    n_rig = _NI * nc + 6 * (nc - 1)
+    full_cov = np.zeros((n_rig, n_rig))
+    idx = np.flatnonzero(sol.free[:n_rig])
     full_cov[np.ix_(idx, idx)] = sol.covariance
     out = []
     for c, cam in enumerate(sol.cameras):

@@ -113,7 +113,8 @@ def _blobs_of(img: np.ndarray, sign: float, binary: np.ndarray) -> DotBlobs:
     return DotBlobs(np.column_stack([cx, cy])[good], ink_area[good], is_marker[good])
 
 
-@numba.njit(parallel=True, cache=True, error_model="numpy")
+# Serial and GIL-free: views are detected in parallel threads (boards._detect_all).
+@numba.njit(nogil=True, cache=True, error_model="numpy")
 def _dot_sums(img, grown, ring, boxes, pad, sign):
     """Per dot (label k + 1, box ``boxes[k]`` = x, y, w, h): its contrast-weighted centroid, contrast
     mass, peak contrast and the scatter of its ring about the ring's plane, all relative to that plane.
@@ -129,7 +130,7 @@ def _dot_sums(img, grown, ring, boxes, pad, sign):
     mass = np.empty(n)
     core = np.empty(n)
     spread = np.empty(n)
-    for k in numba.prange(n):
+    for k in range(n):
         lab = k + 1
         x0 = boxes[k, 0] + boxes[k, 2] / 2
         y0 = boxes[k, 1] + boxes[k, 3] / 2

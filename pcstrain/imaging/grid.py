@@ -81,7 +81,7 @@ def _claim(table, i, j):
     table[_slot(table, key)] = key
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _grow(points, near_ids, far, seed, e1, e2):
     """Breadth-first growth from ``seed``: each labelled dot predicts its four neighbours one local
     lattice step away and takes the nearest unlabelled dot within :data:`CAPTURE` of the local pitch."""

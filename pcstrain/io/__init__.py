@@ -4,5 +4,5 @@ from pcstrain._lazy import attach
 # Lazy (its public names and submodules load on first use): importing the package costs nothing.
 __getattr__, __dir__, __all__ = attach(__name__, {
     "load_rig": "calibration", "save_rig": "calibration", "import_calibration": "imports", "read_grey": "images",
-    "read_grey_u8": "images", "expand_glob": "images", "write_json": "jsonio",
+    "read_grey_u8": "images", "read_grey_u8_all": "images", "expand_glob": "images", "write_json": "jsonio",
 })

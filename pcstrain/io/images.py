@@ -70,9 +70,37 @@ def read_grey_u8(path: str | os.PathLike) -> np.ndarray:
     InputError
         As :func:`read_grey`.
     """
-    img = read_grey(path)
+    img = read_grey(path, native=True)
+    if img.dtype == np.uint8:  # already 8-bit: no float copy of a many-megapixel image
+        return img
+    img = img.astype(np.float64)
     top = 255.0 if img.max(initial=0) <= 255 else 65535.0
     return np.clip(np.round(img * (255.0 / top)), 0, 255).astype(np.uint8)
+
+
+def read_grey_u8_all(paths: list) -> list[np.ndarray]:
+    """:func:`read_grey_u8` of every path, decoded in a thread per core (OpenCV releases the GIL).
+
+    Parameters
+    ----------
+    paths : list of path-like
+
+    Returns
+    -------
+    list of (H, W) uint8 ndarray
+        In the order of ``paths``.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_grey`, for the first unreadable path.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from pcstrain._cores import usable_cores
+
+    with ThreadPoolExecutor(max_workers=max(1, min(len(paths), usable_cores()))) as pool:
+        return list(pool.map(read_grey_u8, paths))
 
 
 def natural_key(path: str | os.PathLike) -> tuple:

@@ -8,11 +8,11 @@ so numba's own threads would otherwise oversubscribe the machine).
 from __future__ import annotations
 
 import logging
-import os
 import socket
 from contextlib import contextmanager
 from typing import Iterator
 
+from pcstrain._cores import usable_cores
 from pcstrain.errors import InputError
 
 #: Seconds to wait for a scheduler to answer before saying it does not.
@@ -104,5 +104,5 @@ def use_core_share(totals: dict[str, int]) -> None:
     worker = get_worker()
     host = worker.address.rpartition("://")[2].rpartition(":")[0]
     slots = totals.get(host, worker.state.nthreads)
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    cores = usable_cores()
     numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS, cores // max(slots, 1))))
