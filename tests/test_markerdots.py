@@ -93,6 +93,42 @@ def test_stereo_floors(plate_views, white_on_black):
     assert set(sigma) >= {"K", "dist", "R", "t"} and 0 < sigma["K"][0][0] < 1.0
 
 
+@pytest.fixture(scope="module")
+def large_plate_views():
+    """Noise-free 2448x2048 renders of 15 partial views per camera: the 1920x1200 pair's angles of view,
+    the plate 1.2x the field of view (50-70 % of its dots in each view)."""
+    w, h = 2448, 2048
+    f = 3500.0 * w / 1920
+    aim = np.array([0.0, 0.0, 450.0])
+    cams = []
+    for x, df, dist in ((-100.0, 0.0, [-0.08, 0.12, 0.0003, -0.0002, 0]),
+                        (100.0, 0.015, [-0.06, 0.08, -0.0002, 0.0003, 0])):
+        R, t = look_at([x, 0.0, 0.0], aim, up=(0, -1, 0))
+        K = [[f * (1 + df), 0, w / 2 - 3 + 8 * df * 100], [0, f * (1 + df), h / 2 + 4], [0, 0, 1]]
+        cams.append(Camera(K=K, dist=dist, R=R, t=t, image_size=(w, h)))
+    rows = int(round(8 * (h / w) / (1200 / 1920)))
+    pattern = markerdot_pattern(SPEC, (-12, 12, -rows, rows), dot_mm=5.0)
+    poses = plate_poses(np.array([c.center for c in cams]), aim, 15, np.random.default_rng(2))
+    return cams, [render_plane_views(c, poses, pattern, dark=DARK, bright=BRIGHT) for c in cams]
+
+
+@pytest.mark.slow  # about 10 minutes of rendering and calibration: `make test-all`, not CI
+@pytest.mark.parametrize("white_on_black", [False, True])
+def test_stereo_floors_at_2448x2048_with_15_views(large_plate_views, white_on_black):
+    cams, renders = large_plate_views
+    left, right = _photos(renders, white_on_black, 21 + white_on_black)
+    rig, report = calibrate_stereo(SPEC, left, right)
+    assert report.rms_px <= 0.1 and len(report.view_names) == 15
+    for est, true in zip(rig.cameras.values(), cams):
+        assert np.abs(np.diag(est.K)[:2] / np.diag(true.K)[:2] - 1).max() < 0.001
+        assert np.linalg.norm(est.K[:2, 2] - true.K[:2, 2]) < 2.0
+    R_rel = cams[1].R @ cams[0].R.T
+    t_rel = cams[1].t - R_rel @ cams[0].t
+    right_est = rig.cameras["right"]
+    assert abs(np.linalg.norm(right_est.t) / np.linalg.norm(t_rel) - 1) < 0.001
+    assert np.degrees(np.arccos(np.clip((np.trace(right_est.R.T @ R_rel) - 1) / 2, -1, 1))) < 0.02
+
+
 def test_plate_without_a_marker_says_what_was_found():
     cams, aim = _pair(0.5)  # one half-size view is enough to lose a marker
     R, t = plate_poses(np.array([c.center for c in cams]), aim, 1, np.random.default_rng(2))[0]
