@@ -315,7 +315,10 @@ def reconstruct_cmd(
     mode: Mode = typer.Option(Mode.dic, help="dic (speckle subsets), ptv (target dots by blob centroid) or hybrid "
                                              "(target dots by blob-guided DIC)"),
     reference: Reference = typer.Option(Reference.first, help="first (every frame against frame 0) or previous "
-                                        "(each camera tracked frame to frame, for large deformation)"),
+                                        "(dic and hybrid: each camera tracked frame to frame, for large "
+                                        "deformation; ids and frame-0 positions as with first, so strain stays "
+                                        "relative to frame 0, but each step's matching error adds up: a random "
+                                        "walk growing as the square root of the number of frames)"),
     order: int = typer.Option(1, help="shape function order of the reference camera's own matches (matches "
                                       "into the other cameras are always 2nd order)"),
     workers: int = typer.Option(1, help="parallel frames (dask processes)"),

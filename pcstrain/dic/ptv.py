@@ -6,9 +6,14 @@ target is predicted from its last motion, matched to the nearest blob, and the b
 centroid's displacement guides a sub-pixel DIC solve on the grey levels; the DIC
 result is accepted only within +-1 px of that guide. Where no blob is found (lost in
 a wrinkle), DIC alone continues from the previous position, and the point says so.
+The DIC reference is frame 0 (``first``) or, for deformations too large for one match,
+the previous frame at the previous positions (``previous``), the displacements then
+accumulated, so each step's matching error adds to the next (a random walk over the
+steps, plus any bias per step).
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Iterable
 
@@ -18,9 +23,12 @@ from scipy.spatial import cKDTree
 from pcstrain.dic.engine import DICSettings, Reference
 from pcstrain.dic.icgn import n_params
 from pcstrain.dic.roi import Grid
+from pcstrain.dic.tracking import displacement_at_offset, reference_at
 from pcstrain.errors import InputError
 from pcstrain.imaging.blobs import detect_dots
 from pcstrain.imaging.grid import label_grid
+
+log = logging.getLogger(__name__)
 
 #: Per-point tracking mode in a frame.
 LOST, PTV_DIC, DIC_ONLY, PTV_ONLY = 0, 1, 2, 3
@@ -83,8 +91,8 @@ class PTVFrame:
 
 
 def track_targets(frames: Iterable[np.ndarray], targets: Targets, settings: DICSettings | None = None,
-                  capture: float = 0.3, refine: bool = True) -> list[PTVFrame]:
-    """Track ``targets`` (found in the first frame) through the frames, the first as the DIC reference.
+                  capture: float = 0.3, refine: bool = True, reference: str = "first") -> list[PTVFrame]:
+    """Track ``targets`` (found in the first frame) through the frames; a lost target stays lost.
 
     Parameters
     ----------
@@ -97,28 +105,39 @@ def track_targets(frames: Iterable[np.ndarray], targets: Targets, settings: DICS
     refine : bool
         True: blob-guided DIC (hybrid); False: plain PTV, a target is its blob's centroid
         and lost where no blob is found.
+    reference : str
+        The DIC reference of the hybrid: ``first`` (frame 0) or ``previous`` (the last frame
+        at the targets' last positions, displacements accumulated).
 
     Returns
     -------
     list of PTVFrame
         One per frame.
+
+    Raises
+    ------
+    InputError
+        On an unknown ``reference``.
     """
+    if reference not in ("first", "previous"):
+        raise InputError(f"`reference` {reference!r}: choose first or previous")
     settings = settings or DICSettings(subset=max(11, int(2 * targets.pitch_px) | 1))
     frames = iter(frames)
     ref_img = np.asarray(next(frames), float)
     n = len(targets.centroids)
-    centres = np.round(targets.centroids).astype(np.int64)
-    offset = targets.centroids - centres
-    grid = Grid(centres, targets.labels[:, 1] - targets.labels[:, 1].min(), targets.labels[:, 0] - targets.labels[:, 0].min(),
+    grid = Grid(np.round(targets.centroids).astype(np.int64), targets.labels[:, 1] - targets.labels[:, 1].min(),
+                targets.labels[:, 0] - targets.labels[:, 0].min(),
                 (int(np.ptp(targets.labels[:, 1])) + 1, int(np.ptp(targets.labels[:, 0])) + 1))
-    ref = Reference.prepare(ref_img, settings, grid=grid)
     npar = n_params(settings.order)
     vi = 3 if settings.order == 1 else 6
     out = [PTVFrame(targets.centroids.copy(), np.full(n, PTV_DIC), np.ones(n))]
     last = targets.centroids.copy()
     velocity = np.zeros((n, 2))
-    prev_params = np.zeros((n, npar))
-    for img in frames:
+    # The DIC reference: its image's subsets at the members' nearest pixels, each member's
+    # position there and its offset from its subset centre (carried by the shape function).
+    ref = members = ref_pos = offset = None
+    prev_params = np.zeros((n, npar))  # the last match's warp: the total (first) or the last step (previous)
+    for k, img in enumerate(frames, start=1):
         img = np.asarray(img, float)
         blobs = detect_dots(img)
         predicted = last + velocity
@@ -135,29 +154,36 @@ def track_targets(frames: Iterable[np.ndarray], targets: Targets, settings: DICS
             last = pos
             out.append(PTVFrame(pos, mode, np.full(n, np.nan)))  # no correlation in plain PTV
             continue
-        guess = prev_params.copy()
-        mode = np.full(n, DIC_ONLY)
-        if len(blobs.areas):
-            d, j = cKDTree(blobs.centroids).query(np.nan_to_num(predicted, nan=-1e9))
-            hit = d <= capture * targets.pitch_px
-            shift = blobs.centroids[j[hit]] - targets.centroids[hit]
-            guess[hit] = 0.0
-            guess[hit, 0] = shift[:, 0]
-            guess[hit, vi] = shift[:, 1]
-            mode[hit] = PTV_DIC
-        res = ref.match(img, guess=guess)
-        p = res.params
-        u = p[:, 0] + p[:, 1] * offset[:, 0] + p[:, 2] * offset[:, 1]
-        v = p[:, vi] + p[:, vi + 1] * offset[:, 0] + p[:, vi + 2] * offset[:, 1]
-        pos = targets.centroids + np.column_stack([u, v])
-        guided = mode == PTV_DIC
-        off_guide = np.zeros(n, bool)
-        off_guide[guided] = np.linalg.norm(np.column_stack([u, v])[guided] - (guess[guided][:, [0, vi]]), axis=1) > GUIDE_WINDOW
-        ok = res.valid & alive & ~off_guide
-        mode[~ok] = LOST
-        pos[~ok] = np.nan
-        velocity = np.where(ok[:, None], pos - last, 0.0)
-        last = np.where(ok[:, None], pos, np.nan)
-        prev_params = np.where(ok[:, None], p, 0.0)
-        out.append(PTVFrame(pos, mode, np.where(ok, res.zncc, np.nan)))
+        if ref is None or reference == "previous":
+            ref, members, offset = reference_at(ref_img, last, alive, grid, settings)
+            ref_pos = last[members]
+            if reference == "previous" and len(members):
+                log.info("frame %d: hybrid reference moved to frame %d", k, k - 1)
+        pos = np.full((n, 2), np.nan)
+        mode = np.full(n, LOST)
+        zncc = np.full(n, np.nan)
+        if len(members):
+            guess = prev_params[members]
+            mode[members] = DIC_ONLY
+            hit = np.zeros(len(members), bool)
+            if len(blobs.areas):
+                d, j = cKDTree(blobs.centroids).query(np.nan_to_num(predicted[members], nan=-1e9))
+                hit = d <= capture * targets.pitch_px
+                guess[hit] = 0.0
+                guess[hit, 0], guess[hit, vi] = (blobs.centroids[j[hit]] - ref_pos[hit]).T
+                mode[members[hit]] = PTV_DIC
+            res = ref.match(img, guess=guess, lost_ok=True)
+            disp, _ = displacement_at_offset(res, offset)
+            off_guide = hit & (np.linalg.norm(disp - guess[:, [0, vi]], axis=1) > GUIDE_WINDOW)
+            ok = res.valid & np.all(np.isfinite(disp), axis=1) & ~off_guide
+            pos[members[ok]] = ref_pos[ok] + disp[ok]
+            zncc[members[ok]] = res.zncc[ok]
+            prev_params[members] = np.where(ok[:, None], res.params, 0.0)
+        found = np.all(np.isfinite(pos), axis=1)
+        mode[~found] = LOST
+        velocity = np.where(found[:, None], pos - last, 0.0)
+        last = pos
+        if reference == "previous":
+            ref_img = img
+        out.append(PTVFrame(pos, mode, zncc))
     return out

@@ -51,12 +51,12 @@ class RunSettings:
     mode : str
         One of :data:`MODES`.
     reference : str
-        One of :data:`REFERENCES`; ``previous`` applies to mode ``dic``.
+        One of :data:`REFERENCES`; ``previous`` applies to modes ``dic`` and ``hybrid``.
 
     Raises
     ------
     InputError
-        On an unknown ``mode`` or ``reference``, ``reference`` previous with target dots, or ``workers`` < 1.
+        On an unknown ``mode`` or ``reference``, ``reference`` previous with plain PTV, or ``workers`` < 1.
     """
 
     rig: Rig
@@ -79,8 +79,8 @@ class RunSettings:
             raise InputError(f"`mode` {self.mode}: choose dic, ptv or hybrid")
         if self.reference not in REFERENCES:
             raise InputError(f"`reference` {self.reference}: choose first or previous")
-        if self.reference == "previous" and self.mode != "dic":
-            raise InputError("`reference` previous applies to `mode` dic (target dots are tracked frame to frame anyway)")
+        if self.reference == "previous" and self.mode == "ptv":
+            raise InputError("`reference` previous applies to `mode` dic and hybrid (plain PTV has no reference image)")
         if self.workers < 1:
             raise InputError(f"`workers` {self.workers}: must be at least 1")
         self.outdir = Path(self.outdir)
@@ -127,8 +127,9 @@ def frame_inputs(job: RunSettings) -> list[dict[str, str]]:
     return out
 
 
-#: A frame's optional arrays (subset DIC's uncertainties, adaptive subset sizes), saved and loaded when present.
-OPTIONAL = ("covariance", "displacement_covariance", "pixel_sigma", "subset")
+#: A frame's optional arrays (subset DIC's uncertainties, adaptive subset sizes, target dots' tracking modes),
+#: saved and loaded when present.
+OPTIONAL = ("covariance", "displacement_covariance", "pixel_sigma", "subset", "track_mode")
 
 
 class FrameStore:

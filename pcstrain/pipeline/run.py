@@ -12,6 +12,7 @@ frame to frame, in order.
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,6 +32,7 @@ from pcstrain.io.images import read_grey
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.points import PointSeries
 from pcstrain.io.points_files import fill_series_h5, write_points_csv
+from pcstrain.dic.ptv import MODE_TEXT
 from pcstrain.dic.tracking import iter_track
 from pcstrain.render.maps import surface_polydata
 from pcstrain.pipeline.frames import FrameStore, RunSettings, frame_inputs
@@ -96,9 +98,12 @@ def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, setting
         ``dic`` (subset DIC on a grid), ``ptv`` (target dots by blob centroid) or ``hybrid``
         (target dots by blob-guided DIC), the last two matched between cameras by label.
     reference : str
-        With ``dic``, ``first`` matches every frame against frame 0; ``previous`` tracks each
-        camera's view of the points frame to frame (incremental correlation, for deformations
-        too large for one match) and triangulates the tracked pixels.
+        With ``dic`` and ``hybrid``, ``first`` matches every frame against frame 0; ``previous``
+        tracks each camera's view of the points frame to frame (incremental correlation, for
+        deformations too large for one match: each frame against the previous frame's images
+        at its positions, the displacements accumulated) and triangulates the tracked pixels.
+        The ids and frame-0 positions are those of ``first``, so strain stays relative to
+        frame 0; each step's matching error adds to the next (a random walk over the frames).
 
     Returns
     -------
@@ -156,7 +161,7 @@ def _reconstruct_locked(job: RunSettings) -> PointSeries:
         # Dots are tracked frame to frame with their velocities; deterministic, so a rerun
         # simply repeats the (quick) tracking.
         ordered = reconstruct_targets(rig, [images.camera(c) for c in range(len(rig.cameras))], images.first,
-                                      refine=job.mode == "hybrid", roi=job.roi)
+                                      refine=job.mode == "hybrid", roi=job.roi, reference=job.reference)
         for k, frame in enumerate(ordered):
             job.store.save(k, frame, inputs[k])
     elif job.reference == "previous":
@@ -382,16 +387,19 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
         F, n = series.valid.shape
         with h5py.File(tmp, "w") as h5:
             fill_series_h5(h5, series, cameras=np.array(rig.names if pairs is None else pairs, dtype="S"), **extra)
-            def per_frame(name: str, shape: tuple[int, ...]):
-                return h5.create_dataset(name, (F,) + shape, float, chunks=(1,) + shape, compression="gzip")
+            def per_frame(name: str, shape: tuple[int, ...], dtype=float):
+                return h5.create_dataset(name, (F,) + shape, dtype, chunks=(1,) + shape, compression="gzip")
 
             disp, pix = per_frame("displacements", (n, 3)), per_frame("pixels", frames[0].pixels.shape)
             gap, reproj = per_frame("ray_gap", (n,)), per_frame("reproj_px", (n,))
             # Uncertainties (subset DIC only) and adaptive subset sizes: NaN in a frame that has none.
             optional = {"covariance": (n, 3, 3), "displacement_covariance": (n, 3, 3),
-                        "pixel_sigma": frames[0].pixels.shape, "subset": (n,)}
-            unc = {name: per_frame("subset_px" if name == "subset" else name, shape)
+                        "pixel_sigma": frames[0].pixels.shape, "subset": (n,), "track_mode": frames[0].pixels.shape[:2]}
+            unc = {name: per_frame("subset_px" if name == "subset" else name, shape,
+                                   np.int8 if name == "track_mode" else float)
                    for name, shape in optional.items() if getattr(frames[0], name) is not None}
+            if "track_mode" in unc:
+                unc["track_mode"].attrs["codes"] = json.dumps(MODE_TEXT)
             for k, f in enumerate(frames):
                 disp[k] = series.positions[k] - series.positions[0]
                 pix[k], gap[k], reproj[k] = f.pixels, f.ray_gap, f.reproj_px
@@ -411,6 +419,9 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
             fields.update(_uncertainty_fields(f, ok))
         if f.subset is not None:
             fields["subset_px"] = f.subset[ok]
+        if f.track_mode is not None:
+            # Per point the highest code over its cameras: hybrid's 2 (DIC only) where any camera lost the blob.
+            fields["track_mode"] = f.track_mode[:, ok].max(axis=0)
         return surface_polydata(f.points[ok], None, fields)
 
     write_vtk_series((cloud(k, f) for k, f in enumerate(frames)), outdir / "points.pvd", "frames")

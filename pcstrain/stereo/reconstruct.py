@@ -15,6 +15,7 @@ import numpy as np
 
 from pcstrain.camera.rig import Rig
 from pcstrain.dic.engine import DICResult, DICSettings, NoSeedError, Reference
+from pcstrain.dic.ptv import LOST
 from pcstrain.dic.roi import Grid
 from pcstrain.dic.tracking import displacement_at_offset, reference_at
 from pcstrain.errors import InputError
@@ -48,7 +49,9 @@ class StereoFrame:
     (n, 3, 3) mm^2 of each point, of its displacement from frame 0 (the frame-0 stereo
     match's error is common to both ends and cancels from it), and each camera's pixel
     standard deviations (cameras, n, 2) px; with adaptive subsets the largest subset (n,) px any
-    of a point's matches in the frame took."""
+    of a point's matches in the frame took; with target dots how each camera found each point
+    (cameras, n) (:data:`pcstrain.dic.ptv.MODE_TEXT`: blob-guided DIC, DIC alone where the blob
+    was lost, blob centroid; lost where the point is invalid)."""
 
     points: np.ndarray
     valid: np.ndarray
@@ -60,13 +63,15 @@ class StereoFrame:
     displacement_covariance: np.ndarray | None = None
     pixel_sigma: np.ndarray | None = None
     subset: np.ndarray | None = None
+    track_mode: np.ndarray | None = None
 
     @classmethod
     def assemble(cls, X: np.ndarray, valid: np.ndarray, zncc: np.ndarray, gap: np.ndarray, reproj: np.ndarray,
                  pixels: np.ndarray, covariances: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-                 subset: np.ndarray | None = None) -> "StereoFrame":
-        """A frame whose invalid points carry NaN in every figure, never a number; points whose
-        rays do not meet (reprojection residual far above the frame's) are invalid."""
+                 subset: np.ndarray | None = None, track_mode: np.ndarray | None = None) -> "StereoFrame":
+        """A frame whose invalid points carry NaN in every figure, never a number (and track mode
+        lost in every camera); points whose rays do not meet (reprojection residual far above the
+        frame's) are invalid."""
         if valid.any():
             limit = max(MAX_REPROJ_PX, RAY_MISFIT_FACTOR * float(np.median(reproj[valid])))
             valid = valid & (reproj <= limit)
@@ -78,7 +83,10 @@ class StereoFrame:
                      np.where(valid[None, :, None], sigma, np.nan))
         if subset is not None:
             extra = (extra or (None, None, None)) + (np.where(valid, subset, np.nan),)
-        return cls(X, valid, *(np.where(valid, a, np.nan) for a in (zncc, gap, reproj)), pixels, *extra)
+        frame = cls(X, valid, *(np.where(valid, a, np.nan) for a in (zncc, gap, reproj)), pixels, *extra)
+        if track_mode is not None:
+            frame.track_mode = np.where(valid[None, :], track_mode, LOST).astype(np.int8)
+        return frame
 
 
 def _pixels(res: DICResult) -> np.ndarray:

@@ -5,7 +5,8 @@ dot nearest its image centre; those labels differ between cameras by a lattice
 symmetry and an offset. The one that makes the labelled pairs' rays intersect (the
 smallest median ray gap) is the correspondence, so nothing has to be matched by
 correlation between the views. Each camera then tracks its dots by PTV (``ptv``) or
-PTV-guided DIC (``hybrid``), and every frame is triangulated from the tracked pixels.
+PTV-guided DIC (``hybrid``, against frame 0 or the previous frame), and every frame is
+triangulated from the tracked pixels; each point's tracking mode per camera is kept.
 """
 from __future__ import annotations
 
@@ -17,7 +18,8 @@ from pcstrain.camera.rig import Rig
 from pcstrain.dic.ptv import LOST, Targets, find_targets, track_targets
 from pcstrain.errors import InputError
 from pcstrain.stereo.reconstruct import StereoFrame
-from pcstrain.stereo.triangulate import triangulate_pixels
+from pcstrain.optics.cell import camera_fluid_rays
+from pcstrain.stereo.triangulate import intersect_rays, triangulate_pixels
 
 #: The four rotations of a square lattice that keep it right-handed.
 _ROTATIONS = [np.array(m) for m in (((1, 0), (0, 1)), ((0, -1), (1, 0)), ((-1, 0), (0, -1)), ((0, 1), (-1, 0)))]
@@ -42,9 +44,10 @@ def match_labels(rig: Rig, targets: list[Targets]) -> np.ndarray:
     """
     ref = targets[0]
     out = [np.arange(len(ref.labels))]
+    # Each dot's (refracted) ray once: the candidate labellings only pair them differently.
+    rays = [camera_fluid_rays(cam, rig.cell, t.centroids) for cam, t in zip(rig.cameras.values(), targets)]
     for k, other in enumerate(targets[1:], start=1):
         best = (np.inf, None)
-        pair = Rig({n: rig.cameras[n] for n in (rig.names[0], rig.names[k])}, cell=rig.cell)
         for rot in _ROTATIONS:
             lab = other.labels @ rot.T
             for dc in range(-MAX_OFFSET, MAX_OFFSET + 1):
@@ -53,8 +56,9 @@ def match_labels(rig: Rig, targets: list[Targets]) -> np.ndarray:
                     if len(ia) < MIN_PAIRS:
                         continue
                     sample = slice(None, None, max(1, len(ia) // 40))
-                    pix = np.stack([ref.centroids[ia[sample]], other.centroids[ib[sample]]])
-                    _, gap, _, _ = triangulate_pixels(pair, pix)
+                    a, b = ia[sample], ib[sample]
+                    _, gap = intersect_rays(np.stack([rays[0].origins[a], rays[k].origins[b]]),
+                                            np.stack([rays[0].directions[a], rays[k].directions[b]]))
                     score = np.nanmedian(gap) if np.isfinite(gap).any() else np.inf
                     if score < best[0]:
                         best = (score, (rot, dc, dr))
@@ -70,10 +74,14 @@ def match_labels(rig: Rig, targets: list[Targets]) -> np.ndarray:
 
 
 def reconstruct_targets(rig: Rig, image_series: list[Iterable[np.ndarray]], first_images: list[np.ndarray],
-                        refine: bool = True, roi: np.ndarray | None = None) -> list[StereoFrame]:
+                        refine: bool = True, roi: np.ndarray | None = None,
+                        reference: str = "first") -> list[StereoFrame]:
     """Every frame's 3-D dots: ``image_series[c]`` iterates camera c's frames (its first image included).
 
     ``roi``: mask of the reference camera's image; dots outside it are not tracked.
+    ``reference``: the hybrid's DIC reference (see :func:`pcstrain.dic.ptv.track_targets`).
+    Each frame's ``track_mode`` (cameras, n) says how each camera found each point
+    (:data:`pcstrain.dic.ptv.MODE_TEXT`).
     """
     targets = [find_targets(img) for img in first_images]
     if roi is not None:
@@ -84,12 +92,13 @@ def reconstruct_targets(rig: Rig, image_series: list[Iterable[np.ndarray]], firs
     tracks = []
     for c, (frames, t) in enumerate(zip(image_series, targets)):
         tracks.append(track_targets(frames, Targets(t.centroids[index[c]], t.labels[index[c]], t.pitch_px),
-                                    refine=refine))
+                                    refine=refine, reference=reference))
     out = []
     for k in range(len(tracks[0])):
         pixels = np.stack([tr[k].positions for tr in tracks])
         valid = np.all([tr[k].mode != LOST for tr in tracks], axis=0)
         X, gap, reproj, ok = triangulate_pixels(rig, np.where(valid[None, :, None], pixels, np.nan))
         zn = np.fmin.reduce(np.stack([tr[k].zncc for tr in tracks]), axis=0)
-        out.append(StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels))
+        out.append(StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels,
+                                        track_mode=np.stack([tr[k].mode for tr in tracks])))
     return out

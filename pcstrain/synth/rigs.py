@@ -152,15 +152,17 @@ def triaxial_rig(width: int = 1280, height: int = 1024, distance: float = 400.0)
     return Rig(cams)
 
 
-def triaxial_window_rig(width: int = 560, height: int = 512) -> Rig:
+def triaxial_window_rig(width: int = 560, height: int = 512, scale: float = 1.0) -> Rig:
     """The cameras of :func:`triaxial_rig` cut down to a window about the image centre that holds the
     specimen's visible arc (the principal point moved, so every ray is the full image's): the
-    smallest images that show the strain floors, ray-traced in a fraction of the time."""
+    smallest images that show the strain floors, ray-traced in a fraction of the time. ``scale``
+    < 1 makes the pixels coarser (focal length and principal point scaled about the image centre)."""
     cams = {}
     for name, cam in triaxial_rig().cameras.items():
         w, h = cam.image_size
-        x0, y0 = (w - width) // 2, (h - height) // 2
         K = cam.K.copy()
+        K[:2] *= scale
+        x0, y0 = (scale * w - width) / 2, (scale * h - height) / 2
         K[0, 2] -= x0
         K[1, 2] -= y0
         cams[name] = Camera(K=K, dist=cam.dist, R=cam.R, t=cam.t, image_size=(width, height))

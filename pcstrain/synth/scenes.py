@@ -102,7 +102,24 @@ class ThroughCell:
         return self.surface.intersect(rays.origins, rays.directions)
 
 
-def render_specimen(camera: Camera, specimen: CylinderSpecimen, speckle: Speckle, cell: Cell | None, *,
+@dataclass
+class Wrinkle:
+    """A pattern washed out towards white in a fold of the membrane: the contrast falls to
+    ``1 - depth`` at material point (a0, z0) over a Gaussian of ``sigma`` mm (too faint to
+    threshold a dot there, still textured enough to correlate)."""
+
+    pattern: Speckle
+    a0: float
+    z0: float
+    sigma: float = 4.0
+    depth: float = 0.8
+
+    def evaluate(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        contrast = 1.0 - self.depth * np.exp(-((a - self.a0) ** 2 + (b - self.z0) ** 2) / (2 * self.sigma ** 2))
+        return 1.0 - contrast * (1.0 - self.pattern.evaluate(a, b))
+
+
+def render_specimen(camera: Camera, specimen: CylinderSpecimen, speckle: Speckle | Wrinkle, cell: Cell | None, *,
                     supersample: int = 2, noise: float = 1.0, rng: np.random.Generator | None = None) -> np.ndarray:
     """One camera's image of the specimen through the cell.
 
@@ -110,7 +127,8 @@ def render_specimen(camera: Camera, specimen: CylinderSpecimen, speckle: Speckle
     ----------
     camera : Camera
     specimen : CylinderSpecimen
-    speckle : Speckle
+    speckle : Speckle or Wrinkle
+        The pattern over the specimen's material coordinates.
     cell : Cell or None
     supersample : int
     noise : float
@@ -213,11 +231,27 @@ def compressed_cell_images(cameras: list[Camera], cell: Cell, axial: list[float]
     :class:`CylinderSpecimen` compressed to each axial strain (compression negative) with
     radial strain ``-nu * axial``; every state but an unstrained one is also moved by ``shift``."""
     specimen = CylinderSpecimen()
-    speckle = specimen_speckle(specimen, 0.4, seed=3)
+    states = [specimen.deformed(axial=ea, radial=-nu * ea, shift=shift if ea else (0.0, 0.0, 0.0),
+                                barrel=barrel * abs(ea)) for ea in axial]
+    return render_states(cameras, cell, states, specimen_speckle(specimen, 0.4, seed=3), seed, noise)
+
+
+def render_states(cameras: list[Camera], cell: Cell | None, states: list[CylinderSpecimen],
+                  patterns: Speckle | Wrinkle | list, seed: int = 0, noise: float = 1.0,
+                  supersample: int = 2) -> list[list[np.ndarray]]:
+    """Images (one list per state, one float image per camera) of specimen ``states`` carrying a
+    pattern (one for all, or one per state), noise drawn from ``seed``."""
     rng = np.random.default_rng(seed)
-    out = []
-    for ea in axial:
-        state = specimen.deformed(axial=ea, radial=-nu * ea, shift=shift if ea else (0.0, 0.0, 0.0),
-                                  barrel=barrel * abs(ea))
-        out.append([render_specimen(c, state, speckle, cell, rng=rng, noise=noise).astype(float) for c in cameras])
-    return out
+    patterns = patterns if isinstance(patterns, list) else [patterns] * len(states)
+    return [[render_specimen(c, state, pattern, cell, rng=rng, noise=noise, supersample=supersample).astype(float)
+             for c in cameras] for state, pattern in zip(states, patterns)]
+
+
+def large_strain_states(axial: list[float], nu: float = 0.3, barrel: float = 0.3,
+                        centre_z: float = 80.0) -> list[CylinderSpecimen]:
+    """The specimen compressed to each axial strain (negative) about height ``centre_z`` (platens
+    closing from both ends, so a view of the middle keeps its material), radial strain
+    ``-nu * axial`` plus a barrel of ``barrel * |axial|`` at mid-height."""
+    specimen = CylinderSpecimen()
+    return [specimen.deformed(axial=ea, radial=-nu * ea, barrel=barrel * abs(ea),
+                              shift=(0.0, 0.0, -ea * (centre_z - specimen.z0))) for ea in axial]
