@@ -126,3 +126,31 @@ def test_speckle_rating_orders_patterns():
         assert rep.speckle_size_px == pytest.approx(2.5 * radius, rel=0.3)
     assert "too small" in assess_speckle(render_speckle(Speckle.random(256, 256, radius=0.7, seed=1), 256, 256)).verdict
     assert floors[0] < floors[1] < floors[2]
+
+
+def test_hybrid_previous_reference_follows_a_rotation_frame_0_cannot():
+    """Dots turned 36 degrees in 9-degree steps: against frame 0 the blob-guided DIC (which starts
+    each blob unrotated) cannot reach the turned subsets; against the previous frame every dot
+    is tracked to 0.1 px of its true place."""
+    cam = Camera(K=[[2000, 0, 159.5], [0, 2000, 119.5], [0, 0, 1]], image_size=(320, 240))
+    j, i = np.mgrid[0:7, 0:7]
+    cent = np.column_stack([i.ravel() * 3.0, j.ravel() * 3.0])
+    cent -= cent.mean(axis=0)
+    frames, truth = [], []
+    for k, deg in enumerate((0.0, 9.0, 18.0, 27.0, 36.0)):
+        c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+        pts = cent @ np.array([[c, s], [-s, c]])
+        t = np.array([0.0, 0.0, 400.0])
+        frames.append(render(cam, Plane(np.eye(3), t), dot_pattern(pts, np.full(len(pts), 1.2), (-20, -20), (20, 20)),
+                             rng=np.random.default_rng(k), noise=1.0).astype(float))
+        truth.append(cam.project(np.column_stack([pts, np.zeros(len(pts))]) + t))
+    targets = find_targets(frames[0])
+    assert len(targets.centroids) == 49
+    order = np.argmin(np.linalg.norm(targets.centroids[:, None] - truth[0][None], axis=2), axis=1)
+    err = {}
+    for reference in ("first", "previous"):
+        last = track_targets(frames, targets, reference=reference)[-1]
+        err[reference] = np.linalg.norm(last.positions - truth[-1][order], axis=1)
+    good = lambda e: np.sum(np.isfinite(e) & (np.nan_to_num(e, nan=9.0) < 0.1))  # noqa: E731
+    assert good(err["previous"]) == 49
+    assert good(err["first"]) < 25
