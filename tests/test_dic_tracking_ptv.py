@@ -149,8 +149,11 @@ def test_hybrid_previous_reference_follows_a_rotation_frame_0_cannot():
     order = np.argmin(np.linalg.norm(targets.centroids[:, None] - truth[0][None], axis=2), axis=1)
     err = {}
     for reference in ("first", "previous"):
-        last = track_targets(frames, targets, reference=reference)[-1]
-        err[reference] = np.linalg.norm(last.positions - truth[-1][order], axis=1)
+        res = track_targets(frames, targets, reference=reference)
+        err[reference] = np.linalg.norm(res[-1].positions - truth[-1][order], axis=1)
+        for a, b in zip(res, res[1:]):  # once lost, never re-found (frame 0's subsets are all still there)
+            assert not np.any((b.mode != LOST) & (a.mode == LOST))
+            assert np.array_equal(np.isfinite(b.positions[:, 0]), b.mode != LOST)
     good = lambda e: np.sum(np.isfinite(e) & (np.nan_to_num(e, nan=9.0) < 0.1))  # noqa: E731
     assert good(err["previous"]) == 49
     assert good(err["first"]) < 25

@@ -20,7 +20,7 @@ from typing import Iterable
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pcstrain.dic.engine import DICSettings, Reference
+from pcstrain.dic.engine import DICSettings
 from pcstrain.dic.icgn import n_params
 from pcstrain.dic.roi import Grid
 from pcstrain.dic.tracking import displacement_at_offset, reference_at
@@ -175,7 +175,8 @@ def track_targets(frames: Iterable[np.ndarray], targets: Targets, settings: DICS
             res = ref.match(img, guess=guess, lost_ok=True)
             disp, _ = displacement_at_offset(res, offset)
             off_guide = hit & (np.linalg.norm(disp - guess[:, [0, vi]], axis=1) > GUIDE_WINDOW)
-            ok = res.valid & np.all(np.isfinite(disp), axis=1) & ~off_guide
+            # Once lost, never re-found: against frame 0 a lost target's subset is still there.
+            ok = res.valid & np.all(np.isfinite(disp), axis=1) & ~off_guide & alive[members]
             pos[members[ok]] = ref_pos[ok] + disp[ok]
             zncc[members[ok]] = res.zncc[ok]
             prev_params[members] = np.where(ok[:, None], res.params, 0.0)
