@@ -239,8 +239,26 @@ def compressed_cell_images(cameras: list[Camera], cell: Cell, axial: list[float]
 def render_states(cameras: list[Camera], cell: Cell | None, states: list[CylinderSpecimen],
                   patterns: Speckle | Wrinkle | list, seed: int = 0, noise: float = 1.0,
                   supersample: int = 2) -> list[list[np.ndarray]]:
-    """Images (one list per state, one float image per camera) of specimen ``states`` carrying a
-    pattern (one for all, or one per state), noise drawn from ``seed``."""
+    """Every camera's image of each specimen state, ray-traced through the cell.
+
+    Parameters
+    ----------
+    cameras : list of Camera
+    cell : Cell or None
+    states : list of CylinderSpecimen
+    patterns : Speckle, Wrinkle or list of them
+        One pattern for every state, or one per state.
+    seed : int
+        Seed of the grey-level noise.
+    noise : float
+        Its standard deviation.
+    supersample : int
+
+    Returns
+    -------
+    list of list of (H, W) ndarray
+        One list per state, one float image per camera.
+    """
     rng = np.random.default_rng(seed)
     patterns = patterns if isinstance(patterns, list) else [patterns] * len(states)
     return [[render_specimen(c, state, pattern, cell, rng=rng, noise=noise, supersample=supersample).astype(float)
@@ -249,9 +267,24 @@ def render_states(cameras: list[Camera], cell: Cell | None, states: list[Cylinde
 
 def large_strain_states(axial: list[float], nu: float = 0.3, barrel: float = 0.3,
                         centre_z: float = 80.0) -> list[CylinderSpecimen]:
-    """The specimen compressed to each axial strain (negative) about height ``centre_z`` (platens
-    closing from both ends, so a view of the middle keeps its material), radial strain
-    ``-nu * axial`` plus a barrel of ``barrel * |axial|`` at mid-height."""
+    """The specimen compressed to each axial strain about a fixed height, and barrelled.
+
+    Parameters
+    ----------
+    axial : list of float
+        Axial strains (compression negative).
+    nu : float
+        Radial strain ``-nu * axial``.
+    barrel : float
+        Extra radial strain ``barrel * |axial|`` at mid-height (parabolic, none at the ends).
+    centre_z : float
+        The height that stays put, mm (platens closing from both ends, so a view of the
+        middle keeps its material in view).
+
+    Returns
+    -------
+    list of CylinderSpecimen
+    """
     specimen = CylinderSpecimen()
     return [specimen.deformed(axial=ea, radial=-nu * ea, barrel=barrel * abs(ea),
                               shift=(0.0, 0.0, -ea * (centre_z - specimen.z0))) for ea in axial]
