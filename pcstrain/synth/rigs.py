@@ -162,7 +162,7 @@ def triaxial_window_rig(width: int = 560, height: int = 512, scale: float = 1.0)
         w, h = cam.image_size
         K = cam.K.copy()
         K[:2] *= scale
-        x0, y0 = (scale * w - width) / 2, (scale * h - height) / 2
+        x0, y0 = (round(scale * w) - width) // 2, (round(scale * h) - height) // 2
         K[0, 2] -= x0
         K[1, 2] -= y0
         cams[name] = Camera(K=K, dist=cam.dist, R=cam.R, t=cam.t, image_size=(width, height))
