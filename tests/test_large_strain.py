@@ -91,16 +91,19 @@ def _run(scene, folder, mode, reference, step, n_frames=None):
 
 
 def _figures(series, truth, seen, k):
-    """Points kept of those in view, and the RMS and largest 3-D error of the kept ones (mm) in frame k."""
+    """Points kept of those in view, the RMS and largest 3-D error of the kept ones (mm) in frame k,
+    and the RMS error of their displacement from frame 0 (mm)."""
     ok = series.valid[k] & seen
     err = np.linalg.norm(series.positions[k][ok] - truth[k][ok], axis=1)
-    return ok.sum() / seen.sum(), float(np.sqrt(np.mean(err ** 2))), float(err.max())
+    disp = np.linalg.norm((series.positions[k] - series.positions[0])[ok] - (truth[k] - truth[0])[ok], axis=1)
+    return ok.sum() / seen.sum(), float(np.sqrt(np.mean(err ** 2))), float(err.max()), float(np.sqrt(np.mean(disp ** 2)))
 
 
-def _check(scene, folder, mode, step, floor_mm, min_points, compare_first=True):
+def _check(scene, folder, mode, step, floor_mm, min_points, compare_first=True, position_floor_mm=None):
     """``previous`` keeps >= 90 % of the points in view to the last frame, those clear of the fold
-    within ``floor_mm`` (RMS; 2x for the worst), with the same ids and frame-0 positions as
-    ``first``; a lost point never comes back. ``first`` runs the whole series when
+    within ``floor_mm`` (RMS 3-D error, 2x for the worst, and RMS displacement error; the 3-D
+    error within ``position_floor_mm`` instead when given), with the same ids and frame-0
+    positions as ``first``; a lost point never comes back. ``first`` runs the whole series when
     ``compare_first`` (its figures printed), else only to frame 1."""
     runs = {"previous": _run(scene, folder, mode, "previous", step),
             "first": _run(scene, folder, mode, "first", step, None if compare_first else 2)}
@@ -116,11 +119,15 @@ def _check(scene, folder, mode, step, floor_mm, min_points, compare_first=True):
             if subset.any():
                 rows = [_figures(s, t, subset, k) for k in range(len(t))]
                 print(f"\n{mode} {ref}, {subset.sum()} points in view {name}: " + "; ".join(
-                    f"frame {k} kept {f[0]:.3f} rms {f[1] * 1e3:.2f} um max {f[2] * 1e3:.2f} um"
+                    f"frame {k} kept {f[0]:.3f} rms {f[1] * 1e3:.2f} um max {f[2] * 1e3:.2f} um "
+                    f"displacement rms {f[3] * 1e3:.2f} um"
                     for k, f in enumerate(rows)))
     assert _figures(series, truth, seen, -1)[0] >= 0.9
-    _, rms, worst = _figures(series, truth, seen & clear, -1)
-    assert rms <= floor_mm and worst <= 2 * floor_mm
+    for a, b in zip(first.valid, first.valid[1:]):
+        assert not np.any(b & ~a)
+    _, rms, worst, disp = _figures(series, truth, seen & clear, -1)
+    position = position_floor_mm or floor_mm
+    assert rms <= position and worst <= 2 * position and disp <= floor_mm
     return series, track_mode
 
 
@@ -158,6 +165,10 @@ def full_scene(tmp_path_factory):
 @pytest.mark.parametrize("mode", ["dic", "hybrid"])
 def test_previous_reference_tracks_15_percent_through_the_wall(full_scene, mode):
     folder, scene = full_scene
-    series, track_mode = _check(scene, folder, mode, 10, 0.01, 60)
+    # The hybrid's frame-0 points are blob centroids, 8.8 um RMS off the dot centres' images
+    # through the wall before any tracking (the same with either reference): its 3-D floor is
+    # 0.015 mm, its displacement floor 0.01 mm.
+    series, track_mode = _check(scene, folder, mode, 10, 0.01, 60,
+                                position_floor_mm=0.015 if mode == "hybrid" else None)
     if mode == "hybrid":
         _check_fold(series, track_mode)
