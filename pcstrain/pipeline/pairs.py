@@ -158,4 +158,4 @@ class _MergedFrames(Sequence):
 
         return StereoFrame(*(merged(name, axis) for name, axis in (
             ("points", 0), ("valid", 0), ("zncc", 0), ("ray_gap", 0), ("reproj_px", 0), ("pixels", 1),
-            ("covariance", 0), ("displacement_covariance", 0), ("pixel_sigma", 1), ("subset", 0))))
+            ("covariance", 0), ("displacement_covariance", 0), ("pixel_sigma", 1), ("subset", 0), ("track_mode", 1))))
