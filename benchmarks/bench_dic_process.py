@@ -11,7 +11,8 @@ on a ROI of a few subsets less the start-up of `python -c "import pcstrain.cli"`
 <= 0.4 s at 1024x1024). Run it twice: the first run may compile numba's cache.
 
 ``--memory``: a big x big image with a roi x roi ROI; prints the peak RSS and time
-of `pcstrain dic` (target <= 300 MB at 10240 / 300).
+of `pcstrain dic` (target <= 300 MB at 10240 / 300), and the baseline of every run
+(pcstrain's imports and numba's start-up).
 """
 from __future__ import annotations
 
@@ -88,24 +89,57 @@ def speed(size: int, step: int, subset: int, runs: int) -> None:
           f"start-up {med['start']:.2f} s; target <= 0.4 s)")
 
 
+#: Runs a command's Python code and prints its own peak RSS (VmHWM, kB) last: the peak of this
+#: program alone. A child's ru_maxrss also holds its parent's peak at the fork (Linux keeps it over exec).
+PEAK = """
+import atexit, runpy, sys
+atexit.register(lambda: print("VmHWM", open("/proc/self/status").read().split("VmHWM:")[1].split()[0], file=sys.stderr))
+if sys.argv[1] == "-m":
+    sys.argv = [sys.argv[2]] + sys.argv[3:]
+    runpy.run_module(sys.argv[0], run_name="__main__")
+else:
+    exec(sys.argv[1])
+"""
+
+IMAGES = """
+import sys, cv2, numpy as np
+from pcstrain.synth.speckle import Speckle, render_speckle
+big, folder = int(sys.argv[1]), sys.argv[2]
+tile = render_speckle(Speckle.random(1024, 1024, radius=1.5, density=0.5, seed=1), 1024, 1024,
+                      rng=np.random.default_rng(0)).astype(np.uint8)
+reps = -(-big // 1024)
+ref = np.tile(tile, (reps, reps))[:big, :big]
+cv2.imwrite(f"{folder}/ref.png", ref)
+cv2.imwrite(f"{folder}/cur.png", np.roll(ref, (1, 2), axis=(0, 1)))
+"""
+
+
+def _own_peak(*args: str) -> tuple[float, int]:
+    """Wall seconds and the process's own peak RSS (MB) of ``python -m ...`` or ``python -c CODE``."""
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-c", PEAK, *args], capture_output=True, text=True)
+    if out.returncode:
+        raise SystemExit(f"{' '.join(args[:3])} ... failed: {out.stderr.strip()}")
+    return time.perf_counter() - t0, int(out.stderr.split("VmHWM")[-1].split()[0]) // 1024
+
+
 def memory(big: int, roi: int) -> None:
-    tile = render_speckle(Speckle.random(1024, 1024, radius=1.5, density=0.5, seed=1), 1024, 1024,
-                          rng=np.random.default_rng(0))
-    reps = -(-big // 1024)
-    ref = np.tile(tile, (reps, reps))[:big, :big]
-    cur = np.roll(ref, (1, 2), axis=(0, 1))
     with tempfile.TemporaryDirectory() as tmp:
-        cv2.imwrite(f"{tmp}/ref.png", ref)
-        cv2.imwrite(f"{tmp}/cur.png", cur)
-        del ref, cur
+        # Written by another process: this one stays small (its peak would count in its children's ru_maxrss).
+        subprocess.run([sys.executable, "-c", IMAGES, str(big), tmp], check=True, capture_output=True)
         c = big // 2
-        cmd = _pcstrain(f"{tmp}/ref.png", f"{tmp}/cur.png", "-o", f"{tmp}/o.csv",
-                        "--roi", f"{c - roi // 2},{c - roi // 2},{c + roi // 2 - 1},{c + roi // 2 - 1}")
-        _run(cmd)
-        wall, cpu, peak = _run(cmd)
+        cmd = ["-m", "pcstrain", "--quiet", "dic", f"{tmp}/ref.png", f"{tmp}/cur.png", "-o", f"{tmp}/o.csv",
+               "--roi", f"{c - roi // 2},{c - roi // 2},{c + roi // 2 - 1},{c + roi // 2 - 1}"]
+        _own_peak(*cmd)
+        wall, peak = _own_peak(*cmd)
+        # The fixed part: pcstrain's imports and numba's start-up (its first cached call).
+        _, base = _own_peak("import pcstrain.cli, pcstrain.dic.engine, pcstrain.io.images\n"
+                            "from pcstrain.dic.interpolation import BSplineImage\n"
+                            "import numpy as np; BSplineImage.from_image(np.ones((8, 8)))")
         n = sum(1 for _ in open(f"{tmp}/o.csv")) - 1
-    print(f"{big}x{big} PNG pair, {roi}x{roi} ROI: {n} points in {wall:.1f} s (CPU {cpu:.1f} s), "
-          f"peak RSS {peak} MB (target <= 300 MB)")
+    print(f"{big}x{big} PNG pair, {roi}x{roi} ROI: {n} points in {wall:.1f} s, peak RSS {peak} MB "
+          f"(target <= 300 MB); of it the baseline (imports, numba's start-up) {base} MB, one {big}x{big} "
+          f"8-bit image {big * big / 2**20:.0f} MB")
 
 
 def main() -> None:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -115,7 +114,8 @@ def _child(folder: str, n_frames: int) -> None:
     frames = [[folder / f"{name}_{k:04d}.png" for name in ("left", "right")] for k in range(n_frames)]
     with tempfile.TemporaryDirectory() as out:
         reconstruct_series(rig, frames, Path(out), DICSettings(step=10))
-    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+    # VmHWM: this program's own peak (ru_maxrss would also hold the parent's, as at the fork).
+    print(int(Path("/proc/self/status").read_text().split("VmHWM:")[1].split()[0]) / 1024.0)
 
 
 def memory(long: int) -> None:
