@@ -171,3 +171,27 @@ def test_bad_geometry_is_refused():
         surface_strain(PointSeries.from_arrays(np.stack([ref, ref]), valid=valid), "plane")
     with pytest.raises(InputError, match="`measure`"):
         surface_strain(PointSeries.from_arrays(np.stack([ref, ref])), "plane", "engineering")
+
+
+@pytest.mark.parametrize("options", [dict(surface="cylinder", measure="small", radial="axis"),
+                                     dict(surface="plane", measure="green", weighting="area")])
+def test_chunks_of_frames_join_to_the_same_numbers(options):
+    # What the cluster runs (tests/test_cluster.py): frames from frame 0's plan alone, in any split.
+    from pcstrain.analysis.strain import StrainPlan
+
+    rng = np.random.default_rng(0)
+    ref = _cylinder() if options["surface"] == "cylinder" else _grid()
+    pos = np.stack([ref * [1 + 1e-3 * k, 1 + 1e-3 * k, 1 - 2e-3 * k] + rng.normal(0, 2e-3, ref.shape)
+                    for k in range(5)])
+    valid = rng.random(pos.shape[:2]) > 0.05
+    valid[0] = True
+    series = PointSeries.from_arrays(pos, valid=valid)
+    whole = surface_strain(series, **options)
+    plan = StrainPlan.prepare(series, **options)
+    parts = [plan.frames(series.positions[a:a + 2], series.valid[a:a + 2], a) for a in (2, 0, 4)]  # any order
+    parts = [parts[1], parts[0], parts[2]]
+    joined = plan.field(series, np.concatenate([p[0] for p in parts]), [m for p in parts for m in p[1]],
+                        [c for p in parts for c in p[2]])
+    assert np.array_equal(joined.values, whole.values, equal_nan=True)
+    assert np.isfinite(whole.values[1:]).mean() > 0.5
+    assert [c.radius for c in joined.cylinders] == [c.radius for c in whole.cylinders]
