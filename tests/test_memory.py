@@ -10,10 +10,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _peak_growth_mb(imports: str, code: str, *args: str) -> float:
-    """MB by which the peak RSS of a fresh process exceeds its RSS after ``imports`` while it runs ``code``."""
-    script = (f"import os, resource, sys\nimport numpy as np, cv2\n{imports}\n"
+    """MB by which the peak RSS of a fresh process exceeds its RSS after ``imports`` while it runs ``code``
+    (VmHWM, the program's own: ru_maxrss would hold this process's size at the fork)."""
+    script = (f"import os, sys\nimport numpy as np, cv2\n{imports}\n"
               "before = int(open('/proc/self/statm').read().split()[1]) * os.sysconf('SC_PAGE_SIZE') / 2**20\n"
-              f"{code}\nprint(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 - before)\n")
+              f"{code}\nprint(int(open('/proc/self/status').read().split('VmHWM:')[1].split()[0]) / 1024 - before)\n")
     out = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, check=True,
                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
     return float(out.stdout.split()[-1])
@@ -52,3 +53,19 @@ def test_tiled_features_are_the_whole_images():
     same = (dist < 1e-3) & (np.linalg.norm(whole[:, None, :] - des[near], axis=2) < 1.0)
     assert same.any(axis=1).mean() > 0.95, same.any(axis=1).mean()
     assert abs(len(pts) - len(kps)) < 0.05 * len(kps)
+
+
+def test_a_damaged_grey_png_is_refused_not_returned_undecoded(tmp_path):
+    # OpenCV hands back an array it was given even when the data do not decode: it must not be read as an image.
+    import pytest
+
+    from pcstrain.errors import InputError
+    from pcstrain.io.images import read_grey
+
+    path = tmp_path / "damaged.png"
+    cv2.imwrite(str(path), (np.random.default_rng(0).random((300, 400)) * 255).astype(np.uint8))
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # one byte of the pixel data
+    path.write_bytes(bytes(data))
+    with pytest.raises(InputError, match="damaged.png"):
+        read_grey(path)

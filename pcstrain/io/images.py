@@ -54,12 +54,12 @@ def read_grey(path: str | os.PathLike, native: bool = False) -> np.ndarray:
     return img if native else img.astype(np.float64)
 
 
-#: PIL's modes of the grey images OpenCV decodes into an array of the same shape, and their types.
+#: PIL's modes of the grey PNG images OpenCV decodes into an array of the same shape, and their types.
 _GREY_MODES = {"L": np.uint8, "I;16": np.uint16, "I;16L": np.uint16, "I;16B": np.uint16}
 
 
 def _read_into(path: Path, flags: int) -> np.ndarray | None:
-    """``cv2.imread``, into an array made beforehand for a grey file: left to allocate its own,
+    """``cv2.imread``, into an array made beforehand for a sound grey PNG: left to allocate its own,
     OpenCV decodes into a buffer and copies it out (twice the image's size at the peak)."""
     import warnings
 
@@ -71,7 +71,10 @@ def _read_into(path: Path, flags: int) -> np.ndarray | None:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", Image.DecompressionBombWarning)
                 with Image.open(path) as im:  # the header only
-                    if im.mode in _GREY_MODES:
+                    if im.format == "PNG" and im.mode in _GREY_MODES:
+                        # OpenCV hands a given array back even when the data fail to decode: every
+                        # chunk's checksum is checked first (streamed, no pixels decoded).
+                        im.verify()
                         dst = np.empty(im.size[::-1], _GREY_MODES[im.mode])
         except Exception:  # noqa: BLE001 -- whatever PIL cannot read, OpenCV is asked alone
             dst = None
