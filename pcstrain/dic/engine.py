@@ -24,7 +24,7 @@ import numpy as np
 
 from pcstrain.dic.adaptive import grow_failed
 from pcstrain.dic.icgn import (MIN_TEXTURE, NOT_REACHED, OK, OUT_OF_IMAGE, STATUS_TEXT, basis, icgn, n_params, propagate,
-                               quadratic_projector, subset_hessians, subset_std, subset_sums)
+                               quadratic_projector, subset_factors, subset_std)
 from pcstrain.dic.interpolation import MARGIN, BSplineImage
 from pcstrain.dic.preprocess import local_contrast, prefilter
 from pcstrain.dic.roi import Grid, roi_mask, subset_grid
@@ -294,17 +294,15 @@ class Reference:
 
     def hessian_factors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cholesky factors (n, p, p) of the subsets' Gauss-Newton Hessians, their ok flags and the
-        subsets' reference sums (n, 2 + 2 p) (see :func:`pcstrain.dic.icgn.subset_sums`)."""
+        subsets' reference sums (n, 2 + 2 p) (see :func:`pcstrain.dic.icgn.subset_factors`)."""
         order = self.settings.order
         if order not in self._factors:
             n, npar = len(self.grid.centres), n_params(order)
             L = np.empty((n, npar, npar))
             ok = np.empty(n, np.bool_)
-            subset_hessians(self.gx, self.gy, np.array(self.origin, np.int64), np.ascontiguousarray(self.grid.centres),
-                            self.settings.half, basis(order), L, ok)
             sums = np.empty((n, 2 + 2 * npar))
-            subset_sums(self.image, self.gx, self.gy, np.array(self.origin, np.int64),
-                        np.ascontiguousarray(self.grid.centres), self.settings.half, order, sums)
+            subset_factors(self.image, self.gx, self.gy, np.array(self.origin, np.int64),
+                           np.ascontiguousarray(self.grid.centres), self.settings.half, basis(order), L, ok, sums)
             self._factors[order] = (L, ok, sums)
         return self._factors[order]
 

@@ -126,58 +126,6 @@ def _compose_quadratic(p, dp, moments, X, Y, XX, XY, YY, V):
             p[o + a] = acc
 
 
-@numba.njit(cache=True, fastmath=_FAST)
-def _hessian(gx, gy, x, y, half, terms, H):
-    """Gauss-Newton Hessian of the subset centred at crop pixel (x, y): sums of fx^2, fx fy and
-    fy^2 times the monomials dx^a dy^b (a + b <= twice the order), assembled per basis pair."""
-    deg = 2 * int(terms[-1, 1] + terms[-1, 2])  # highest power in the products of two terms
-    M = np.zeros((3, deg + 1, deg + 1))
-    R = np.empty((3, deg + 1))
-    for j in range(-half, half + 1):
-        R[:] = 0.0
-        rx = gx[y + j]
-        ry = gy[y + j]
-        for i in range(-half, half + 1):
-            fx = rx[x + i]
-            fy = ry[x + i]
-            a = fx * fx
-            b = fx * fy
-            c = fy * fy
-            t = 1.0
-            for k in range(deg + 1):
-                R[0, k] += a * t
-                R[1, k] += b * t
-                R[2, k] += c * t
-                t *= i
-        t = 1.0
-        for e in range(deg + 1):
-            for k in range(deg + 1 - e):
-                for q in range(3):
-                    M[q, k, e] += R[q, k] * t
-            t *= j
-    nb = terms.shape[0]
-    for a in range(nb):
-        for b in range(nb):
-            w = terms[a, 0] * terms[b, 0]
-            pi = int(terms[a, 1] + terms[b, 1])
-            pj = int(terms[a, 2] + terms[b, 2])
-            H[a, b] = w * M[0, pi, pj]
-            H[a, nb + b] = w * M[1, pi, pj]
-            H[nb + a, b] = w * M[1, pi, pj]
-            H[nb + a, nb + b] = w * M[2, pi, pj]
-
-
-@numba.njit(parallel=True, cache=True)
-def subset_hessians(gx, gy, origin, centres, half, terms, L_out, ok_out):
-    """Cholesky factor of every subset's Gauss-Newton Hessian; it depends on the reference alone,
-    so a reference prepared once serves every current image."""
-    npar = 2 * terms.shape[0]
-    for k in numba.prange(centres.shape[0]):
-        H = np.empty((npar, npar))
-        _hessian(gx, gy, centres[k, 0] - origin[0], centres[k, 1] - origin[1], half, terms, H)
-        ok_out[k] = _cholesky(H, L_out[k])
-
-
 @numba.njit(parallel=True, cache=True)
 def subset_std(img, origin, centres, half, out):
     """Intensity standard deviation of every subset (its texture)."""
@@ -370,12 +318,19 @@ def _pass(coef, w, interp, window, half, order, p, cx, cy, ref, gx, gy, rx, ry, 
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _reference_sums(ref, gx, gy, rx, ry, half, order, out):
-    """The reference halves of the ZNSSD gradient of the subset at crop pixel (rx, ry):
-    out = (mean f, norm of f - mean, sum J_a (f - mean) ..., sum J_a ...), J_a the steepest-descent images."""
+def _reference(ref, gx, gy, rx, ry, half, terms, H, out):
+    """What the subset at crop pixel (rx, ry) needs of the reference, in one pass over its pixels:
+    the Gauss-Newton Hessian H (sums of fx^2, fx fy and fy^2 times the monomials dx^a dy^b,
+    a + b <= twice the order, assembled per basis pair) and the reference halves of the ZNSSD
+    gradient, out = (mean f, norm of f - mean, sum J_a (f - mean) ..., sum J_a ...), J_a the
+    steepest-descent images."""
     side = 2 * half + 1
-    nb = 3 if order == 1 else 6
+    nb = terms.shape[0]
+    order = 1 if nb == 3 else 2
     npar = 2 * nb
+    deg = 2 * order  # highest power in the products of two terms
+    M = np.zeros((3, deg + 1, deg + 1))
+    R = np.empty((3, deg + 1))
     Jf = out[2:2 + npar]
     J1 = out[2 + npar:2 + 2 * npar]
     Jf[:] = 0.0
@@ -386,6 +341,7 @@ def _reference_sums(ref, gx, gy, rx, ry, half, order, out):
         rr = ref[ry - half + jj]
         rgx = gx[ry - half + jj]
         rgy = gy[ry - half + jj]
+        R[:] = 0.0
         a0 = a1 = a2 = b0 = b1 = b2 = 0.0
         c0 = c1 = c2 = d0 = d1 = d2 = 0.0
         for ii in range(side):
@@ -407,10 +363,34 @@ def _reference_sums(ref, gx, gy, rx, ry, half, order, out):
                 b2 += ey * i * i
                 c2 += ex * v * i * i
                 d2 += ey * v * i * i
+            xx = ex * ex
+            xy = ex * ey
+            yy = ey * ey
+            t = 1.0
+            for k in range(deg + 1):
+                R[0, k] += xx * t
+                R[1, k] += xy * t
+                R[2, k] += yy * t
+                t *= i
         _add_row(J1, 0, j, order, a0, a1, a2)
         _add_row(J1, nb, j, order, b0, b1, b2)
         _add_row(Jf, 0, j, order, c0, c1, c2)
         _add_row(Jf, nb, j, order, d0, d1, d2)
+        t = 1.0
+        for e in range(deg + 1):
+            for k in range(deg + 1 - e):
+                for q in range(3):
+                    M[q, k, e] += R[q, k] * t
+            t *= j
+    for a in range(nb):
+        for b in range(nb):
+            w = terms[a, 0] * terms[b, 0]
+            pi = int(terms[a, 1] + terms[b, 1])
+            pj = int(terms[a, 2] + terms[b, 2])
+            H[a, b] = w * M[0, pi, pj]
+            H[a, nb + b] = w * M[1, pi, pj]
+            H[nb + a, b] = w * M[1, pi, pj]
+            H[nb + a, nb + b] = w * M[2, pi, pj]
     fm = fsum / (side * side)
     ss = 0.0
     for jj in range(side):
@@ -425,12 +405,16 @@ def _reference_sums(ref, gx, gy, rx, ry, half, order, out):
 
 
 @numba.njit(parallel=True, cache=True)
-def subset_sums(ref, gx, gy, origin, centres, half, order, out):
-    """Per subset (row of ``out``, 2 + 2 n_params(order) wide): the reference's mean, spread and
-    ZNSSD gradient halves (see :func:`_reference_sums`); like the Hessian they depend on the
-    reference alone, so a reference prepared once serves every current image."""
+def subset_factors(ref, gx, gy, origin, centres, half, terms, L_out, ok_out, sums_out):
+    """Per subset: the Cholesky factor of its Gauss-Newton Hessian (``L_out``, ``ok_out`` False where
+    it is not positive definite) and its reference sums (row of ``sums_out``, 2 + 2 n_params wide:
+    mean, spread and ZNSSD gradient halves, see :func:`_reference`). Both depend on the reference
+    alone, so a reference prepared once serves every current image."""
+    npar = 2 * terms.shape[0]
     for k in numba.prange(centres.shape[0]):
-        _reference_sums(ref, gx, gy, centres[k, 0] - origin[0], centres[k, 1] - origin[1], half, order, out[k])
+        H = np.empty((npar, npar))
+        _reference(ref, gx, gy, centres[k, 0] - origin[0], centres[k, 1] - origin[1], half, terms, H, sums_out[k])
+        ok_out[k] = _cholesky(H, L_out[k])
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -484,7 +468,7 @@ def _update(p, dp, order, half, projector, X, Y, XX, XY, YY, V):
 def _solve(ref, gx, gy, rx, ry, coef, window, interp, cx, cy, L, sums, p, half, order, max_iter, tol, projector,
            zfloor, min_std):
     """IC-GN for one subset: reference crop pixel (rx, ry), current crop position (cx, cy) of its
-    centre, its Hessian factor ``L`` and reference sums ``sums`` (:func:`subset_sums`), warp ``p``
+    centre, its Hessian factor ``L`` and reference sums ``sums`` (:func:`subset_factors`), warp ``p``
     updated in place. Returns (zncc, iterations, status)."""
     side = 2 * half + 1
     m = side * side
@@ -541,8 +525,8 @@ def icgn(ref, gx, gy, ref_origin, coef, cur_origin, window, interp, centres, idx
     """Solve the subsets ``idx`` of ``centres`` (n, 2) integer image (x, y), each starting from and
     writing back its row of ``params``; per point results go to the ``*_out`` arrays (length n).
 
-    ``chol``, ``chol_ok``: the subsets' Hessian factors from :func:`subset_hessians`; ``sums``: their
-    reference sums from :func:`subset_sums`.
+    ``chol``, ``chol_ok``, ``sums``: the subsets' Hessian factors and reference sums from
+    :func:`subset_factors`.
     A subset still correlating below ``zfloor`` after ten iterations is given up;
     one with an intensity spread below ``min_std`` has no texture.
     """
