@@ -225,3 +225,31 @@ def test_roi_is_all_that_is_prefiltered(small_pair, monkeypatch):
     alone = correlate(ref, cur, settings, roi=roi_mask(ref.shape, rect=(40, 40, 160, 160)))
     assert np.array_equal(alone.centres + [600, 500], res.centres)
     assert np.max(np.abs(alone.u - res.u)) < 1e-9 and np.max(np.abs(alone.v - res.v)) < 1e-9
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_subset_factors_match_steepest_descent_images(order):
+    """The one-pass Hessian factor and reference sums equal J^T J, J^T (f - mean) and J^T 1 built
+    from the steepest-descent images J pixel by pixel, on random data."""
+    from pcstrain.dic.icgn import basis, n_params, subset_factors
+
+    rng = np.random.default_rng(3)
+    img, gx, gy = (rng.normal(size=(40, 50)) for _ in range(3))
+    half, origin = 5, np.array([3, 2], np.int64)
+    centres = np.array([[12, 10], [30, 25], [40, 18]], np.int64)
+    npar = n_params(order)
+    L = np.empty((3, npar, npar))
+    ok = np.empty(3, np.bool_)
+    sums = np.empty((3, 2 + 2 * npar))
+    subset_factors(img, gx, gy, origin, centres, half, basis(order), L, ok, sums)
+    d = np.arange(-half, half + 1.0)
+    dy, dx = (a.ravel() for a in np.meshgrid(d, d, indexing="ij"))
+    phi = np.column_stack([w * dx ** i * dy ** j for w, i, j in basis(order)])
+    for k, (x, y) in enumerate(centres - origin):
+        sl = np.s_[y - half:y + half + 1, x - half:x + half + 1]
+        f, fx, fy = img[sl].ravel(), gx[sl].ravel(), gy[sl].ravel()
+        J = np.hstack([fx[:, None] * phi, fy[:, None] * phi])
+        assert ok[k]
+        np.testing.assert_allclose(L[k] @ L[k].T, J.T @ J, rtol=1e-10, atol=1e-9)
+        expected = np.r_[f.mean(), np.linalg.norm(f - f.mean()), J.T @ (f - f.mean()), J.sum(axis=0)]
+        np.testing.assert_allclose(sums[k], expected, rtol=1e-10, atol=1e-9)
