@@ -75,9 +75,9 @@ def speed(n_frames: int) -> None:
     spent = {"stereo": 0.0}
     assemble = rc.StereoReconstructor._assemble
 
-    def timed(self, views):
+    def timed(self, *args, **kwargs):
         t0 = time.perf_counter()
-        out = assemble(self, views)
+        out = assemble(self, *args, **kwargs)
         spent["stereo"] += time.perf_counter() - t0
         return out
 
