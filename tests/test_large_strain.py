@@ -17,10 +17,12 @@ from scipy.spatial import cKDTree
 
 from pcstrain.camera.rig import Cell, Rig
 from pcstrain.dic.engine import DICSettings
-from pcstrain.dic.ptv import DIC_ONLY, PTV_DIC, find_targets
+from pcstrain.dic.ptv import DIC_ONLY, PTV_DIC, Targets, find_targets
 from pcstrain.io.images import read_grey
-from pcstrain.optics.cell import project_through_cell
+from pcstrain.optics.cell import camera_fluid_rays, project_through_cell
 from pcstrain.pipeline.run import reconstruct_series
+from pcstrain.stereo.targets import match_labels, refine_frame0
+from pcstrain.stereo.triangulate import triangulate_pixels
 from pcstrain.synth.rigs import triaxial_window_rig
 from pcstrain.synth.scenes import (CylinderSpecimen, Wrinkle, large_strain_states, render_states, specimen_dots,
                                    specimen_speckle)
@@ -99,12 +101,11 @@ def _figures(series, truth, seen, k):
     return ok.sum() / seen.sum(), float(np.sqrt(np.mean(err ** 2))), float(err.max()), float(np.sqrt(np.mean(disp ** 2)))
 
 
-def _check(scene, folder, mode, step, floor_mm, min_points, compare_first=True, position_floor_mm=None):
+def _check(scene, folder, mode, step, floor_mm, min_points, compare_first=True):
     """``previous`` keeps >= 90 % of the points in view to the last frame, those clear of the fold
-    within ``floor_mm`` (RMS 3-D error, 2x for the worst, and RMS displacement error; the 3-D
-    error within ``position_floor_mm`` instead when given), with the same ids and frame-0
-    positions as ``first``; a lost point never comes back. ``first`` runs the whole series when
-    ``compare_first`` (its figures printed), else only to frame 1."""
+    within ``floor_mm`` (RMS 3-D error, 2x for the worst, and RMS displacement error), with the
+    same ids and frame-0 positions as ``first``; a lost point never comes back. ``first`` runs the
+    whole series when ``compare_first`` (its figures printed), else only to frame 1."""
     runs = {"previous": _run(scene, folder, mode, "previous", step),
             "first": _run(scene, folder, mode, "first", step, None if compare_first else 2)}
     series, truth, seen, clear, track_mode = runs["previous"]
@@ -126,8 +127,7 @@ def _check(scene, folder, mode, step, floor_mm, min_points, compare_first=True, 
     for a, b in zip(first.valid, first.valid[1:]):
         assert not np.any(b & ~a)
     _, rms, worst, disp = _figures(series, truth, seen & clear, -1)
-    position = position_floor_mm or floor_mm
-    assert rms <= position and worst <= 2 * position and disp <= floor_mm
+    assert rms <= floor_mm and worst <= 2 * floor_mm and disp <= floor_mm
     return series, track_mode
 
 
@@ -150,7 +150,7 @@ def small_scene(tmp_path_factory):
 def test_previous_reference_tracks_10_percent_on_a_small_scene(small_scene):
     folder, scene = small_scene
     _check(scene, folder, "dic", 8, 0.01, 40, compare_first=False)
-    series, track_mode = _check(scene, folder, "hybrid", 8, 0.02, 20, compare_first=False)
+    series, track_mode = _check(scene, folder, "hybrid", 8, 0.01, 20, compare_first=False)
     _check_fold(series, track_mode)
 
 
@@ -165,10 +165,34 @@ def full_scene(tmp_path_factory):
 @pytest.mark.parametrize("mode", ["dic", "hybrid"])
 def test_previous_reference_tracks_15_percent_through_the_wall(full_scene, mode):
     folder, scene = full_scene
-    # The hybrid's frame-0 points are blob centroids, 8.8 um RMS off the dot centres' images
-    # through the wall before any tracking (the same with either reference): its 3-D floor is
-    # 0.015 mm, its displacement floor 0.01 mm.
-    series, track_mode = _check(scene, folder, mode, 10, 0.01, 60,
-                                position_floor_mm=0.015 if mode == "hybrid" else None)
+    series, track_mode = _check(scene, folder, mode, 10, 0.01, 60)
     if mode == "hybrid":
         _check_fold(series, track_mode)
+
+
+def test_hybrid_frame0_rays_meet_at_one_material_point(small_scene):
+    """Frame 0 of the hybrid: the other camera's position of each dot is where it sees the material
+    point the reference camera's centroid sees (the rays meet on the surface), not its own centroid,
+    which perspective and refraction put 0.05 px RMS off it (a 14 um RMS 3-D error); the centroid
+    stays where the dot's subset does not fit the image."""
+    folder, (rig, states, dots, frames) = small_scene
+    images = [read_grey(p) for p in frames["hybrid"][0]]
+    found = [find_targets(img) for img in images]
+    index = match_labels(rig, found)
+    ref, other = (Targets(t.centroids[i], t.labels[i], t.pitch_px) for t, i in zip(found, index))
+    pixels = refine_frame0(ref, images[0], other, images[1])
+    moved = np.any(pixels != other.centroids, axis=1)
+    assert moved.sum() >= 30
+    cam0, cam1 = rig.cameras.values()
+    rays = camera_fluid_rays(cam0, CELL, ref.centroids)
+    material = rays.origins + rays.directions * states[0].intersect(rays.origins, rays.directions)[0][:, None]
+    seen1, _ = project_through_cell(cam1, CELL, material)
+    errors = {}
+    for name, uv in (("refined", pixels), ("centroids", other.centroids)):
+        X, _, _, _ = triangulate_pixels(rig, np.stack([ref.centroids, uv]))
+        errors[name] = (np.linalg.norm(uv - seen1, axis=1)[moved], np.linalg.norm(X - material, axis=1)[moved])
+        print(f"\n{name}: camera 1 off the image of the material point {np.median(errors[name][0]):.4f} px median, "
+              f"3-D {np.sqrt(np.mean(errors[name][1] ** 2)) * 1e3:.2f} um RMS")
+    px, err = errors["refined"]
+    assert np.median(px) <= 0.01 and np.sqrt(np.mean(err ** 2)) <= 0.0025
+    np.testing.assert_array_equal(pixels[~moved], other.centroids[~moved])

@@ -83,6 +83,18 @@ def find_targets(image: np.ndarray, seed: tuple[float, float] | None = None, min
     return Targets(blobs.centroids[reached], labels[reached], float(np.median(d[:, 1])))
 
 
+def target_settings(targets: Targets) -> DICSettings:
+    """The hybrid's DIC settings: subsets of about two dot spacings, so each holds several dots."""
+    return DICSettings(subset=max(11, int(2 * targets.pitch_px) | 1))
+
+
+def target_grid(targets: Targets) -> Grid:
+    """The targets' subset grid: nearest pixels, rows and columns from their labels."""
+    lab = targets.labels
+    return Grid(np.round(targets.centroids).astype(np.int64), lab[:, 1] - lab[:, 1].min(), lab[:, 0] - lab[:, 0].min(),
+                (int(np.ptp(lab[:, 1])) + 1, int(np.ptp(lab[:, 0])) + 1))
+
+
 @dataclass
 class PTVFrame:
     positions: np.ndarray  # (n, 2), NaN where lost
@@ -121,13 +133,11 @@ def track_targets(frames: Iterable[np.ndarray], targets: Targets, settings: DICS
     """
     if reference not in ("first", "previous"):
         raise InputError(f"`reference` {reference!r}: choose first or previous")
-    settings = settings or DICSettings(subset=max(11, int(2 * targets.pitch_px) | 1))
+    settings = settings or target_settings(targets)
     frames = iter(frames)
     ref_img = np.asarray(next(frames), float)
     n = len(targets.centroids)
-    grid = Grid(np.round(targets.centroids).astype(np.int64), targets.labels[:, 1] - targets.labels[:, 1].min(),
-                targets.labels[:, 0] - targets.labels[:, 0].min(),
-                (int(np.ptp(targets.labels[:, 1])) + 1, int(np.ptp(targets.labels[:, 0])) + 1))
+    grid = target_grid(targets)
     npar = n_params(settings.order)
     vi = 3 if settings.order == 1 else 6
     out = [PTVFrame(targets.centroids.copy(), np.full(n, PTV_DIC), np.ones(n))]

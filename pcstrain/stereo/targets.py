@@ -7,15 +7,24 @@ smallest median ray gap) is the correspondence, so nothing has to be matched by
 correlation between the views. Each camera then tracks its dots by PTV (``ptv``) or
 PTV-guided DIC (``hybrid``, against frame 0 or the previous frame), and every frame is
 triangulated from the tracked pixels; each point's tracking mode per camera is kept.
+
+A blob's centroid is not the image of its dot's centre (perspective and refraction
+through the wall skew the image, differently in each camera), so the hybrid starts
+each other camera at the pixel where subset DIC finds the reference camera's subset
+round the dot: both cameras' rays are then of one material point. Plain PTV keeps
+the centroids.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Iterable
 
 import numpy as np
 
 from pcstrain.camera.rig import Rig
-from pcstrain.dic.ptv import LOST, Targets, find_targets, track_targets
+
+from pcstrain.dic.ptv import GUIDE_WINDOW, LOST, Targets, find_targets, target_grid, target_settings, track_targets
+from pcstrain.dic.tracking import displacement_at_offset, reference_at
 from pcstrain.errors import InputError
 from pcstrain.stereo.reconstruct import StereoFrame
 from pcstrain.optics.cell import camera_fluid_rays
@@ -73,6 +82,30 @@ def match_labels(rig: Rig, targets: list[Targets]) -> np.ndarray:
     return index[:, np.all(index >= 0, axis=0)]
 
 
+def refine_frame0(reference: Targets, image_ref: np.ndarray, other: Targets, image: np.ndarray) -> np.ndarray:
+    """Another camera's frame-0 positions (n, 2) of the reference camera's labelled dots.
+
+    ``reference`` and ``other`` hold the same dots in the same order. Each reference
+    subset round a dot (second-order shape function, as between cameras in subset DIC)
+    is matched into ``image`` from the blobs' offset; the match is kept where it lands
+    within :data:`pcstrain.dic.ptv.GUIDE_WINDOW` of the other camera's centroid, which
+    is kept elsewhere.
+    """
+    settings = replace(target_settings(reference), order=2)
+    n = len(reference.centroids)
+    ref, members, offset = reference_at(np.asarray(image_ref, float), reference.centroids, np.ones(n, bool),
+                                        target_grid(reference), settings)
+    guess = np.zeros((len(members), 12))
+    guess[:, 0], guess[:, 6] = (other.centroids[members] - reference.centroids[members]).T
+    res = ref.match(np.asarray(image, float), guess=guess, lost_ok=True)
+    disp, _ = displacement_at_offset(res, offset)
+    matched = reference.centroids[members] + disp
+    ok = res.valid & (np.linalg.norm(matched - other.centroids[members], axis=1) <= GUIDE_WINDOW)
+    out = other.centroids.copy()
+    out[members[ok]] = matched[ok]
+    return out
+
+
 def reconstruct_targets(rig: Rig, image_series: list[Iterable[np.ndarray]], first_images: list[np.ndarray],
                         refine: bool = True, roi: np.ndarray | None = None,
                         reference: str = "first") -> list[StereoFrame]:
@@ -89,10 +122,12 @@ def reconstruct_targets(rig: Rig, image_series: list[Iterable[np.ndarray]], firs
         inside = roi[c[:, 1], c[:, 0]]
         targets[0] = Targets(targets[0].centroids[inside], targets[0].labels[inside], targets[0].pitch_px)
     index = match_labels(rig, targets)
-    tracks = []
-    for c, (frames, t) in enumerate(zip(image_series, targets)):
-        tracks.append(track_targets(frames, Targets(t.centroids[index[c]], t.labels[index[c]], t.pitch_px),
-                                    refine=refine, reference=reference))
+    matched = [Targets(t.centroids[index[c]], t.labels[index[c]], t.pitch_px) for c, t in enumerate(targets)]
+    if refine:
+        for c in range(1, len(matched)):
+            matched[c] = Targets(refine_frame0(matched[0], first_images[0], matched[c], first_images[c]),
+                                 matched[c].labels, matched[c].pitch_px)
+    tracks = [track_targets(frames, t, refine=refine, reference=reference) for frames, t in zip(image_series, matched)]
     out = []
     for k in range(len(tracks[0])):
         pixels = np.stack([tr[k].positions for tr in tracks])
