@@ -3,8 +3,8 @@
 Each camera finds the dots of its first image and labels them (column, row) from the
 dot nearest its image centre; those labels differ between cameras by a lattice
 symmetry and an offset. The one that makes the labelled pairs' rays intersect (the
-smallest median ray gap) is the correspondence, so nothing has to be matched by
-correlation between the views. Each camera then tracks its dots by PTV (``ptv``) or
+smallest median ray gap) is the correspondence, so no correlation between the views
+is needed to pair them. Each camera then tracks its dots by PTV (``ptv``) or
 PTV-guided DIC (``hybrid``, against frame 0 or the previous frame), and every frame is
 triangulated from the tracked pixels; each point's tracking mode per camera is kept.
 
@@ -83,13 +83,24 @@ def match_labels(rig: Rig, targets: list[Targets]) -> np.ndarray:
 
 
 def refine_frame0(reference: Targets, image_ref: np.ndarray, other: Targets, image: np.ndarray) -> np.ndarray:
-    """Another camera's frame-0 positions (n, 2) of the reference camera's labelled dots.
+    """Another camera's frame-0 pixels of the material points the reference camera's centroids see.
 
-    ``reference`` and ``other`` hold the same dots in the same order. Each reference
-    subset round a dot (second-order shape function, as between cameras in subset DIC)
-    is matched into ``image`` from the blobs' offset; the match is kept where it lands
-    within :data:`pcstrain.dic.ptv.GUIDE_WINDOW` of the other camera's centroid, which
-    is kept elsewhere.
+    Each reference subset round a dot (second-order shape function, as between cameras
+    in subset DIC) is matched into ``image`` from the two centroids' offset.
+
+    Parameters
+    ----------
+    reference, other : Targets
+        The same dots, in the same order, in the reference and the other camera.
+    image_ref, image : (H, W) ndarray
+        Their frame-0 images.
+
+    Returns
+    -------
+    (n, 2) ndarray
+        The match where it lands within :data:`pcstrain.dic.ptv.GUIDE_WINDOW` of the other
+        camera's centroid; that centroid elsewhere (the subset does not fit the image, or
+        the match failed).
     """
     settings = replace(target_settings(reference), order=2)
     n = len(reference.centroids)
