@@ -22,7 +22,7 @@ from typing import Iterable
 import numpy as np
 
 from pcstrain.camera.rig import Rig
-
+from pcstrain.dic.icgn import n_params
 from pcstrain.dic.ptv import GUIDE_WINDOW, LOST, Targets, find_targets, target_grid, target_settings, track_targets
 from pcstrain.dic.tracking import displacement_at_offset, reference_at
 from pcstrain.errors import InputError
@@ -106,7 +106,7 @@ def refine_frame0(reference: Targets, image_ref: np.ndarray, other: Targets, ima
     n = len(reference.centroids)
     ref, members, offset = reference_at(np.asarray(image_ref, float), reference.centroids, np.ones(n, bool),
                                         target_grid(reference), settings)
-    guess = np.zeros((len(members), 12))
+    guess = np.zeros((len(members), n_params(2)))
     guess[:, 0], guess[:, 6] = (other.centroids[members] - reference.centroids[members]).T
     res = ref.match(np.asarray(image, float), guess=guess, lost_ok=True)
     disp, _ = displacement_at_offset(res, offset)
