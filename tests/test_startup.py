@@ -119,4 +119,4 @@ def test_a_second_process_loads_the_dic_kernels_from_the_cache():
     # The first process compiles what this checkout's cache lacks; a second one compiles nothing.
     _run(_TINY_DIC)
     misses, hits = map(int, _run(_TINY_DIC).split())
-    assert misses == 0 and hits >= 7  # prefilter rows, columns; texture, Hessians, sums; icgn, propagate
+    assert misses == 0 and hits >= 6  # prefilter rows, columns; texture, reference factors; icgn, propagate
