@@ -6,7 +6,8 @@ import pytest
 from scipy.optimize import brentq
 
 from pcstrain.design.layout import (LayoutConstraints, _constraints, aperture_for_depth_of_field, depth_of_field,
-                                    depth_resolution_eq6, depth_resolution_measured, optimise_layout, rig_cameras)
+                                    depth_resolution_eq6, depth_resolution_measured, optimise_layout)
+from pcstrain.camera.rig import rig_cameras
 from pcstrain.design.speckle import design_speckle, print_image, rate_speckle
 
 

@@ -109,3 +109,27 @@ def epipolar_distances(a: Camera, b: Camera, uv_a: np.ndarray, uv_b: np.ndarray)
     lines = (xa @ E.T) @ np.linalg.inv(b.K)
     pix = xb @ b.K.T
     return np.abs(np.sum(lines * pix, axis=1)) / np.hypot(lines[:, 0], lines[:, 1])
+
+
+def rig_cameras(t: float, Z: float, phi: float, f_px: float, size: tuple[int, int]) -> tuple[Camera, Camera]:
+    """The two cameras of a symmetric wide-baseline pair (:mod:`pcstrain.design.layout`): each t/2 to the
+    side of the patch centre, Z above it, panned by phi (radians) towards it; f_px focal length, size (w, h) px.
+    World: patch centre at the origin, Z up to the cameras."""
+    w, h = size
+    left, right = (Camera(K=[[f_px, 0, (w - 1) / 2], [0, f_px, (h - 1) / 2], [0, 0, 1]], R=R, t=tv, image_size=size)
+                   for R, tv in symmetric_poses(t, Z, phi))
+    return left, right
+
+
+def symmetric_poses(t: float, Z: float, phi: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(R, t) world-to-camera of the left and right cameras of :func:`rig_cameras`."""
+    out = []
+    for side in (-1.0, 1.0):
+        centre = np.array([side * t / 2, 0.0, Z])
+        # Optical axis: down (-Z) tilted by phi towards the patch centre.
+        axis = np.array([-side * np.sin(phi), 0.0, -np.cos(phi)])
+        x = np.array([np.cos(phi), 0.0, -side * np.sin(phi)]) * side
+        x = x / np.linalg.norm(x)
+        R = np.vstack([x, np.cross(axis, x), axis])
+        out.append((R, -R @ centre))
+    return out

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from pcstrain.camera.model import Camera
-from pcstrain.camera.rig import Rig
+from pcstrain.camera.rig import Rig, rig_cameras, symmetric_poses
 from pcstrain.errors import InputError
 from pcstrain.stereo.triangulate import triangulate
 
@@ -26,28 +26,6 @@ def depth_resolution_eq6(Z: float, t: float, phi: float, f_px: float, x: float =
     A = Z ** 2 / (t * f_px)
     B = (t / f_px) * (1 - Z * x / (t * f_px)) ** 2
     return float(disparity * np.cos(phi - beta) ** 2 * (A - B))
-
-
-def rig_cameras(t: float, Z: float, phi: float, f_px: float, size: tuple[int, int]) -> tuple[Camera, Camera]:
-    """The two cameras of the symmetric layout; world: patch centre at the origin, Z up to the cameras."""
-    w, h = size
-    left, right = (Camera(K=[[f_px, 0, (w - 1) / 2], [0, f_px, (h - 1) / 2], [0, 0, 1]], R=R, t=tv, image_size=size)
-                   for R, tv in _poses(t, Z, phi))
-    return left, right
-
-
-def _poses(t: float, Z: float, phi: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(R, t) of the layout's left and right cameras."""
-    out = []
-    for side in (-1.0, 1.0):
-        centre = np.array([side * t / 2, 0.0, Z])
-        # Optical axis: down (-Z) tilted by phi towards the patch centre.
-        axis = np.array([-side * np.sin(phi), 0.0, -np.cos(phi)])
-        x = np.array([np.cos(phi), 0.0, -side * np.sin(phi)]) * side
-        x = x / np.linalg.norm(x)
-        R = np.vstack([x, np.cross(axis, x), axis])
-        out.append((R, -R @ centre))
-    return out
 
 
 def depth_resolution_measured(t: float, Z: float, phi: float, f_px: float, size=(1280, 1024),
@@ -106,7 +84,7 @@ def _constraints(c: LayoutConstraints):
         # Every corner of the patch in both images, each corner at its own depth (a camera panned off the
         # patch centre sees its near corners at wider angles than the centre's distance suggests).
         out = []
-        for R, tv in _poses(*v):
+        for R, tv in symmetric_poses(*v):
             Xc = corners @ R.T + tv
             z = Xc[:, 2]
             ratio = Xc[:, :2] / np.maximum(z, 1e-6)[:, None]

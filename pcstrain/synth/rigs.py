@@ -5,9 +5,8 @@ import numpy as np
 
 from pcstrain.camera.boards import BoardSpec, object_points
 from pcstrain.camera.model import Camera
-from pcstrain.camera.rig import Rig
+from pcstrain.camera.rig import Rig, rig_cameras
 from pcstrain.camera.sheet import SheetSpec, sheet_from_dict
-from pcstrain.design.layout import rig_cameras
 from pcstrain.synth.boards import board_pattern, look_at_pose, render_plane_views, sheet_pattern
 from pcstrain.stereo.triangulate import intersect_rays
 from pcstrain.synth.render import CylinderSheet, Plane, render
@@ -113,7 +112,7 @@ CELL_SHEET = {
 
 
 def layout_rig(t: float, Z: float, phi: float, f_px: float, size: tuple[int, int]) -> tuple[Rig, np.ndarray, np.ndarray]:
-    """The symmetric layout's pair (see :func:`pcstrain.design.layout.rig_cameras`) re-expressed in the
+    """The symmetric layout's pair (see :func:`pcstrain.camera.rig.rig_cameras`) re-expressed in the
     first camera's frame, as calibration.json has it; also the layout-to-camera (R0, t0), so a surface
     placed in the layout's world (patch centre at the origin, Z up) is ``R0 @ X + t0``."""
     left, right = rig_cameras(t, Z, phi, f_px, size)
