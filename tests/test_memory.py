@@ -69,3 +69,15 @@ def test_a_damaged_grey_png_is_refused_not_returned_undecoded(tmp_path):
     path.write_bytes(bytes(data))
     with pytest.raises(InputError, match="damaged.png"):
         read_grey(path)
+
+
+def test_the_propagation_index_map_spans_the_points_not_the_image():
+    # Over the whole grid, a 300 px ROI of a 10240 px image at step 10 held an 8 MB map (52 MB at step 4).
+    from pcstrain.dic.roi import roi_mask, subset_grid
+
+    grid = subset_grid(roi_mask((10240, 10240), rect=(5000, 5000, 5299, 5299)), 31, 10)
+    imap, rows, cols = grid.index_map()
+    assert imap.shape == (rows.max() + 1, cols.max() + 1) and imap.size <= 30 * 30, imap.shape
+    assert (imap[rows, cols] == np.arange(len(grid.rows))).all() and (imap >= 0).sum() == len(grid.rows)
+    # Neighbours in the map are neighbours in the grid.
+    assert ((grid.rows - rows) == grid.rows[0] - rows[0]).all() and ((grid.cols - cols) == grid.cols[0] - cols[0]).all()

@@ -511,7 +511,7 @@ class _Solver:
         self.current = current
         self.projector = quadratic_projector(ref.settings.half)
         self.chol, self.chol_ok, self.sums = ref.hessian_factors()
-        self.imap = ref.grid.index_map()
+        self.imap, self.rows, self.cols = ref.grid.index_map()
         self.centres = np.ascontiguousarray(ref.grid.centres)
         self.min_std = MIN_TEXTURE * ref.scale
 
@@ -594,10 +594,9 @@ class _Solver:
         if len(good) == 0:
             return
         self._cover_grid(good, state.params[good])
-        g = self.ref.grid
         while True:
             before = state.tried.copy()
-            propagate(self.imap, g.rows, g.cols, s.zncc_min, *self._args(), self.chol, self.chol_ok, self.sums, state.params,
+            propagate(self.imap, self.rows, self.cols, s.zncc_min, *self._args(), self.chol, self.chol_ok, self.sums, state.params,
                       *self._tail(), state.zncc, state.iters, state.status, state.tried)
             again, extent = self._beyond_crop(state, np.flatnonzero(state.tried & ~before))
             if len(again) == 0:

@@ -70,11 +70,22 @@ class Grid:
     cols: np.ndarray
     shape: tuple[int, int]
 
-    def index_map(self) -> np.ndarray:
-        """(grid rows, grid cols) array of point indices, -1 where the grid has no point."""
-        m = np.full(self.shape, -1, np.int64)
-        m[self.rows, self.cols] = np.arange(len(self.rows))
-        return m
+    def index_map(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Point indices over the points' bounding box of the grid, -1 where the grid has no point.
+
+        Returns
+        -------
+        map : (rows, cols) int64 ndarray
+        rows, cols : (n,) int64 ndarray
+            Each point's row and column in ``map``.
+        """
+        if len(self.rows) == 0:
+            return np.full((0, 0), -1, np.int64), self.rows, self.cols
+        # The bounding box only: the whole grid of a small ROI in a big image would be megabytes.
+        rows, cols = self.rows - self.rows.min(), self.cols - self.cols.min()
+        m = np.full((rows.max() + 1, cols.max() + 1), -1, np.int64)
+        m[rows, cols] = np.arange(len(rows))
+        return m, rows.astype(np.int64, copy=False), cols.astype(np.int64, copy=False)
 
 
 def subset_grid(mask: np.ndarray, subset: int, step: int, margin: int = 3) -> Grid:
