@@ -81,3 +81,25 @@ def test_the_propagation_index_map_spans_the_points_not_the_image():
     assert (imap[rows, cols] == np.arange(len(grid.rows))).all() and (imap >= 0).sum() == len(grid.rows)
     # Neighbours in the map are neighbours in the grid.
     assert ((grid.rows - rows) == grid.rows[0] - rows[0]).all() and ((grid.cols - cols) == grid.cols[0] - cols[0]).all()
+
+
+def test_a_grey_png_cut_or_damaged_anywhere_is_refused(tmp_path):
+    # Decoded into a given array, OpenCV returns it undecoded when its header reader fails: a file cut
+    # inside the first data chunk or a damaged IHDR came back as uninitialised memory.
+    import pytest
+
+    from pcstrain.errors import InputError
+    from pcstrain.io.images import read_grey
+
+    img = (np.random.default_rng(0).random((300, 400)) * 255).astype(np.uint8)
+    good = tmp_path / "good.png"
+    cv2.imwrite(str(good), img)
+    data = good.read_bytes()
+    assert (read_grey(good, native=True) == img).all()
+    cases = {f"cut{n}": data[:n] for n in (60, 400, 5000, len(data) // 2, len(data) - 20)}
+    cases |= {f"flip{n}": data[:n] + bytes([data[n] ^ 0xFF]) + data[n + 1:] for n in (17, 25, 5000, len(data) // 2)}
+    for name, damaged in cases.items():
+        path = tmp_path / f"{name}.png"
+        path.write_bytes(damaged)
+        with pytest.raises(InputError, match=f"{name}.png"):
+            read_grey(path, native=True)

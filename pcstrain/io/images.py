@@ -71,10 +71,9 @@ def _read_into(path: Path, flags: int) -> np.ndarray | None:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", Image.DecompressionBombWarning)
                 with Image.open(path) as im:  # the header only
-                    if im.format == "PNG" and im.mode in _GREY_MODES:
-                        # OpenCV hands a given array back even when the data fail to decode: every
-                        # chunk's checksum is checked first (streamed, no pixels decoded).
-                        im.verify()
+                    # OpenCV hands a given array back undecoded when its own header reader fails (a file
+                    # cut inside its first data chunk, a damaged IHDR); imcount runs that reader alone.
+                    if im.format == "PNG" and im.mode in _GREY_MODES and cv2.imcount(str(path)) > 0:
                         dst = np.empty(im.size[::-1], _GREY_MODES[im.mode])
         except Exception:  # noqa: BLE001 -- whatever PIL cannot read, OpenCV is asked alone
             dst = None
