@@ -8,7 +8,9 @@ Default: a speckle pair (shift 0.37, -0.21 px) written as PNG, then `pcstrain di
 OpenCV's pyramidal LK on the same grid, run in turn; prints the median wall time,
 points/s of each, their ratio (target >= 0.33), and the fixed per-image cost: a run
 on a ROI of a few subsets less the start-up of `python -c "import pcstrain.cli"` (target
-<= 0.4 s at 1024x1024). Run it twice: the first run may compile numba's cache.
+<= 0.4 s at 1024x1024), and numba's own per-process floor (a process calling one trivial
+cached kernel, less one importing numpy alone) with the cost of each further kernel. Run
+it twice: the first run may compile numba's cache.
 
 ``--memory``: a big x big image with a roi x roi ROI; prints the peak RSS and time
 of `pcstrain dic` (target <= 300 MB at 10240 / 300), and the baseline of every run
@@ -60,6 +62,25 @@ def _pcstrain(*args: str) -> list[str]:
     return [sys.executable, "-m", "pcstrain", "--quiet", "dic", *args]
 
 
+#: numba's own per-process floor: a module of ``n`` trivial cached kernels, imported and each called once.
+KERNELS = """
+import numba
+{}
+"""
+KERNEL = "@numba.njit(cache=True)\ndef k{0}(x):\n    return x + {0}.0\n"
+
+
+def _floor(tmp: str, n: int) -> list[str]:
+    """The command of a process that imports numpy and numba and calls ``n`` trivial cached kernels."""
+    folder = f"{tmp}/floor{n}"
+    os.makedirs(folder, exist_ok=True)
+    with open(f"{folder}/kernels{n}.py", "w") as f:
+        f.write(KERNELS.format("".join(KERNEL.format(k) for k in range(n))))
+    calls = "; ".join(f"m.k{k}(1.0)" for k in range(n))
+    return [sys.executable, "-c", f"import sys; sys.path.insert(0, {folder!r}); import numpy; import kernels{n} as m; "
+            + calls]
+
+
 def speed(size: int, step: int, subset: int, runs: int) -> None:
     sp = Speckle.random(size, size, radius=1.5, density=0.5, seed=1)
     with tempfile.TemporaryDirectory() as tmp:
@@ -73,11 +94,19 @@ def speed(size: int, step: int, subset: int, runs: int) -> None:
         one = _pcstrain(ref, cur, "-o", f"{tmp}/one.csv", "--subset", str(subset), "--step", str(step),
                         "--roi", f"{c - h},{c - h},{c + h + step},{c + h + step}")  # a few subsets
         start = [sys.executable, "-c", "import pcstrain.cli"]
-        _run(dic)  # numba's cache, the OS's file cache
-        times: dict[str, list[float]] = {"dic": [], "lk": [], "one": [], "start": []}
+        floor1, floor6 = _floor(tmp, 1), _floor(tmp, 6)  # the DIC loads 6 kernels
+        numpy_only = [sys.executable, "-c", "import numpy"]
+        for cmd in (dic, floor1, floor6):  # numba's cache, the OS's file cache
+            _run(cmd)
+        cmds = {"dic": dic, "lk": lk, "one": one, "start": start, "floor1": floor1, "floor6": floor6,
+                "numpy": numpy_only}
+        times: dict[str, list[float]] = {name: [] for name in cmds}
+        cpu: dict[str, list[float]] = {name: [] for name in cmds}
         for _ in range(runs):  # in turn, so drifts in the machine's load hit both alike
-            for name, cmd in (("dic", dic), ("lk", lk), ("one", one), ("start", start)):
-                times[name].append(_run(cmd)[0])
+            for name, cmd in cmds.items():
+                wall, seconds, _ = _run(cmd)
+                times[name].append(wall)
+                cpu[name].append(seconds)
         n_dic = sum(1 for _ in open(f"{tmp}/dic.csv")) - 1
         n_lk = sum(1 for _ in open(f"{tmp}/lk.csv")) - 1
     med = {k: statistics.median(v) for k, v in times.items()}
@@ -87,6 +116,13 @@ def speed(size: int, step: int, subset: int, runs: int) -> None:
     print(f"ratio pcstrain / LK points/s: {(n_dic / med['dic']) / (n_lk / med['lk']):.3f} (target >= 0.33)")
     print(f"fixed per-image cost: {med['one'] - med['start']:.2f} s (few-subset run {med['one']:.2f} s less "
           f"start-up {med['start']:.2f} s; target <= 0.4 s)")
+    c = {k: statistics.median(v) for k, v in cpu.items()}
+    floor = med["floor1"] - med["numpy"]
+    print(f"numba's per-process floor: {floor:.2f} s wall, {c['floor1'] - c['numpy']:.2f} s CPU (import numba, "
+          f"one trivial cached kernel; a process importing numpy alone subtracted); each further kernel "
+          f"{(c['floor6'] - c['floor1']) / 5 * 1e3:.0f} ms CPU")
+    print(f"fixed per-image cost less numba's floor: {med['one'] - med['start'] - floor:.2f} s wall; in CPU seconds "
+          f"{c['one'] - c['start']:.2f} less {c['floor1'] - c['numpy']:.2f}")
 
 
 #: Runs a command's Python code and prints its own peak RSS (VmHWM, kB) last: the peak of this
