@@ -283,7 +283,7 @@ def dic_cmd(
     # One full image in memory at a time, in its own type: the engine keeps only what the ROI needs.
     a = read_grey(ref, native=True)
     rect = _parse_roi(roi)
-    m = read_grey(mask) if mask is not None else None
+    m = read_grey(mask, native=True) if mask is not None else None  # a float copy would be 8x an 8-bit mask
     region = roi_mask(a.shape, rect=rect, mask=m)
     reference = Reference.prepare(a, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min,
                                                    contrast_window=_contrast_window(contrast_window),

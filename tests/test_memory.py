@@ -103,3 +103,26 @@ def test_a_grey_png_cut_or_damaged_anywhere_is_refused(tmp_path):
         path.write_bytes(damaged)
         with pytest.raises(InputError, match=f"{name}.png"):
             read_grey(path, native=True)
+
+
+def test_dic_with_a_mask_holds_no_float_copy_of_it(tmp_path):
+    # The mask was read as float64: eight times an 8-bit mask, on top of the image and the region.
+    n = 2000
+    rng = np.random.default_rng(2)
+    ref = cv2.GaussianBlur((rng.random((n, n)) * 255).astype(np.uint8), (0, 0), 1.5)
+    cv2.imwrite(str(tmp_path / "ref.png"), ref)
+    cv2.imwrite(str(tmp_path / "cur.png"), np.roll(ref, (1, 2), axis=(0, 1)))
+    mask = np.zeros((n, n), np.uint8)
+    mask[1400:1600, 1400:1600] = 255
+    cv2.imwrite(str(tmp_path / "mask.png"), mask)
+    warm = ("from pcstrain.cli import main\nimport typer._adapters\nfrom PIL import Image; Image.init()\n"
+            "from pcstrain.dic.engine import DICSettings, correlate\n"  # numba's kernels, loaded before the baseline
+            "img = cv2.GaussianBlur(np.random.default_rng(0).uniform(0, 255, (96, 96)), (0, 0), 1.2)\n"
+            "correlate(img, np.roll(img, 1, axis=1), DICSettings(subset=15, step=8))")
+    run = ("try:\n    main(['-q', 'dic', sys.argv[1] + '/ref.png', sys.argv[1] + '/cur.png', '-o', sys.argv[1] + '/o.csv',"
+           " '--mask', sys.argv[1] + '/mask.png'])\nexcept SystemExit as e:\n    assert not e.code, e.code")
+    grown = _peak_growth_mb(warm, run, str(tmp_path))
+    assert (tmp_path / "o.csv").exists()
+    # One 8-bit image, the 8-bit mask and its boolean region, 3 x 4 MB, and ~5 MB of the command's own
+    # (measured 17 MB; a float64 mask alone is 32 MB, and the run grew by 44 MB with it).
+    assert grown < 10 + 3.5 * n * n / 2**20, grown
