@@ -126,3 +126,21 @@ def test_dic_with_a_mask_holds_no_float_copy_of_it(tmp_path):
     # One 8-bit image, the 8-bit mask and its boolean region, 3 x 4 MB, and ~5 MB of the command's own
     # (measured 17 MB; a float64 mask alone is 32 MB, and the run grew by 44 MB with it).
     assert grown < 10 + 3.5 * n * n / 2**20, grown
+
+
+def test_read_grey_of_every_png_kind_is_opencvs_decoding(tmp_path):
+    # Grey PNGs go into an array sized from their header; the others through OpenCV alone: the same pixels.
+    from pcstrain.io.images import read_grey
+
+    rng = np.random.default_rng(3)
+    kinds = {"grey8": rng.integers(0, 256, (37, 53), dtype=np.uint8),
+             "grey16": rng.integers(0, 65536, (37, 53), dtype=np.uint16),
+             "bgr": rng.integers(0, 256, (37, 53, 3), dtype=np.uint8),
+             "bgra16": rng.integers(0, 65536, (37, 53, 4), dtype=np.uint16)}
+    for name, img in kinds.items():
+        path = tmp_path / f"{name}.png"
+        cv2.imwrite(str(path), img)
+        want = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else
+                                                      cv2.COLOR_BGR2GRAY)
+        got = read_grey(path, native=True)
+        assert got.dtype == want.dtype and (got == want).all(), name

@@ -5,6 +5,7 @@ import glob as _glob
 import logging
 import os
 import re
+import struct
 from pathlib import Path
 
 import cv2
@@ -54,33 +55,29 @@ def read_grey(path: str | os.PathLike, native: bool = False) -> np.ndarray:
     return img if native else img.astype(np.float64)
 
 
-#: PIL's modes of the grey PNG images OpenCV decodes into an array of the same shape, and their types.
-_GREY_MODES = {"L": np.uint8, "I;16": np.uint16, "I;16L": np.uint16, "I;16B": np.uint16}
+def _png_grey_header(path: Path) -> tuple[tuple[int, int], type] | None:
+    """(H, W) and the array type of a grey 8- or 16-bit PNG from its IHDR chunk, else None."""
+    with open(path, "rb") as fh:
+        head = fh.read(26)
+    if len(head) < 26 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+        return None
+    width, height = struct.unpack(">II", head[16:24])
+    depth, colour = head[24], head[25]
+    if colour != 0 or depth not in (8, 16) or width == 0 or height == 0:  # colour type 0: grey, no alpha
+        return None
+    return (height, width), (np.uint8 if depth == 8 else np.uint16)
 
 
 def _read_into(path: Path, flags: int) -> np.ndarray | None:
     """``cv2.imread``, into an array made beforehand for a sound grey PNG: left to allocate its own,
     OpenCV decodes into a buffer and copies it out (twice the image's size at the peak)."""
-    import warnings
-
-    from PIL import Image
-
-    dst = None
-    if cv2.haveImageReader(str(path)):
+    header = _png_grey_header(path)
+    # OpenCV hands a given array back undecoded when its own header reader fails (a file cut inside
+    # its first data chunk, a damaged IHDR); imcount runs that reader alone.
+    if header is not None and cv2.imcount(str(path)) > 0:
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-                with Image.open(path) as im:  # the header only
-                    # OpenCV hands a given array back undecoded when its own header reader fails (a file
-                    # cut inside its first data chunk, a damaged IHDR); imcount runs that reader alone.
-                    if im.format == "PNG" and im.mode in _GREY_MODES and cv2.imcount(str(path)) > 0:
-                        dst = np.empty(im.size[::-1], _GREY_MODES[im.mode])
-        except Exception:  # noqa: BLE001 -- whatever PIL cannot read, OpenCV is asked alone
-            dst = None
-    if dst is not None:
-        try:
-            return cv2.imread(str(path), dst, flags)  # None when the data do not decode
-        except cv2.error:  # another shape or type than the header said (e.g. an EXIF rotation)
+            return cv2.imread(str(path), np.empty(*header), flags)  # None when the data do not decode
+        except cv2.error:  # another shape or type than the header said
             pass
     return cv2.imread(str(path), flags)
 
