@@ -144,3 +144,24 @@ def test_read_grey_of_every_png_kind_is_opencvs_decoding(tmp_path):
                                                       cv2.COLOR_BGR2GRAY)
         got = read_grey(path, native=True)
         assert got.dtype == want.dtype and (got == want).all(), name
+
+
+def test_a_png_claiming_more_pixels_than_can_be_held_is_refused(tmp_path):
+    # A sound header of 60000^2 px made OpenCV raise its own error; of 200000^2, the array for it failed.
+    import struct
+    import zlib
+
+    import pytest
+
+    from pcstrain.errors import InputError
+    from pcstrain.io.images import read_grey
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    for side in (60000, 200000):
+        path = tmp_path / f"huge{side}.png"
+        path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", side, side, 8, 0, 0, 0, 0))
+                         + chunk(b"IDAT", zlib.compress(bytes(1000))) + chunk(b"IEND", b""))
+        with pytest.raises(InputError, match=f"huge{side}.png"):
+            read_grey(path, native=True)

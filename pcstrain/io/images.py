@@ -6,6 +6,7 @@ import logging
 import os
 import re
 import struct
+import threading
 from pathlib import Path
 
 import cv2
@@ -68,18 +69,40 @@ def _png_grey_header(path: Path) -> tuple[tuple[int, int], type] | None:
     return (height, width), (np.uint8 if depth == 8 else np.uint16)
 
 
+_LOG_LEVEL = threading.Lock()
+
+
+def _opencv_reads_header(path: Path) -> bool:
+    """Whether OpenCV's header reader accepts the file, without its log lines on a failure (the
+    decoder's refusal is reported once, by the caller)."""
+    with _LOG_LEVEL:
+        level = cv2.utils.logging.getLogLevel()
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+        try:
+            return cv2.imcount(str(path)) > 0
+        finally:
+            cv2.utils.logging.setLogLevel(level)
+
+
 def _read_into(path: Path, flags: int) -> np.ndarray | None:
     """``cv2.imread``, into an array made beforehand for a sound grey PNG: left to allocate its own,
     OpenCV decodes into a buffer and copies it out (twice the image's size at the peak)."""
     header = _png_grey_header(path)
     # OpenCV hands a given array back undecoded when its own header reader fails (a file cut inside
     # its first data chunk, a damaged IHDR); imcount runs that reader alone.
-    if header is not None and cv2.imcount(str(path)) > 0:
+    if header is not None and _opencv_reads_header(path):
         try:
-            return cv2.imread(str(path), np.empty(*header), flags)  # None when the data do not decode
-        except cv2.error:  # another shape or type than the header said
-            pass
-    return cv2.imread(str(path), flags)
+            dst = np.empty(*header)
+        except MemoryError:
+            raise InputError(f"{path}: a {header[0][1]}x{header[0][0]} image does not fit in memory") from None
+        try:
+            return cv2.imread(str(path), dst, flags)  # None when the data do not decode
+        except cv2.error:  # another shape or type than the header said, or more pixels than OpenCV takes
+            del dst
+    try:
+        return cv2.imread(str(path), flags)
+    except cv2.error as err:  # e.g. more pixels than OpenCV decodes
+        raise InputError(f"{path}: not a readable image (OpenCV: {err.err})") from None
 
 
 def read_grey_u8(path: str | os.PathLike) -> np.ndarray:
