@@ -149,3 +149,20 @@ def test_dice_rendered_checkerboard_set_matches_gold():
         assert K[1, 2] == pytest.approx(g["CY"], rel=0.002)
     T = np.array([float(gold["CAMERA 1"][k]) for k in ("TX", "TY", "TZ")])
     assert np.linalg.norm(rig.cameras["right"].t - T) < 0.002 * np.linalg.norm(T)
+
+
+def test_corners_next_to_the_image_border_are_refined_inside_it():
+    """A chessboard whose first corner column lies 5.5 px from the image's left edge (square-on,
+    pinhole 640 x 480, 2x supersampled, 0.5 grey-level noise): the refinement window shrinks to
+    fit there instead of reaching into the padding, which biased those corners by 0.16 px (2.3 px
+    through a 90-degree lens)."""
+    spec = parse_board("chessboard:7:5:10")
+    obj = object_points(spec)
+    R, t = look_at_pose(np.zeros(3), np.array([0.0, 0.0, 300.0]), (10.0, -8.0), 3.0, obj[:, :2].mean(axis=0))
+    uv = Camera(K=[[1200, 0, 320], [0, 1200, 240], [0, 0, 1]], image_size=(640, 480)).project(obj @ R.T + t)
+    cam = Camera(K=[[1200, 0, 325.5 - uv[:, 0].min()], [0, 1200, 240], [0, 0, 1]], image_size=(640, 480))
+    img = render(cam, Plane(R, t), board_pattern(spec), rng=np.random.default_rng(3), noise=0.5, supersample=2)
+    det = detect(spec, img)
+    true = cam.project(obj @ R.T + t)
+    assert true[:, 0].min() == pytest.approx(5.5) and len(det.ids) == len(obj)
+    assert np.abs(det.image_points - true[det.ids]).max() < 0.08  # 0.04 measured, the rest of the board's

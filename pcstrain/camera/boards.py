@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from pcstrain._cores import usable_cores
-from pcstrain.camera.corners import corner_sigma, refine_corners
+from pcstrain.camera.corners import corner_sigma, refine_corners_inside
 from pcstrain.camera.markerdots import PlateNotFound, detect_plate
 from pcstrain.camera.model import LENS_MODELS, Camera
 from pcstrain.camera.rig import Rig
@@ -200,7 +200,8 @@ def find_board(spec: BoardSpec, image: np.ndarray) -> Detection:
             raise BoardNotFound(f"expected a marker-dot plate (3 hollow markers and dots), {exc}") from None
         return Detection(grid_ids(plate.ij), plate.centres, plate.areas)
     if spec.kind == "chessboard":
-        flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE
+        # No CALIB_CB_ACCURACY: its refinement costs ~3x the search and refine_corners replaces it anyway.
+        flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_NORMALIZE_IMAGE
         ok, corners = cv2.findChessboardCornersSB(image, (spec.cols, spec.rows), flags=flags)
         if not ok:  # the classic detector copes better with some blur and glare
             classic = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
@@ -208,8 +209,9 @@ def find_board(spec: BoardSpec, image: np.ndarray) -> Detection:
         if not ok:
             raise BoardNotFound(f"expected {spec.cols}x{spec.rows} inner corners, found no complete grid of them")
         pts = np.asarray(corners, float).reshape(-1, 2)
-        pts = refine_corners(image, pts, corner_sigma(pts, spec.cols, spec.rows))
-        return Detection(np.arange(n_all), _orient_chessboard(image, pts, spec.cols, spec.rows))
+        pts = _orient_chessboard(image, pts, spec.cols, spec.rows)
+        pts, keep = refine_corners_inside(image, pts, corner_sigma(pts, spec.cols, spec.rows))
+        return Detection(np.flatnonzero(keep), pts[keep])
     if spec.kind in ("circles", "acircles"):
         flag = cv2.CALIB_CB_SYMMETRIC_GRID if spec.kind == "circles" else cv2.CALIB_CB_ASYMMETRIC_GRID
         params = cv2.SimpleBlobDetector_Params()
@@ -230,7 +232,8 @@ def find_board(spec: BoardSpec, image: np.ndarray) -> Detection:
     # Square size in pixels from the detected markers' sides sets the blur scale.
     side = np.median([np.linalg.norm(np.diff(np.asarray(m).reshape(-1, 2), axis=0), axis=1).mean() for m in marker_corners])
     sigma = float(np.clip(0.12 * side * spec.pitch / spec.marker, 1.0, 3.0))
-    return Detection(np.asarray(ids, int).ravel(), refine_corners(image, pts, sigma))
+    pts, keep = refine_corners_inside(image, pts, sigma)
+    return Detection(np.asarray(ids, int).ravel()[keep], pts[keep])
 
 
 def symmetric_labellings(spec: BoardSpec) -> list[np.ndarray]:

@@ -20,6 +20,59 @@ def corner_sigma(points: np.ndarray, cols: int, rows: int) -> float:
     return float(np.clip(0.12 * spacing, 1.0, 3.0))
 
 
+def window_inside(shape: tuple[int, ...], points: np.ndarray, sigma: float) -> np.ndarray:
+    """Which corners (N, 2) have :func:`refine_corners`' whole window at ``sigma`` inside an image
+    of ``shape``; past the border the window is padded and the saddle biased (2.3 px measured
+    6 px from the edge through a 90-degree lens).
+
+    Parameters
+    ----------
+    shape : tuple of int
+        The image's (H, W, ...).
+    points : (N, 2) ndarray
+        Corner pixels.
+    sigma : float
+        Blur scale, px.
+
+    Returns
+    -------
+    (N,) bool ndarray
+    """
+    reach = int(np.ceil(2.5 * sigma)) + 1
+    h, w = shape[:2]
+    p = np.asarray(points, float).reshape(-1, 2)
+    return np.all((p >= reach) & (p <= [w - 1 - reach, h - 1 - reach]), axis=1)
+
+
+def refine_corners_inside(image: np.ndarray, points: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`refine_corners` with the blur scale shrunk (down to 1 px) for corners near the image's
+    border, so that each one's window stays inside; corners too near it even then are dropped.
+
+    Parameters
+    ----------
+    image : (H, W) ndarray
+    points : (N, 2) ndarray
+        Corner estimates.
+    sigma : float
+        Blur scale away from the border, px.
+
+    Returns
+    -------
+    points : (N, 2) ndarray
+        Refined corners (the input where dropped).
+    keep : (N,) bool ndarray
+        False for the dropped corners.
+    """
+    out = np.array(points, dtype=float).reshape(-1, 2)
+    keep = np.zeros(len(out), bool)
+    for s in sorted({sigma, *np.arange(1.0, sigma, 0.5)}, reverse=True):
+        todo = ~keep & window_inside(image.shape, out, s)
+        if todo.any():
+            out[todo] = refine_corners(image, out[todo], s)
+            keep |= todo & window_inside(image.shape, out, s)
+    return out, keep
+
+
 def refine_corners(image: np.ndarray, points: np.ndarray, sigma: float = 2.0, iterations: int = 5) -> np.ndarray:
     """Refine corner estimates (N, 2) to the blurred image's saddle points.
 
