@@ -166,3 +166,20 @@ def test_corners_next_to_the_image_border_are_refined_inside_it():
     true = cam.project(obj @ R.T + t)
     assert true[:, 0].min() == pytest.approx(5.5) and len(det.ids) == len(obj)
     assert np.abs(det.image_points - true[det.ids]).max() < 0.08  # 0.04 measured, the rest of the board's
+
+
+def test_plane_views_traced_in_each_boards_box_equal_the_whole_image():
+    """Evaluating each pose's pattern only where its sheet projects (fisheye lens, a board cut by
+    the image's edge among them) changes no pixel."""
+    from pcstrain.synth.boards import board_sheet, render_plane_views
+    from pcstrain.synth.rigs import wide_angle_camera
+
+    spec = parse_board("chessboard:5:4:10")
+    cam = wide_angle_camera("fisheye", 180.0, (320, 256))
+    centre = object_points(spec)[:, :2].mean(axis=0)
+    poses = [look_at_pose(np.zeros(3), np.array(p), (20.0, -10.0), 5.0, centre)
+             for p in ([0.0, 0.0, 150.0], [-120.0, 60.0, 120.0], [100.0, 0.0, 100.0])]
+    whole = render_plane_views(cam, poses, board_pattern(spec))
+    boxed = render_plane_views(cam, poses, board_pattern(spec), sheet=board_sheet(spec))
+    assert all(np.array_equal(a, b) for a, b in zip(whole, boxed))
+    assert all(np.ptp(a) > 100 for a in whole) and all(np.mean(a == 60.0) > 0.85 for a in whole)

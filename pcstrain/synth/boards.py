@@ -16,15 +16,19 @@ from pcstrain.camera.model import Camera
 from pcstrain.synth.render import Pattern, supersample_offsets
 
 
+def board_sheet(spec: BoardSpec, margin: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Board coordinates (lo, hi) of the printed sheet's corners (see :func:`board_pattern`)."""
+    margin = spec.pitch * 1.5 if margin is None else margin
+    pts = object_points(spec)
+    grow = margin + (spec.pitch if spec.kind == "chessboard" else 0.0)
+    return pts[:, :2].min(axis=0) - grow, pts[:, :2].max(axis=0) + grow
+
+
 def board_pattern(spec: BoardSpec, margin: float | None = None) -> Pattern:
     """Reflectance function of a printed board; NaN outside the sheet."""
     margin = spec.pitch * 1.5 if margin is None else margin
     pts = object_points(spec)
-    lo = pts[:, :2].min(axis=0) - margin
-    hi = pts[:, :2].max(axis=0) + margin
-    if spec.kind == "chessboard":
-        lo = lo - spec.pitch
-        hi = hi + spec.pitch
+    lo, hi = board_sheet(spec, margin)
 
     def on_sheet(a, b):
         return (a >= lo[0]) & (a <= hi[0]) & (b >= lo[1]) & (b <= hi[1])
@@ -181,12 +185,15 @@ def photograph(image: np.ndarray, rng: np.random.Generator, gradient: float = 0.
 
 def render_plane_views(camera: Camera, poses: list[tuple[np.ndarray, np.ndarray]], pattern: Pattern,
                        supersample: int = 2, dark: float = 25.0, bright: float = 190.0, background: float = 60.0,
-                       rows_per_chunk: int = 64) -> list[np.ndarray]:
+                       rows_per_chunk: int = 64, sheet: tuple[np.ndarray, np.ndarray] | None = None) -> list[np.ndarray]:
     """Noise-free float images of a planar board in several world poses (R, t) seen by one camera.
 
     Exact back-projection and supersampling as :func:`pcstrain.synth.render.render`:
-    each sample's undistorted ray (the costly part, computed once for all poses)
-    meets the board plane where the inverse of the plane's homography maps it.
+    each sample's undistorted ray (computed once for all poses) meets the board plane
+    where the inverse of the plane's homography maps it. Given ``sheet``, the board
+    coordinates (lo, hi) of a rectangle outside which ``pattern`` is NaN, each pose's
+    pattern is evaluated only in the pixel box that rectangle projects into (the rest
+    is background): several times faster for boards that fill a small part of the image.
     """
     w, h = camera.image_size
     ox, oy = supersample_offsets(supersample)
@@ -194,13 +201,24 @@ def render_plane_views(camera: Camera, poses: list[tuple[np.ndarray, np.ndarray]
     for R, t in poses:  # board -> camera frame, then the plane's homography [r1 r2 t]
         Rc, tc = camera.R @ np.asarray(R, float), camera.R @ np.asarray(t, float) + camera.t
         inverse.append(np.linalg.inv(np.column_stack([Rc[:, 0], Rc[:, 1], tc])))
-    out = [np.empty((h, w)) for _ in poses]
+    boxes = [(0, 0, w, h)] * len(poses) if sheet is None else [_sheet_box(camera, R, t, sheet) for R, t in poses]
+    out = [np.full((h, w), float(background)) for _ in poses]
+    n = len(ox)
     for r0 in range(0, h, rows_per_chunk):
         r1 = min(h, r0 + rows_per_chunk)
-        yy, xx = np.mgrid[r0:r1, 0:w].astype(float)
+        todo = [k for k, (_, y0, _, y1) in enumerate(boxes) if y0 < r1 and y1 > r0]
+        if not todo:
+            continue
+        c0, c1 = min(boxes[k][0] for k in todo), max(boxes[k][2] for k in todo)
+        yy, xx = np.mgrid[r0:r1, c0:c1].astype(float)
         xn = camera.pixels_to_normalized(np.column_stack([(xx[..., None] + ox).ravel(), (yy[..., None] + oy).ravel()]))
-        x, y = xn[:, 0], xn[:, 1]
-        for Hi, img in zip(inverse, out):
+        xn = xn.reshape(r1 - r0, c1 - c0, n, 2)
+        for k in todo:
+            x0, y0, x1, y1 = boxes[k]
+            ya, yb = max(y0, r0) - r0, min(y1, r1) - r0
+            part = xn[ya:yb, x0 - c0:x1 - c0]
+            x, y = part[..., 0].ravel(), part[..., 1].ravel()
+            Hi, img = inverse[k], out[k]
             with np.errstate(invalid="ignore", divide="ignore"):
                 wgt = Hi[2, 0] * x + Hi[2, 1] * y + Hi[2, 2]
                 a = (Hi[0, 0] * x + Hi[0, 1] * y + Hi[0, 2]) / wgt
@@ -210,8 +228,22 @@ def render_plane_views(camera: Camera, poses: list[tuple[np.ndarray, np.ndarray]
                 refl = pattern(a, b)
             hit = np.isfinite(refl)
             val = np.where(hit, dark + (bright - dark) * np.nan_to_num(refl), background)
-            img[r0:r1] = val.reshape(r1 - r0, w, -1).mean(axis=2)
+            img[r0 + ya:r0 + yb, x0:x1] = val.reshape(yb - ya, x1 - x0, n).mean(axis=2)
     return out
+
+
+def _sheet_box(camera: Camera, R: np.ndarray, t: np.ndarray, sheet) -> tuple[int, int, int, int]:
+    """Pixel box (x0, y0, x1, y1), clipped to the image, that holds the board rectangle ``sheet``
+    at world pose (R, t): its outline sampled densely (lens distortion bends its edges) plus 3 px."""
+    (alo, blo), (ahi, bhi) = sheet
+    a, b = np.meshgrid(np.linspace(alo, ahi, 40), np.linspace(blo, bhi, 40))
+    uv = camera.project(np.column_stack([a.ravel(), b.ravel(), np.zeros(a.size)]) @ np.asarray(R, float).T + t)
+    w, h = camera.image_size
+    if not np.isfinite(uv).all():  # part of it behind the camera or past the lens's fold: trace it all
+        return 0, 0, w, h
+    x0, y0 = np.clip(np.floor(uv.min(axis=0)).astype(int) - 3, 0, [w, h])
+    x1, y1 = np.clip(np.ceil(uv.max(axis=0)).astype(int) + 4, 0, [w, h])
+    return int(x0), int(y0), int(max(x1, x0)), int(max(y1, y0))
 
 
 def plate_poses(rig_centres: np.ndarray, aim: np.ndarray, n: int, rng: np.random.Generator,

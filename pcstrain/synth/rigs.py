@@ -8,7 +8,7 @@ from pcstrain.camera.model import Camera
 from pcstrain.camera.rig import Rig
 from pcstrain.camera.sheet import SheetSpec, sheet_from_dict
 from pcstrain.design.layout import rig_cameras
-from pcstrain.synth.boards import board_pattern, look_at_pose, render_plane_views, sheet_pattern
+from pcstrain.synth.boards import board_pattern, board_sheet, look_at_pose, render_plane_views, sheet_pattern
 from pcstrain.stereo.triangulate import intersect_rays
 from pcstrain.synth.render import CylinderSheet, Plane, render
 
@@ -96,7 +96,7 @@ def board_views(rig: Rig, spec: BoardSpec, n: int, seed: int = 1, distance: floa
     views = []
     for k, cam in enumerate(rig.cameras.values()):
         clean = render_plane_views(cam, poses, pattern, supersample=supersample, dark=30.0, bright=220.0,
-                                   background=90.0)
+                                   background=90.0, sheet=board_sheet(spec))
         views.append([np.clip(np.round(c + noises[v][k]), 0, 255).astype(np.uint8) for v, c in enumerate(clean)])
     return tuple(views)
 
