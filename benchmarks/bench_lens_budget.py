@@ -8,9 +8,13 @@ liner triangulated through the fitted cameras over the whole common field. Stage
 1. true cameras, exact pixels: the undistortion inverse and the triangulation alone;
 2. corner noise 0-0.02 px and 1-4x the views: the calibration's scatter. The corner
    precision rendered boards through this lens detect to is measured by the slow
-   ``tests/test_lens.py::test_rendered_corners_through_a_90_degree_lens``.
+   ``tests/test_lens.py::test_rendered_corners_through_a_90_degree_lens``;
+3. end to end: the same 59 views rendered through the fisheye lenses (2x and 6x
+   supersampled, 0.5 grey-level noise, 8-bit), detected and calibrated (the slow
+   ``test_rendered_boards_through_a_90_degree_lens_triangulate_within_0_01_mm``).
 
-    python benchmarks/bench_lens_budget.py [fisheye|rational ...]   (rational: about 1 min CPU per fit)
+    python benchmarks/bench_lens_budget.py [fisheye|rational ...]   (rational: about 1 min CPU per fit;
+    the rendered stage takes about 10 min CPU)
 """
 from __future__ import annotations
 
@@ -19,15 +23,20 @@ import time
 
 import numpy as np
 
-from pcstrain.camera.boards import calibrate_detections
+from pcstrain.camera.boards import calibrate_detections, detect
 from pcstrain.stereo.triangulate import triangulate
-from pcstrain.synth.tyre import paper_board_detections, paper_rig
+from pcstrain.synth.tyre import paper_board_detections, paper_board_images, paper_rig
 
 
-def liner_error(lens: str, noise: float, repeats: int) -> tuple[float, float, float, float, int, float]:
-    """(fit RMS px, triangulation rms, max mm, max mm through the true cameras, views, bundle CPU s)."""
-    rig, R0, t0 = paper_rig(lens)
+def liner_error(lens: str, noise: float, repeats: int,
+                supersample: int | None = None) -> tuple[float, float, float, float, int, float]:
+    """(fit RMS px, triangulation rms, max mm, max mm through the true cameras, views, bundle CPU s);
+    with ``supersample`` the views are rendered through fisheye lenses and detected instead."""
+    rig, R0, t0 = paper_rig("fisheye" if supersample else lens)
     spec, poses, dets = paper_board_detections(rig, R0, t0, noise, repeats)
+    if supersample:
+        images = paper_board_images(rig, spec, poses, supersample=supersample, noise=0.5)
+        dets = {n: [None if img is None else detect(spec, img) for img in imgs] for n, imgs in images.items()}
     size = rig.reference.image_size
     files = {n: [f"{n}_{k}" for k in range(len(poses))] for n in dets}
     t_cpu = time.process_time()
@@ -49,6 +58,10 @@ def main(lenses: list[str]) -> None:
             rms_px, rms, mx, exact, n, cpu = liner_error(lens, noise, repeats)
             print(f"{lens:8s} corner noise {noise:.3f} px, {n:3d} views: fit RMS {rms_px:.4f} px, triangulation "
                   f"rms {rms:.4f} mm, max {mx:.4f} mm; true cameras {exact:.1e} mm (bundle {cpu:.0f} s CPU)", flush=True)
+        for ss in (2, 6):
+            rms_px, rms, mx, _, n, cpu = liner_error(lens, 0.0, 1, ss)
+            print(f"{lens:8s} rendered through fisheye lenses {ss}x supersampled, {n:3d} views: fit RMS {rms_px:.4f} px, "
+                  f"triangulation rms {rms:.4f} mm, max {mx:.4f} mm (bundle {cpu:.0f} s CPU)", flush=True)
 
 
 if __name__ == "__main__":

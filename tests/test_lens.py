@@ -226,3 +226,32 @@ def test_90_degree_lens_triangulates_within_0_01_mm_across_the_field():
     err = _liner_error(rig, R0, t0, est)
     print(f"triangulation rms {np.sqrt(np.mean(err ** 2)):.4f} mm, max {err.max():.4f} mm")
     assert err.max() <= 0.01
+
+
+def _rendered_end_to_end(supersample: int, lens: str = "fisheye"):
+    """The 59 board views of the bundle test above rendered (not projected) through the paper rig's
+    fisheye lenses, 0.5 grey-level noise, 8-bit; detected, calibrated by the bundle as ``lens``. Returns the report,
+    the calibrated rig, the corner errors against the exact projections and the liner's error (mm)."""
+    from pcstrain.camera.boards import detect
+    from pcstrain.synth.tyre import paper_board_detections, paper_board_images, paper_rig
+
+    rig, R0, t0 = paper_rig("fisheye")
+    spec, poses, exact = paper_board_detections(rig, R0, t0, 0.0)
+    images = paper_board_images(rig, spec, poses, supersample=supersample, noise=0.5)
+    dets = {n: [None if img is None else detect(spec, img) for img in imgs] for n, imgs in images.items()}
+    corner = np.vstack([d.image_points - exact[n][v].image_points[d.ids] for n, ds in dets.items()
+                        for v, d in enumerate(ds) if d is not None])
+    est, report = _bundle(spec, dets, rig.reference.image_size, lens)
+    return report, est, corner, _liner_error(rig, R0, t0, est)
+
+
+@pytest.mark.slow
+def test_rendered_boards_through_a_90_degree_lens_triangulate_within_0_01_mm():
+    """Issue item end to end: the paper's rig (1280 x 1024, 90-degree fisheye, 10.6 % barrel at the
+    corners), 59 board views rendered 6x supersampled with 0.5 grey-level noise, detected, calibrated by
+    the bundle: reprojection RMS <= 0.1 px, triangulation of the liner within 0.01 mm over the whole
+    common field, corners included."""
+    report, _, corner, err = _rendered_end_to_end(6)
+    print(f"corners rms {np.sqrt(np.mean(corner ** 2)):.4f} px; fit rms {report.rms_px:.4f} px; "
+          f"triangulation rms {np.sqrt(np.mean(err ** 2)):.4f} mm, max {err.max():.4f} mm")
+    assert report.rms_px <= 0.1 and err.max() <= 0.01

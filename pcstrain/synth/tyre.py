@@ -35,13 +35,15 @@ PAPER_DEPTH_MM = 230.8
 PAPER_F_PX = 3.5e-3 / 4.8e-6
 
 
-def paper_rig(lens: str = "rational") -> tuple[Rig, np.ndarray, np.ndarray]:
+def paper_rig(lens: str = "rational", scale: float = 1.0) -> tuple[Rig, np.ndarray, np.ndarray]:
     """The tyre paper's rig with wide-angle lenses, in the first camera's frame.
 
     Parameters
     ----------
     lens : str
         Lens model of both cameras.
+    scale : float
+        Sensor pixels per paper pixel along each axis (0.5: a 640 x 512 sensor, the same field).
 
     Returns
     -------
@@ -49,9 +51,10 @@ def paper_rig(lens: str = "rational") -> tuple[Rig, np.ndarray, np.ndarray]:
     R0, t0 : ndarray
         The layout-to-camera transform.
     """
-    rig, R0, t0 = layout_rig(PAPER_BASELINE_MM, PAPER_DEPTH_MM, np.radians(PAPER_PAN_DEG), PAPER_F_PX, (1280, 1024))
+    f, size = PAPER_F_PX * scale, (round(1280 * scale), round(1024 * scale))
+    rig, R0, t0 = layout_rig(PAPER_BASELINE_MM, PAPER_DEPTH_MM, np.radians(PAPER_PAN_DEG), f, size)
     for name, cam in rig.cameras.items():
-        rig.cameras[name] = wide_angle_camera(lens, PAPER_F_PX, cam.image_size, cam.R, cam.t)
+        rig.cameras[name] = wide_angle_camera(lens, f, cam.image_size, cam.R, cam.t)
     return rig, R0, t0
 
 
@@ -115,6 +118,41 @@ def paper_board_detections(rig: Rig, R0: np.ndarray, t0: np.ndarray, noise: floa
     dets = {name: [Detection(np.arange(len(obj)), c.project(obj @ R.T + t) + rng.normal(0, noise, (len(obj), 2)))
                    if k in who else None for R, t, who in poses] for k, (name, c) in enumerate(rig.cameras.items())}
     return spec, poses, dets
+
+
+def paper_board_images(rig: Rig, spec: BoardSpec, poses: list, supersample: int = 6, noise: float = 0.5,
+                       seed: int = 3) -> dict[str, list[np.ndarray | None]]:
+    """8-bit images of the board views of :func:`paper_board_detections` in every camera that sees them.
+
+    Parameters
+    ----------
+    rig : Rig
+    spec : BoardSpec
+    poses : list of (R, t, list of int)
+        From :func:`paper_board_detections`.
+    supersample : int
+        Samples per pixel along each axis (6: close to a sensor's integration over the pixel).
+    noise : float
+        Grey-level noise (standard deviation) before rounding to 8 bits.
+    seed : int
+
+    Returns
+    -------
+    dict
+        Camera name -> an image per pose (None where the camera does not see the whole board).
+    """
+    from pcstrain.synth.boards import board_pattern, board_sheet, render_plane_views
+
+    rng = np.random.default_rng(seed)
+    out = {}
+    for k, (name, cam) in enumerate(rig.cameras.items()):
+        mine = [v for v, (_, _, who) in enumerate(poses) if k in who]
+        clean = render_plane_views(cam, [poses[v][:2] for v in mine], board_pattern(spec), supersample=supersample,
+                                   dark=30.0, bright=220.0, background=90.0, sheet=board_sheet(spec))
+        out[name] = [None] * len(poses)
+        for v, c in zip(mine, clean):
+            out[name][v] = np.clip(np.round(c + rng.normal(0, noise, c.shape)), 0, 255).astype(np.uint8)
+    return out
 
 
 @dataclass
