@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from pcstrain.camera.boards import BORDER_SIGMA_PX
 from pcstrain.camera.model import Camera
 from pcstrain.errors import InputError
 from pcstrain.camera.rig import Rig
@@ -179,12 +180,35 @@ def test_90_degree_lens_calibrates_through_the_bundle_better_than_opencv():
     sigma = est.extra["sigma"]["right"]
     assert len(sigma["dist"]) == 4 and all(0 < s < 0.01 for s in sigma["dist"]) and max(sigma["center"]) > 0
     assert "left-right" in report.epipolar
+    # Views spanning the field pin the lens down to its border: no warning (0.07 px measured).
+    assert max(est.extra["border_sigma_px"].values()) < BORDER_SIGMA_PX
     err = _liner_error(rig, R0, t0, est)
     ref = _liner_error(rig, R0, t0, _opencv_fisheye_stereo(spec, dets, size))
     rms, ref_rms = np.sqrt(np.mean(err ** 2)), np.sqrt(np.mean(ref ** 2))
     print(f"bundle {rms:.4f} mm rms, max {err.max():.4f}; OpenCV {ref_rms:.4f} mm rms, max {ref.max():.4f}")
     assert rms <= ref_rms and err.max() <= ref.max()
     assert rms <= 0.012 and err.max() <= 0.015
+
+
+def test_a_lens_the_boards_leave_free_at_the_border_is_warned_about(caplog):
+    """Ten 11 x 8 board views all within the middle fifth of a 90-degree fisheye's image (exact corners
+    plus 0.02 px noise) reproject at noise level, but leave the distortion free at the border (27 px
+    sigma measured there): the calibration says so instead of passing it silently."""
+    from pcstrain.camera.boards import Detection, calibrate_detections, object_points, parse_board
+    from pcstrain.synth.rigs import field_board_poses
+
+    spec = parse_board("chessboard:11:8:12")
+    obj = object_points(spec)
+    cam = wide_angle_camera("fisheye")
+    rng = np.random.default_rng(0)
+    poses = field_board_poses(Rig({"c": cam}), spec, distance=250.0, reach=0.2, grid=(3, 3))
+    dets = {"c": [Detection(np.arange(len(obj)), cam.project(obj @ R.T + t) + rng.normal(0, 0.02, (len(obj), 2)))
+                  for R, t in poses]}
+    with caplog.at_level("WARNING", logger="pcstrain.camera.boards"):
+        est, report = calibrate_detections(spec, dets, {"c": cam.image_size}, {"c": [f"v{k}" for k in range(10)]},
+                                           lens="fisheye")
+    assert report.rms_px < 0.05 and est.extra["border_sigma_px"]["c"] > 10 * BORDER_SIGMA_PX
+    assert any("camera c: the fisheye lens model is uncertain" in r.message for r in caplog.records)
 
 
 @pytest.mark.slow

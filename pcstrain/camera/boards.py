@@ -25,6 +25,8 @@ log = logging.getLogger(__name__)
 
 #: Fewest good views a calibration accepts (each view gives 8 constraints minus 6 pose).
 MIN_VIEWS = 4
+#: A lens model more uncertain than this (px, 1 sigma) anywhere on the image's border is warned about.
+BORDER_SIGMA_PX = 0.25
 #: A view is an outlier when its RMS exceeds this many times the median view RMS ...
 OUTLIER_FACTOR = 3.0
 #: ... and is also above this absolute floor in pixels (tiny errors are never outliers).
@@ -591,7 +593,7 @@ def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str
                          view_names: list[str] | None = None, lens: str = "standard") -> tuple[Rig, CalibrationReport]:
     """The bundle adjustment behind :func:`calibrate_rig`, from detections (``None`` where a camera
     did not see the board); every camera must have at least :data:`MIN_VIEWS` detections."""
-    from pcstrain.camera.bundle import Observations, adjust, parameter_sigma
+    from pcstrain.camera.bundle import Observations, adjust, border_sigma_px, parameter_sigma
 
     cams = list(dets)
     nv = len(dets[cams[0]])
@@ -650,9 +652,16 @@ def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str
     check_pairing(sol.rms(), {c: init[c][3] for c in cams})
     used_views = sorted({v for _, v in use})
     sigma = parameter_sigma(sol)
+    border = dict(zip(cams, border_sigma_px(sol)))
+    for c, s in border.items():
+        if s > BORDER_SIGMA_PX:
+            log.warning("camera %s: the %s lens model is uncertain by %.2f px at the image's border (boards do not "
+                        "constrain its distortion there): take views reaching into the corners, or a simpler model",
+                        c, lens, s)
     rig = Rig(cameras=dict(zip(cams, sol.cameras)), rms_px=sol.rms())
     rig.extra["views_used"] = [view_names[v] for v in used_views]
     rig.extra["sigma"] = dict(zip(cams, sigma))
+    rig.extra["border_sigma_px"] = border
     view_rms = [sol.rms(np.isin(obs.view, [v])) for v in used_views]
     report = CalibrationReport(sol.rms(), [view_names[v] for v in used_views], view_rms, [], rejected)
     report.epipolar = _epipolar_report(cams, sol.cameras, dets, bias, use, view_names)

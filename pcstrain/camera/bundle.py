@@ -372,3 +372,51 @@ def parameter_sigma(sol: Solution) -> list[dict]:
             entry["center"] = np.sqrt(np.clip(np.diag(Jc @ C @ Jc.T), 0, None)).tolist()
         out.append(entry)
     return out
+
+
+def border_sigma_px(sol: Solution, samples: int = 64) -> list[float]:
+    """Per camera, the largest standard deviation (px, both axes together) of where its fitted lens
+    images a fixed ray, over rays through the image's border (corners included), from the
+    intrinsics' covariance. Large where the boards did not reach the border and left the
+    distortion free there, even when the reprojection RMS is at noise level.
+
+    Parameters
+    ----------
+    sol : Solution
+    samples : int
+        Rays per image side.
+
+    Returns
+    -------
+    list of float
+    """
+    nc = sol.n_cameras
+    ni = len(intrinsic_names(sol.cameras[0].model))
+    full_cov = np.zeros((ni * nc, ni * nc))
+    idx = np.flatnonzero(sol.free[:ni * nc])  # the free intrinsics lead the covariance's order
+    full_cov[np.ix_(idx, idx)] = sol.covariance[:len(idx), :len(idx)]
+    out = []
+    for c, cam in enumerate(sol.cameras):
+        w, h = cam.image_size
+        s = np.linspace(0, 1, samples)
+        a, b = s * (w - 1), s * (h - 1)
+        uv = np.column_stack([np.concatenate([a, a, np.zeros(samples), np.full(samples, w - 1.0)]),
+                              np.concatenate([np.zeros(samples), np.full(samples, h - 1.0), b, b])])
+        xn = cam.pixels_to_normalized(uv)
+        xn = xn[np.all(np.isfinite(xn), axis=1)]
+        p0 = np.concatenate([[cam.K[0, 0], cam.K[1, 1], cam.K[0, 2], cam.K[1, 2]], cam.dist])
+
+        def image(p):
+            xd = distort_normalized(xn, p[4:], cam.model)
+            return np.column_stack([p[0] * xd[:, 0] + p[2], p[1] * xd[:, 1] + p[3]]).ravel()
+
+        J = np.empty((2 * len(xn), ni))
+        for j in range(ni):
+            step = 1e-6 * max(abs(p0[j]), 1e-3)
+            dp = np.zeros(ni)
+            dp[j] = step
+            J[:, j] = (image(p0 + dp) - image(p0 - dp)) / (2 * step)
+        C = full_cov[c * ni:(c + 1) * ni, c * ni:(c + 1) * ni]
+        var = np.einsum("ij,jk,ik->i", J, C, J).reshape(-1, 2).sum(axis=1)
+        out.append(float(np.sqrt(np.max(var, initial=0.0))))
+    return out
