@@ -654,14 +654,14 @@ def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str
     sigma = parameter_sigma(sol)
     border = dict(zip(cams, border_sigma_px(sol)))
     for c, s in border.items():
-        if s > BORDER_SIGMA_PX:
-            log.warning("camera %s: the %s lens model is uncertain by %.2f px at the image's border (boards do not "
+        if not s <= BORDER_SIGMA_PX:
+            log.warning("camera %s: the %s lens model is uncertain by %s at the image's border (boards do not "
                         "constrain its distortion there): take views reaching into the corners, or a simpler model",
-                        c, lens, s)
+                        c, lens, f"{s:.2f} px" if np.isfinite(s) else "more than its covariance can bound")
     rig = Rig(cameras=dict(zip(cams, sol.cameras)), rms_px=sol.rms())
     rig.extra["views_used"] = [view_names[v] for v in used_views]
     rig.extra["sigma"] = dict(zip(cams, sigma))
-    rig.extra["border_sigma_px"] = border
+    rig.extra["border_sigma_px"] = {c: s if np.isfinite(s) else None for c, s in border.items()}  # null: unbounded
     view_rms = [sol.rms(np.isin(obs.view, [v])) for v in used_views]
     report = CalibrationReport(sol.rms(), [view_names[v] for v in used_views], view_rms, [], rejected)
     report.epipolar = _epipolar_report(cams, sol.cameras, dets, bias, use, view_names)

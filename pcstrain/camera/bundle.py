@@ -418,5 +418,6 @@ def border_sigma_px(sol: Solution, samples: int = 64) -> list[float]:
             J[:, j] = (image(p0 + dp) - image(p0 - dp)) / (2 * step)
         C = full_cov[c * ni:(c + 1) * ni, c * ni:(c + 1) * ni]
         var = np.einsum("ij,jk,ik->i", J, C, J).reshape(-1, 2).sum(axis=1)
-        out.append(float(np.sqrt(np.max(var, initial=0.0))))
+        # A covariance too ill-conditioned to give a variance at all is unbounded uncertainty.
+        out.append(float(np.sqrt(np.max(var, initial=0.0))) if np.all(np.isfinite(var) & (var >= 0)) else np.inf)
     return out
