@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from pcstrain.camera.boards import BORDER_SIGMA_PX
 from pcstrain.camera.model import Camera
 from pcstrain.errors import InputError
 from pcstrain.camera.rig import Rig
@@ -179,12 +180,35 @@ def test_90_degree_lens_calibrates_through_the_bundle_better_than_opencv():
     sigma = est.extra["sigma"]["right"]
     assert len(sigma["dist"]) == 4 and all(0 < s < 0.01 for s in sigma["dist"]) and max(sigma["center"]) > 0
     assert "left-right" in report.epipolar
+    # Views spanning the field pin the lens down to its border: no warning (0.07 px measured).
+    assert max(est.extra["border_sigma_px"].values()) < BORDER_SIGMA_PX
     err = _liner_error(rig, R0, t0, est)
     ref = _liner_error(rig, R0, t0, _opencv_fisheye_stereo(spec, dets, size))
     rms, ref_rms = np.sqrt(np.mean(err ** 2)), np.sqrt(np.mean(ref ** 2))
     print(f"bundle {rms:.4f} mm rms, max {err.max():.4f}; OpenCV {ref_rms:.4f} mm rms, max {ref.max():.4f}")
     assert rms <= ref_rms and err.max() <= ref.max()
     assert rms <= 0.012 and err.max() <= 0.015
+
+
+def test_a_lens_the_boards_leave_free_at_the_border_is_warned_about(caplog):
+    """Ten 11 x 8 board views all within the middle fifth of a 90-degree fisheye's image (exact corners
+    plus 0.02 px noise) reproject at noise level, but leave the distortion free at the border (27 px
+    sigma measured there): the calibration says so instead of passing it silently."""
+    from pcstrain.camera.boards import Detection, calibrate_detections, object_points, parse_board
+    from pcstrain.synth.rigs import field_board_poses
+
+    spec = parse_board("chessboard:11:8:12")
+    obj = object_points(spec)
+    cam = wide_angle_camera("fisheye")
+    rng = np.random.default_rng(0)
+    poses = field_board_poses(Rig({"c": cam}), spec, distance=250.0, reach=0.2, grid=(3, 3))
+    dets = {"c": [Detection(np.arange(len(obj)), cam.project(obj @ R.T + t) + rng.normal(0, 0.02, (len(obj), 2)))
+                  for R, t in poses]}
+    with caplog.at_level("WARNING", logger="pcstrain.camera.boards"):
+        est, report = calibrate_detections(spec, dets, {"c": cam.image_size}, {"c": [f"v{k}" for k in range(10)]},
+                                           lens="fisheye")
+    assert report.rms_px < 0.05 and est.extra["border_sigma_px"]["c"] > 10 * BORDER_SIGMA_PX
+    assert any("camera c: the fisheye lens model is uncertain" in r.message for r in caplog.records)
 
 
 @pytest.mark.slow
@@ -226,3 +250,32 @@ def test_90_degree_lens_triangulates_within_0_01_mm_across_the_field():
     err = _liner_error(rig, R0, t0, est)
     print(f"triangulation rms {np.sqrt(np.mean(err ** 2)):.4f} mm, max {err.max():.4f} mm")
     assert err.max() <= 0.01
+
+
+def _rendered_end_to_end(supersample: int, lens: str = "fisheye"):
+    """The 59 board views of the bundle test above rendered (not projected) through the paper rig's
+    fisheye lenses, 0.5 grey-level noise, 8-bit; detected, calibrated by the bundle as ``lens``. Returns the report,
+    the calibrated rig, the corner errors against the exact projections and the liner's error (mm)."""
+    from pcstrain.camera.boards import detect
+    from pcstrain.synth.tyre import paper_board_detections, paper_board_images, paper_rig
+
+    rig, R0, t0 = paper_rig("fisheye")
+    spec, poses, exact = paper_board_detections(rig, R0, t0, 0.0)
+    images = paper_board_images(rig, spec, poses, supersample=supersample, noise=0.5)
+    dets = {n: [None if img is None else detect(spec, img) for img in imgs] for n, imgs in images.items()}
+    corner = np.vstack([d.image_points - exact[n][v].image_points[d.ids] for n, ds in dets.items()
+                        for v, d in enumerate(ds) if d is not None])
+    est, report = _bundle(spec, dets, rig.reference.image_size, lens)
+    return report, est, corner, _liner_error(rig, R0, t0, est)
+
+
+@pytest.mark.slow
+def test_rendered_boards_through_a_90_degree_lens_triangulate_within_0_01_mm():
+    """Issue item end to end: the paper's rig (1280 x 1024, 90-degree fisheye, 10.6 % barrel at the
+    corners), 59 board views rendered 6x supersampled with 0.5 grey-level noise, detected, calibrated by
+    the bundle: reprojection RMS <= 0.1 px, triangulation of the liner within 0.01 mm over the whole
+    common field, corners included."""
+    report, _, corner, err = _rendered_end_to_end(6)
+    print(f"corners rms {np.sqrt(np.mean(corner ** 2)):.4f} px; fit rms {report.rms_px:.4f} px; "
+          f"triangulation rms {np.sqrt(np.mean(err ** 2)):.4f} mm, max {err.max():.4f} mm")
+    assert report.rms_px <= 0.1 and err.max() <= 0.01

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from pcstrain._cores import usable_cores
-from pcstrain.camera.corners import corner_sigma, refine_corners
+from pcstrain.camera.corners import corner_sigma, refine_corners_inside
 from pcstrain.camera.markerdots import PlateNotFound, detect_plate
 from pcstrain.camera.model import LENS_MODELS, Camera
 from pcstrain.camera.rig import Rig
@@ -25,6 +25,8 @@ log = logging.getLogger(__name__)
 
 #: Fewest good views a calibration accepts (each view gives 8 constraints minus 6 pose).
 MIN_VIEWS = 4
+#: A lens model more uncertain than this (px, 1 sigma) anywhere on the image's border is warned about.
+BORDER_SIGMA_PX = 0.25
 #: A view is an outlier when its RMS exceeds this many times the median view RMS ...
 OUTLIER_FACTOR = 3.0
 #: ... and is also above this absolute floor in pixels (tiny errors are never outliers).
@@ -200,7 +202,8 @@ def find_board(spec: BoardSpec, image: np.ndarray) -> Detection:
             raise BoardNotFound(f"expected a marker-dot plate (3 hollow markers and dots), {exc}") from None
         return Detection(grid_ids(plate.ij), plate.centres, plate.areas)
     if spec.kind == "chessboard":
-        flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE
+        # No CALIB_CB_ACCURACY: its refinement costs ~3x the search and refine_corners replaces it anyway.
+        flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_NORMALIZE_IMAGE
         ok, corners = cv2.findChessboardCornersSB(image, (spec.cols, spec.rows), flags=flags)
         if not ok:  # the classic detector copes better with some blur and glare
             classic = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
@@ -208,8 +211,9 @@ def find_board(spec: BoardSpec, image: np.ndarray) -> Detection:
         if not ok:
             raise BoardNotFound(f"expected {spec.cols}x{spec.rows} inner corners, found no complete grid of them")
         pts = np.asarray(corners, float).reshape(-1, 2)
-        pts = refine_corners(image, pts, corner_sigma(pts, spec.cols, spec.rows))
-        return Detection(np.arange(n_all), _orient_chessboard(image, pts, spec.cols, spec.rows))
+        pts = _orient_chessboard(image, pts, spec.cols, spec.rows)
+        pts, keep = refine_corners_inside(image, pts, corner_sigma(pts, spec.cols, spec.rows))
+        return Detection(np.flatnonzero(keep), pts[keep])
     if spec.kind in ("circles", "acircles"):
         flag = cv2.CALIB_CB_SYMMETRIC_GRID if spec.kind == "circles" else cv2.CALIB_CB_ASYMMETRIC_GRID
         params = cv2.SimpleBlobDetector_Params()
@@ -230,7 +234,8 @@ def find_board(spec: BoardSpec, image: np.ndarray) -> Detection:
     # Square size in pixels from the detected markers' sides sets the blur scale.
     side = np.median([np.linalg.norm(np.diff(np.asarray(m).reshape(-1, 2), axis=0), axis=1).mean() for m in marker_corners])
     sigma = float(np.clip(0.12 * side * spec.pitch / spec.marker, 1.0, 3.0))
-    return Detection(np.asarray(ids, int).ravel(), refine_corners(image, pts, sigma))
+    pts, keep = refine_corners_inside(image, pts, sigma)
+    return Detection(np.asarray(ids, int).ravel()[keep], pts[keep])
 
 
 def symmetric_labellings(spec: BoardSpec) -> list[np.ndarray]:
@@ -588,7 +593,7 @@ def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str
                          view_names: list[str] | None = None, lens: str = "standard") -> tuple[Rig, CalibrationReport]:
     """The bundle adjustment behind :func:`calibrate_rig`, from detections (``None`` where a camera
     did not see the board); every camera must have at least :data:`MIN_VIEWS` detections."""
-    from pcstrain.camera.bundle import Observations, adjust, parameter_sigma
+    from pcstrain.camera.bundle import Observations, adjust, border_sigma_px, parameter_sigma
 
     cams = list(dets)
     nv = len(dets[cams[0]])
@@ -647,9 +652,16 @@ def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str
     check_pairing(sol.rms(), {c: init[c][3] for c in cams})
     used_views = sorted({v for _, v in use})
     sigma = parameter_sigma(sol)
+    border = dict(zip(cams, border_sigma_px(sol)))
+    for c, s in border.items():
+        if not s <= BORDER_SIGMA_PX:
+            log.warning("camera %s: the %s lens model is uncertain by %s at the image's border (boards do not "
+                        "constrain its distortion there): take views reaching into the corners, or a simpler model",
+                        c, lens, f"{s:.2f} px" if np.isfinite(s) else "more than its covariance can bound")
     rig = Rig(cameras=dict(zip(cams, sol.cameras)), rms_px=sol.rms())
     rig.extra["views_used"] = [view_names[v] for v in used_views]
     rig.extra["sigma"] = dict(zip(cams, sigma))
+    rig.extra["border_sigma_px"] = {c: s if np.isfinite(s) else None for c, s in border.items()}  # null: unbounded
     view_rms = [sol.rms(np.isin(obs.view, [v])) for v in used_views]
     report = CalibrationReport(sol.rms(), [view_names[v] for v in used_views], view_rms, [], rejected)
     report.epipolar = _epipolar_report(cams, sol.cameras, dets, bias, use, view_names)
