@@ -2,6 +2,7 @@
 paper's Eq. 2, for N cameras), refined to the least reprojection error."""
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from pcstrain.camera.rig import Rig
@@ -42,15 +43,6 @@ def intersect_rays(origins: np.ndarray, directions: np.ndarray,
     return X, gap
 
 
-def _footprint(X: np.ndarray, main, neighbour) -> np.ndarray:
-    """(M, 3): where the neighbouring pixel's ray passes X's depth, relative to the main ray, across it."""
-    def at_depth(o, d):
-        return o + np.sum((X - o) * d, axis=-1, keepdims=True) * d
-
-    v = at_depth(neighbour.origins, neighbour.directions) - at_depth(main.origins, main.directions)
-    return v - np.sum(v * main.directions, axis=-1, keepdims=True) * main.directions
-
-
 def triangulate_pixels(rig: Rig, pixels: np.ndarray, jacobian: bool = False) -> tuple[np.ndarray, ...]:
     """Intersection of every camera's (refracted) ray, refined to the least reprojection error.
 
@@ -64,35 +56,129 @@ def triangulate_pixels(rig: Rig, pixels: np.ndarray, jacobian: bool = False) -> 
     (K, M, 3, 2): a pixel step d moves its ray across the point by B d, which moves the
     minimiser by A^-1 P d (A = sum P P^T, P = B (B^T B)^-1), refraction included through B.
     """
-    rays = [camera_fluid_rays(cam, rig.cell, uv) for cam, uv in zip(rig.cameras.values(), pixels)]
-    ok = np.all([r.status == RAY_OK for r in rays], axis=0)
-    o = np.stack([r.origins for r in rays])
-    d = np.stack([r.directions for r in rays])
-    X, _ = intersect_rays(o, d)  # the start: where the first-order footprints are taken
-    metrics, projectors = [], []
-    for cam, uv, r in zip(rig.cameras.values(), pixels, rays):
-        B = np.stack([_footprint(X, r, camera_fluid_rays(cam, rig.cell, uv + step))
-                      for step in ((1.0, 0.0), (0.0, 1.0))], axis=2)  # (M, 3, 2)
-        with np.errstate(invalid="ignore"):
-            G = np.transpose(B, (0, 2, 1)) @ B
-            det = G[:, 0, 0] * G[:, 1, 1] - G[:, 0, 1] ** 2
-            fine = np.isfinite(det) & (det > 0)
-            Ginv = np.full_like(G, np.nan)
-            Ginv[fine] = np.linalg.inv(G[fine])
-        P = B @ Ginv  # (M, 3, 2): w -> pixel error is P^T w
-        metrics.append(P @ np.transpose(P, (0, 2, 1)))
-        projectors.append(P)
-    M = np.stack(metrics)  # (K, M, 3, 3)
-    X, gap = intersect_rays(o, d, M)
-    good = ok & np.all(np.isfinite(X), axis=1)
-    X[~good], gap[~good] = np.nan, np.nan
-    w = X[None] - o
-    reproj = np.sqrt(np.maximum(np.mean(np.einsum("kmi,kmij,kmj->km", w, M, w), axis=0), 0.0))
-    if not jacobian:
-        return X, gap, reproj, good
-    J = np.full((len(projectors),) + X.shape + (2,), np.nan)
-    J[:, good] = np.linalg.solve(M.sum(axis=0)[good][None], np.stack(projectors)[:, good])
-    return X, gap, reproj, good, J
+    pixels = np.asarray(pixels, float)
+    cams = list(rig.cameras.values())
+    # Each camera's rays through its pixels and through the neighbouring pixels (+x, +y): (3, K, M, 3).
+    rays = [[camera_fluid_rays(cam, rig.cell, uv + step) for cam, uv in zip(cams, pixels)]
+            for step in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0))]
+    ok = np.all([r.status == RAY_OK for r in rays[0]], axis=0)
+    o = np.ascontiguousarray([[r.origins for r in per] for per in rays], dtype=float)
+    d = np.ascontiguousarray([[r.directions for r in per] for per in rays], dtype=float)
+    M = pixels.shape[1]
+    X, gap, reproj = np.empty((M, 3)), np.empty(M), np.empty(M)
+    J = np.empty((len(cams), M, 3, 2))
+    _least_reprojection(o, d, ok, X, gap, reproj, J)
+    good = np.isfinite(gap)
+    return (X, gap, reproj, good, J) if jacobian else (X, gap, reproj, good)
+
+
+@numba.njit(cache=True)
+def _solve3(A, b, out) -> bool:
+    """out = A^-1 b (b: 3 x c) by the adjugate; False where A is non-finite or singular
+    (|det A| <= 1e-12 max(max |A|, 1)^3, e.g. parallel rays)."""
+    scale = 1.0
+    for i in range(3):
+        for j in range(3):
+            if not np.isfinite(A[i, j]):
+                return False
+            scale = max(scale, abs(A[i, j]))
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
+    if not abs(det) > 1e-12 * scale ** 3:
+        return False
+    c10 = A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]
+    c11 = A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
+    c12 = A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]
+    c20 = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
+    c21 = A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]
+    c22 = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    for j in range(b.shape[1]):
+        b0, b1, b2 = b[0, j], b[1, j], b[2, j]
+        out[0, j] = (c00 * b0 + c10 * b1 + c20 * b2) / det
+        out[1, j] = (c01 * b0 + c11 * b1 + c21 * b2) / det
+        out[2, j] = (c02 * b0 + c12 * b1 + c22 * b2) / det
+    return True
+
+
+@numba.njit(cache=True)
+def _least_reprojection(o, d, ok, X, gap, reproj, J):
+    """Per point: the rays' least-squares intersection, the footprints there, the least-reprojection
+    point X, its RMS ray gap and reprojection residual and dX/d(pixel) J (NaN where a ray failed,
+    ``ok`` False, or a system is singular). ``o``, ``d``: (3, K, M, 3) rays through each pixel and
+    its +x and +y neighbours."""
+    K, M = o.shape[1], o.shape[2]
+    A = np.empty((3, 3))
+    b = np.empty((3, 1))
+    x = np.empty((3, 1))
+    P = np.empty((K, 3, 2))
+    W = np.empty((K, 3, 3))
+    B = np.empty((3, 2))
+    v = np.empty(3)
+    for m in range(M):
+        J[:, m] = np.nan
+        X[m], gap[m], reproj[m] = np.nan, np.nan, np.nan
+        if not ok[m]:
+            continue
+        # The start: least squares with W = I - d d^T (squared perpendicular distances).
+        A[:], b[:] = 0.0, 0.0
+        for k in range(K):
+            for i in range(3):
+                for j in range(3):
+                    w = (1.0 if i == j else 0.0) - d[0, k, m, i] * d[0, k, m, j]
+                    A[i, j] += w
+                    b[i, 0] += w * o[0, k, m, j]
+        if not _solve3(A, b, x):
+            continue
+        # Each camera's footprint B at the start, its projector P = B (B^T B)^-1 and metric P P^T.
+        A[:], b[:] = 0.0, 0.0
+        for k in range(K):
+            for j in range(2):
+                t = 0.0
+                tn = 0.0
+                for i in range(3):
+                    t += (x[i, 0] - o[0, k, m, i]) * d[0, k, m, i]
+                    tn += (x[i, 0] - o[1 + j, k, m, i]) * d[1 + j, k, m, i]
+                along = 0.0
+                for i in range(3):
+                    v[i] = (o[1 + j, k, m, i] + tn * d[1 + j, k, m, i]) - (o[0, k, m, i] + t * d[0, k, m, i])
+                    along += v[i] * d[0, k, m, i]
+                for i in range(3):
+                    B[i, j] = v[i] - along * d[0, k, m, i]
+            g00 = B[0, 0] * B[0, 0] + B[1, 0] * B[1, 0] + B[2, 0] * B[2, 0]
+            g01 = B[0, 0] * B[0, 1] + B[1, 0] * B[1, 1] + B[2, 0] * B[2, 1]
+            g11 = B[0, 1] * B[0, 1] + B[1, 1] * B[1, 1] + B[2, 1] * B[2, 1]
+            det = g00 * g11 - g01 * g01
+            if not (np.isfinite(det) and det > 0):
+                det = np.nan
+            for i in range(3):
+                P[k, i, 0] = (B[i, 0] * g11 - B[i, 1] * g01) / det
+                P[k, i, 1] = (B[i, 1] * g00 - B[i, 0] * g01) / det
+            for i in range(3):
+                for j in range(3):
+                    W[k, i, j] = P[k, i, 0] * P[k, j, 0] + P[k, i, 1] * P[k, j, 1]
+                    A[i, j] += W[k, i, j]
+                    b[i, 0] += W[k, i, j] * o[0, k, m, j]
+        if not _solve3(A, b, x):
+            continue
+        g2 = 0.0
+        r2 = 0.0
+        for k in range(K):
+            along = 0.0
+            for i in range(3):
+                v[i] = x[i, 0] - o[0, k, m, i]
+                along += v[i] * d[0, k, m, i]
+            for i in range(3):
+                g2 += (v[i] - along * d[0, k, m, i]) ** 2
+            # |P^T w|^2: w^T P P^T w without the cancellation of w's large part along the ray.
+            for j in range(2):
+                r2 += (P[k, 0, j] * v[0] + P[k, 1, j] * v[1] + P[k, 2, j] * v[2]) ** 2
+        X[m] = x[:, 0]
+        gap[m] = np.sqrt(g2 / K)
+        reproj[m] = np.sqrt(r2 / K)
+        for k in range(K):
+            _solve3(A, P[k], J[k, m])
 
 
 def triangulate(rig: Rig, pixels: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -7,6 +7,7 @@ as in the points); cov(X) = sum over camera pairs of J_c cov(pixel_c, pixel_d) J
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 
@@ -23,9 +24,30 @@ def propagate(jacobian: np.ndarray, pixel_covariance: np.ndarray) -> np.ndarray:
     -------
     (n, 3, 3) ndarray, mm^2.
     """
-    if pixel_covariance.ndim == 4:
-        return np.einsum("knia,knab,knjb->nij", jacobian, pixel_covariance, jacobian)
-    return np.einsum("knia,klnab,lnjb->nij", jacobian, pixel_covariance, jacobian)
+    J = np.ascontiguousarray(jacobian, dtype=float)
+    C = np.asarray(pixel_covariance, dtype=float)
+    out = np.empty(J.shape[1:3] + (3,))
+    # Per camera: the (K, 1, n, 2, 2) view of the diagonal blocks, each camera paired with itself alone.
+    _sandwich(J, np.ascontiguousarray(C[:, None] if C.ndim == 4 else C), C.ndim == 4, out)
+    return out
+
+
+@numba.njit(cache=True)
+def _sandwich(J, C, diagonal, out):
+    """out[n] = sum over camera pairs (k, l) of J[k, n] C[k, l, n] J[l, n]^T (k = l alone when ``diagonal``)."""
+    K, n = J.shape[0], J.shape[1]
+    for m in range(n):
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(K):
+                    for l in range(K):
+                        if diagonal and l != k:
+                            continue
+                        c = C[k, 0 if diagonal else l, m]
+                        acc += (J[k, m, i, 0] * (c[0, 0] * J[l, m, j, 0] + c[0, 1] * J[l, m, j, 1])
+                                + J[k, m, i, 1] * (c[1, 0] * J[l, m, j, 0] + c[1, 1] * J[l, m, j, 1]))
+                out[m, i, j] = acc
 
 
 def tracked_pixel_covariance(stereo: np.ndarray, warp: np.ndarray, temporal: np.ndarray) -> np.ndarray:
