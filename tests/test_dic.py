@@ -253,3 +253,33 @@ def test_subset_factors_match_steepest_descent_images(order):
         np.testing.assert_allclose(L[k] @ L[k].T, J.T @ J, rtol=1e-10, atol=1e-9)
         expected = np.r_[f.mean(), np.linalg.norm(f - f.mean()), J.T @ (f - f.mean()), J.sum(axis=0)]
         np.testing.assert_allclose(sums[k], expected, rtol=1e-10, atol=1e-9)
+
+
+@pytest.mark.parametrize("shape", [(64, 80), (7, 9), (3, 2), (1, 5), (40, 1)])
+def test_prefilter_is_scipys_gaussian_filter_at_every_border(shape):
+    from scipy.ndimage import gaussian_filter
+
+    from pcstrain.dic.preprocess import prefilter
+
+    img = np.random.default_rng(3).uniform(0, 255, shape)
+    for sigma in (0.4, 0.8, 2.5):
+        assert np.abs(prefilter(img, sigma) - gaussian_filter(img, sigma)).max() < 1e-9
+
+
+def test_current_coefficients_are_made_once_when_the_field_reaches_the_image_edge(monkeypatch):
+    """Subsets moved to within a few px of the image's edge: the coefficients already reach the edge, so
+    they are not remade for each sub-pixel change of the field's extent."""
+    from pcstrain.dic.interpolation import BSplineImage as B
+
+    n = 160
+    sp = Speckle.random(n, n, radius=1.5, density=0.5, seed=5)
+    ref = render_speckle(sp, n, n, noise=NOISE, rng=np.random.default_rng(0))
+    cur = render_speckle(sp, n, n, lambda x, y: (x - 1.6, y + 1.3), noise=NOISE, rng=np.random.default_rng(1))
+    prepared = Reference.prepare(ref, DICSettings(step=10))
+    made = []
+    original = B.from_image.__func__
+    monkeypatch.setattr(B, "from_image", classmethod(lambda cls, image, order=3: made.append(1) or original(cls, image, order)))
+    res = prepared.match(cur)
+    assert len(made) == 1
+    inner = res.valid[res.centres[:, 0] < n - 25]
+    assert inner.all() and np.nanmax(np.abs(res.u - 1.6)) < 0.02 and np.nanmax(np.abs(res.v + 1.3)) < 0.02

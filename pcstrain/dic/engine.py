@@ -492,7 +492,8 @@ class _Current:
             b = self.box
             inner = (b[0] + (APRON if b[0] else 0), b[1] + (APRON if b[1] else 0),
                      b[2] - (APRON if b[2] < self.shape[1] else 0), b[3] - (APRON if b[3] < self.shape[0] else 0))
-            need = (x0 - 3, y0 - 3, x1 + 4, y1 + 4)
+            # Within the image: where the coefficients reach its edge there is nothing more to cover.
+            need = (max(x0 - 3, 0), max(y0 - 3, 0), min(x1 + 4, self.shape[1]), min(y1 + 4, self.shape[0]))
             if inner[0] <= need[0] and inner[1] <= need[1] and inner[2] >= need[2] and inner[3] >= need[3]:
                 return
             want = (min(want[0], b[0]), min(want[1], b[1]), max(want[2], b[2]), max(want[3], b[3]))

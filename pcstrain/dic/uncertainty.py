@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from pcstrain.dic.icgn import basis, n_params
+from pcstrain.dic.preprocess import gaussian_kernel
 
 
 def match_covariance(texture: np.ndarray, zncc: np.ndarray, chol: np.ndarray, params: np.ndarray,
@@ -105,10 +106,7 @@ def noise_correlation(gx: np.ndarray, gy: np.ndarray, origin: tuple[int, int], c
     c = np.asarray(centres, np.int64)
     if sigma <= 0 or len(c) == 0:
         return np.ones(len(c))
-    r = int(4 * sigma + 0.5)  # scipy.ndimage.gaussian_filter's default truncation
-    x = np.arange(-r, r + 1)
-    k = np.exp(-0.5 * (x / sigma) ** 2)
-    k /= k.sum()
+    k = gaussian_kernel(sigma)
     rho = np.convolve(k, k) / np.sum(k ** 2)
     num = np.zeros_like(gx, dtype=np.float64)
     den = np.zeros_like(gx, dtype=np.float64)
