@@ -70,25 +70,39 @@ def speed(n_frames: int) -> None:
     t_prep = time.perf_counter() - t
     frame_images = images(0.005)
     recon.frame(frame_images)
+
+    import pcstrain.dic.engine as engine
+    import pcstrain.pipeline.run as run
     import pcstrain.stereo.reconstruct as rc
 
-    spent = {"stereo": 0.0}
-    assemble = rc.StereoReconstructor._assemble
+    spent = {"stereo": 0.0, "coefficients": 0.0, "outputs": 0.0}
 
-    def timed(self, *args, **kwargs):
-        t0 = time.perf_counter()
-        out = assemble(self, *args, **kwargs)
-        spent["stereo"] += time.perf_counter() - t0
-        return out
+    def timer(owner, name: str, key: str):
+        """Wrap owner.name to add its wall time to spent[key]; returns the original."""
+        original = getattr(owner, name)
 
-    rc.StereoReconstructor._assemble = timed
-    t = time.perf_counter()
+        def timed(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                spent[key] += time.perf_counter() - t0
+
+        setattr(owner, name, timed)
+        return original
+
+    originals = [(rc.StereoReconstructor, "_assemble", timer(rc.StereoReconstructor, "_assemble", "stereo")),
+                 (engine._Current, "cover", timer(engine._Current, "cover", "coefficients"))]
+    t, c = time.perf_counter(), time.process_time()
     f, _ = recon.frame(frame_images)
-    t_frame = time.perf_counter() - t
-    rc.StereoReconstructor._assemble = assemble
+    t_frame, c_frame = time.perf_counter() - t, time.process_time() - c
+    for owner, name, original in originals:
+        setattr(owner, name, original)
     print(f"frame 0 (stereo, with SIFT seeds): {t_prep:.2f} s; one frame: {int(f.valid.sum())} points in "
-          f"{t_frame:.2f} s (target <= 0.4 s for ~10,000): 2-D matches {t_frame - spent['stereo']:.2f} s, "
-          f"rays + triangulation {spent['stereo']:.2f} s")
+          f"{t_frame:.2f} s wall, {c_frame:.2f} s CPU, {numba.get_num_threads()} numba threads (target <= 0.4 s for "
+          f"~10,000): 2-D matches {t_frame - spent['stereo']:.2f} s (of it the current images' prefilter and "
+          f"B-spline coefficients {spent['coefficients']:.2f} s), rays + triangulation {spent['stereo']:.3f} s")
+    write_outputs = timer(run, "write_outputs", "outputs")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         frames = write_series(tmp, images, n_frames)
@@ -96,11 +110,13 @@ def speed(n_frames: int) -> None:
         numba.set_num_threads(1)  # one thread per worker, also for the single in-process worker
         for workers in (1, 2):
             t = time.perf_counter()
+            spent["outputs"] = 0.0
             reconstruct_series(rig, frames, tmp / f"out{workers}", DICSettings(step=10), workers=workers)
             dt = time.perf_counter() - t
             rates[workers] = 60 * n_frames / dt
             print(f"{n_frames} frames with {workers} worker(s), one numba thread each: {dt:.1f} s = "
-                  f"{rates[workers]:.0f} frames/min")
+                  f"{rates[workers]:.0f} frames/min (of it writing the outputs {spent['outputs']:.1f} s)")
+        run.write_outputs = write_outputs
         print(f"2 workers / 1 worker: {rates[2] / rates[1]:.2f}x (target >= 1.7x on 2 cores; "
               f"{os.cpu_count()} cores here)")
 
