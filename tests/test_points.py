@@ -76,3 +76,21 @@ def test_from_arrays_marks_nonfinite_invalid():
     assert not s.valid[1, 2] and np.all(np.isnan(s.positions[1, 2]))
     with pytest.raises(InputError, match="distinct"):
         PointSeries.from_arrays(pos, ids=[1, 1, 2, 3])
+
+
+def test_vtp_frames_are_lz4_compressed_and_read_back_exactly(tmp_path):
+    """LZ4, not zlib (a series' VTPs were most of its output-writing time), and every value survives."""
+    import pyvista as pv
+
+    from pcstrain.io.vtk import write_vtp
+
+    rng = np.random.default_rng(0)
+    mesh = pv.PolyData(rng.normal(size=(500, 3)))
+    mesh.point_data["zncc"] = rng.random(500)
+    mesh.point_data["id"] = np.arange(500, dtype=np.int64) + 2 ** 40
+    path = write_vtp(mesh, tmp_path / "f.vtp")
+    assert b'compressor="vtkLZ4DataCompressor"' in path.read_bytes()[:400]
+    back = pv.read(path)
+    assert np.array_equal(back.points, mesh.points)
+    for name in ("zncc", "id"):
+        assert np.array_equal(back.point_data[name], mesh.point_data[name])

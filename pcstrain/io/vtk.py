@@ -25,7 +25,9 @@ def write_vtp(mesh, path: str | os.PathLike) -> Path:
         ``path``.
     """
     with atomic_path(path) as tmp:
-        mesh.save(str(tmp))
+        # LZ4 (read by ParaView since VTK 8): a quarter of zlib's time for ~10 % larger files, and a
+        # series' VTPs are most of its output-writing time.
+        mesh.save(str(tmp), compression="lz4")
     return Path(path)
 
 
