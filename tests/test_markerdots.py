@@ -7,6 +7,7 @@ import pytest
 
 from pcstrain.camera.boards import BoardNotFound, calibrate_stereo, find_board, parse_board, target_points
 from pcstrain.camera.model import Camera
+from pcstrain.camera.markerdots import find_dots
 from pcstrain.camera.sheet import projected_disc_bias
 from pcstrain.synth.boards import markerdot_pattern, photograph, plate_poses, render_plane_views
 from pcstrain.synth.rigs import look_at
@@ -172,3 +173,57 @@ def test_cli_rig_where_no_view_works_is_one_short_error(tmp_path, capsys):
     lines = err.strip().splitlines()
     assert len(lines) <= 3 and "Traceback" not in err
     assert "only 0 usable views of 6" in err and "a_0.png" in err and "0 of 3 markers" in err
+
+
+#: The 15 mm plate for the tyre rig's field: 7.5 mm dots, 31 x 25 dots (larger than the field).
+WIDE_SPEC = parse_board("markerdots:15:4:3")
+
+
+@pytest.fixture(scope="module")
+def fisheye_plate_views():
+    """The tyre paper's 90-degree fisheye (the rig's second camera), a plate lying on the contact patch:
+    at the patch's centre and 72 mm off it, reaching the image's corner (2x supersampled, photographed)."""
+    from pcstrain.synth.boards import look_at_pose
+    from pcstrain.synth.tyre import paper_rig
+
+    rig, R0, t0 = paper_rig("fisheye")
+    cams = list(rig.cameras.values())
+    middle = np.mean([c.center for c in cams], axis=0)
+    poses = [look_at_pose(middle, R0 @ np.array([x, y, 0.0]) + t0, (5, -5), 17.0, np.zeros(2))
+             for x, y in ((0.0, 0.0), (60.0, 40.0))]
+    pattern = markerdot_pattern(WIDE_SPEC, (-15, 15, -12, 12), dot_mm=7.5)
+    rng = np.random.default_rng(1)
+    return cams[1], poses, [photograph(r, rng) for r in render_plane_views(cams[1], poses, pattern)]
+
+
+def test_fisheye_plate_views_show_all_three_markers(fisheye_plate_views):
+    # Through the fisheye and the oblique view, dot areas span 20x across one image: a global area
+    # tolerance (3x about the median dot) dropped the large markers near the lens's centre.
+    cam, poses, images = fisheye_plate_views
+    markers = np.array([[0.0, 0, 0], [60, 0, 0], [0, 45, 0]])
+    for (R, t), img in zip(poses, images):
+        blobs = find_dots(img)
+        uv = cam.project(markers @ R.T + t)
+        dist = np.linalg.norm(blobs.centres[blobs.is_marker][:, None] - uv[None], axis=2)
+        assert blobs.is_marker.sum() == 3 and dist.min(axis=0).max() < 1.0
+
+
+@pytest.mark.parametrize("view", [0, pytest.param(1, marks=pytest.mark.xfail(
+    strict=True, reason="near the image's corner the lattice grows with a stale cross-axis vector and labels a "
+                        "patch of dots sheared by 2-3 steps (the squeezed diagonal looks like a grid axis)"))])
+def test_fisheye_plate_view_is_labelled_and_subpixel(fisheye_plate_views, view):
+    cam, poses, images = fisheye_plate_views
+    (R, t), img = poses[view], images[view]
+    w, h = cam.image_size
+    det = find_board(WIDE_SPEC, img)
+    X = target_points(WIDE_SPEC, det.ids)
+    pos = lambda a, b: np.column_stack([a, b, np.zeros_like(a)]) @ R.T + t  # noqa: E731
+    true = cam.project(X @ R.T + t) + projected_disc_bias(cam, pos, X[:, :2], np.full(len(X), 7.5))
+    err = np.linalg.norm(det.image_points - true, axis=1)
+    assert err.max() < 0.3  # every label right: a wrong one is a pitch (> 15 px) off
+    assert np.sqrt(np.mean(err ** 2)) < 0.06
+    # The dots wholly inside the image (20 px from its edge) are all found, but for the markers and 2 %.
+    j, i = np.mgrid[-15:16, -12:13]
+    uv = cam.project(np.column_stack([j.ravel(), i.ravel(), np.zeros(i.size)]) * 15.0 @ R.T + t)
+    inside = np.all((uv > 20) & (uv < [w - 20, h - 20]), axis=1)
+    assert len(det.ids) >= 0.98 * inside.sum() - 3

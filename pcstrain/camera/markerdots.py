@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numba
 import numpy as np
+from scipy.spatial import cKDTree
 
 from pcstrain.imaging.grid import label_grid
 
@@ -26,8 +27,11 @@ from pcstrain.imaging.grid import label_grid
 MIN_DOT_AREA = 12.0
 #: A blob is a marker when its hole covers at least this fraction of its filled area.
 MIN_HOLE_FRACTION = 0.06
-#: A dot is kept when its filled area is within this factor of the median dot's.
+#: A dot is kept when its filled area is within this factor of the median of its nearest blobs'.
 AREA_TOLERANCE = 3.0
+#: Blobs whose areas make a dot's local median: dot size changes slowly across the plate, but a
+#: wide lens and an oblique view change it many times over across the image.
+AREA_NEIGHBOURS = 9
 #: A labelled dot further than this fraction of the local pitch from where its
 #: neighbours' homography puts it is ambiguous and dropped.
 LABEL_TOLERANCE = 0.2
@@ -72,7 +76,7 @@ def _lighting(image: np.ndarray) -> np.ndarray:
 def _blobs_of(img: np.ndarray, sign: float, binary: np.ndarray) -> DotBlobs:
     """Dot-like blobs of one polarity (``sign`` 1: dark dots, -1: bright dots) with mask ``binary``."""
     h, w = binary.shape
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(binary, connectivity=8)
     if n <= 1:
         return DotBlobs(np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool))
     # Holes: contours inside a blob (two-level hierarchy), attributed to the blob they lie in.
@@ -91,8 +95,7 @@ def _blobs_of(img: np.ndarray, sign: float, binary: np.ndarray) -> DotBlobs:
           & (x + bw <= w - pad - 2) & (y + bh <= h - pad - 2) & (filled < binary.size / 50))
     if ok.sum() == 0:
         return DotBlobs(np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool))
-    med = np.median(filled[ok])
-    ok &= (filled > med / AREA_TOLERANCE) & (filled < med * AREA_TOLERANCE)
+    ok &= _near_median_area(cents[1:], filled, ok)
     keep = np.flatnonzero(ok) + 1
     # 16-bit labels dilate ~2x faster than float32 (which holds labels exactly up to 2^24).
     lut = np.zeros(n, np.uint16 if len(keep) < 1 << 16 else np.float32)
@@ -111,6 +114,17 @@ def _blobs_of(img: np.ndarray, sign: float, binary: np.ndarray) -> DotBlobs:
     # A dot whose surroundings are not uniform paper (the plate's edge, a neighbour, glare) is off.
     good = np.isfinite(cx) & np.isfinite(cy) & (mass > 0) & (spread < 0.1 * core)
     return DotBlobs(np.column_stack([cx, cy])[good], ink_area[good], is_marker[good])
+
+
+def _near_median_area(centres: np.ndarray, filled: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Which blobs have a filled area within :data:`AREA_TOLERANCE` of the median of their nearest
+    :data:`AREA_NEIGHBOURS` candidate blobs (themselves included)."""
+    keep = np.zeros(len(filled), bool)
+    idx = np.flatnonzero(ok)
+    _, nn = cKDTree(centres[idx]).query(centres[idx], k=min(AREA_NEIGHBOURS, len(idx)))
+    med = np.median(filled[idx][np.reshape(nn, (len(idx), -1))], axis=1)
+    keep[idx] = (filled[idx] > med / AREA_TOLERANCE) & (filled[idx] < med * AREA_TOLERANCE)
+    return keep
 
 
 # Serial and GIL-free: views are detected in parallel threads (boards._detect_all).
