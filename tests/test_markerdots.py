@@ -208,9 +208,9 @@ def test_fisheye_plate_views_show_all_three_markers(fisheye_plate_views):
         assert blobs.is_marker.sum() == 3 and dist.min(axis=0).max() < 1.0
 
 
-@pytest.mark.parametrize("view", [0, pytest.param(1, marks=pytest.mark.xfail(
-    strict=True, reason="near the image's corner the lattice grows with a stale cross-axis vector and labels a "
-                        "patch of dots sheared by 2-3 steps (the squeezed diagonal looks like a grid axis)"))])
+# Near the image's corner a lattice grown with inherited cross-axis vectors once took a squeezed
+# diagonal for a grid axis and labelled a patch of dots sheared by 2-3 steps.
+@pytest.mark.parametrize("view", [0, 1])
 def test_fisheye_plate_view_is_labelled_and_subpixel(fisheye_plate_views, view):
     cam, poses, images = fisheye_plate_views
     (R, t), img = poses[view], images[view]

@@ -71,28 +71,40 @@ def _slot(table, key):
 
 
 @numba.njit(cache=True)
-def _claimed(table, i, j):
-    return table[_slot(table, (i << 32) ^ (j & 0xFFFFFFFF))] != _UNSET
+def _owner(table, owners, i, j):
+    """The dot labelled (i, j), or -1."""
+    h = _slot(table, (i << 32) ^ (j & 0xFFFFFFFF))
+    return owners[h] if table[h] != _UNSET else -1
 
 
 @numba.njit(cache=True)
-def _claim(table, i, j):
+def _claim(table, owners, i, j, m):
     key = (i << 32) ^ (j & 0xFFFFFFFF)
-    table[_slot(table, key)] = key
+    h = _slot(table, key)
+    table[h] = key
+    owners[h] = m
 
 
 @numba.njit(cache=True, nogil=True)
 def _grow(points, near_ids, far, seed, e1, e2):
     """Breadth-first growth from ``seed``: each labelled dot predicts its four neighbours one local
-    lattice step away and takes the nearest unlabelled dot within :data:`CAPTURE` of the local pitch."""
+    lattice step away and takes the nearest unlabelled dot within :data:`CAPTURE` of the local pitch.
+
+    A new dot's vector along its step is the step itself; its vector across is measured to a
+    labelled neighbour across where there is one, else inherited. An inherited vector goes stale
+    where a wide lens squeezes the grid quickly, until a short diagonal passes for a grid axis and a
+    patch of dots is labelled sheared by whole steps.
+    """
     n = len(points)
     everyone = np.arange(n)
     labels = np.full((n, 2), _UNSET, np.int64)
-    taken = np.full(1 << int(np.ceil(np.log2(4 * n + 4))), _UNSET, np.int64)  # a hash set of labels
+    size = 1 << int(np.ceil(np.log2(4 * n + 4)))
+    taken = np.full(size, _UNSET, np.int64)  # a hash map of labels to the dots holding them
+    owners = np.full(size, -1, np.int64)
     queue = np.empty(n, np.int64)
     basis = np.empty((n, 2, 2))
     labels[seed] = (0, 0)
-    _claim(taken, 0, 0)
+    _claim(taken, owners, 0, 0, seed)
     queue[0] = seed
     basis[seed, 0], basis[seed, 1] = e1, e2
     head, tail = 0, 1
@@ -107,16 +119,22 @@ def _grow(points, near_ids, far, seed, e1, e2):
         for s in range(4):
             di, dj = steps[s]
             ti, tj = labels[k, 0] + di, labels[k, 1] + dj
-            if _claimed(taken, ti, tj):
+            if _owner(taken, owners, ti, tj) >= 0:
                 continue
             d, m = _nearest(points, ids, points[k] + di * b1 + dj * b2)
             if d > reach or labels[m, 0] != _UNSET:
                 continue
             labels[m, 0], labels[m, 1] = ti, tj
-            _claim(taken, ti, tj)
+            _claim(taken, owners, ti, tj, m)
             actual = points[m] - points[k]
             basis[m, 0] = di * actual if di else b1
             basis[m, 1] = dj * actual if dj else b2
+            # The vector across the step, measured where a neighbour across is labelled already.
+            for o in (1, -1):
+                c = _owner(taken, owners, ti + o * abs(dj), tj + o * abs(di))
+                if c >= 0:
+                    basis[m, 1 if di else 0] = o * (points[c] - points[m])
+                    break
             queue[tail] = m
             tail += 1
     return labels
