@@ -26,6 +26,11 @@ import os
 # open3d ships an older TBB than numba accepts; asking for OpenMP first avoids numba's
 # warning (and its fallback) whenever both are loaded in one process.
 os.environ.setdefault("NUMBA_THREADING_LAYER_PRIORITY", "omp workqueue tbb")
+# Propagation ends a parallel wave a few hundred times a match: OpenMP threads that spin
+# between waves burn the cores a loaded machine's other processes (and the last thread
+# of the wave) need, so idle threads sleep (measured at 1024^2, step 4, load 5-7:
+# match 4.1-4.5 s wall, 4.1 s CPU sleeping; 5.6-7.7 s wall, 5.6 s CPU spinning).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from pcstrain._lazy import attach
 

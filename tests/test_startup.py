@@ -120,3 +120,16 @@ def test_a_second_process_loads_the_dic_kernels_from_the_cache():
     _run(_TINY_DIC)
     misses, hits = map(int, _run(_TINY_DIC).split())
     assert misses == 0 and hits >= 6  # prefilter rows, columns; texture, reference factors; icgn, propagate
+
+
+@pytest.mark.parametrize("given, expected", [(None, "PASSIVE"), ("ACTIVE", "ACTIVE")])
+def test_openmp_threads_sleep_between_parallel_waves_unless_told(given, expected):
+    # Set before numba's OpenMP runtime loads (it reads the policy once); a user's own setting is kept.
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    env["PYTHONPATH"] = str(ROOT)
+    if given:
+        env["OMP_WAIT_POLICY"] = given
+    out = subprocess.run([sys.executable, "-c", "import os, pcstrain; print(os.environ['OMP_WAIT_POLICY'])"],
+                         capture_output=True, text=True, env=env, cwd=ROOT, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == expected
