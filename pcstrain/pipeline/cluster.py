@@ -9,10 +9,8 @@ from __future__ import annotations
 
 import logging
 import socket
-import sys
-from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
-from typing import Callable, Iterator
+from typing import Iterator
 
 from pcstrain._cores import usable_cores
 from pcstrain.errors import InputError
@@ -76,31 +74,6 @@ def cluster(workers: int = 1, scheduler: str | None = None) -> Iterator[object |
     finally:
         for logger, level in zip(chatter, levels):
             logger.setLevel(level)
-
-
-@contextmanager
-def cluster_meanwhile(workers: int = 1, scheduler: str | None = None) -> Iterator[Callable[[], object | None]]:
-    """:func:`cluster` started in a thread, so that local workers boot (spawn, imports) while the
-    caller prepares their work; yields a function that waits for the client and returns it.
-
-    Raises
-    ------
-    InputError
-        As :func:`cluster`, from the function it yields (or on leaving, if that was never called).
-    """
-    opened = cluster(workers, scheduler)
-    with ThreadPoolExecutor(1) as pool:
-        client = pool.submit(opened.__enter__)
-        try:
-            yield client.result
-        except BaseException:
-            if client.exception() is None:  # once it is up, closed with the caller's error
-                pool.submit(opened.__exit__, *sys.exc_info()).result()
-            raise
-        else:
-            client.result()  # the cluster's own error, if it never came up
-            # Closed in the thread that opened it (dask's client is current in that thread's context).
-            pool.submit(opened.__exit__, None, None, None).result()
 
 
 @contextmanager

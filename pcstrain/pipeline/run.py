@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from pcstrain.camera.rig import Rig
-from pcstrain.pipeline.cluster import check_address, cluster_meanwhile, host_threads
+from pcstrain.pipeline.cluster import check_address, cluster, host_threads
 from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
 from pcstrain._atomic import atomic_path, make_folder
@@ -273,22 +273,13 @@ def _incremental_frames(job: RunSettings, images: _Images, inputs: list[dict[str
     return out
 
 
-def _first_frame(job: RunSettings, images: _Images, inputs: list[dict[str, str]], redone: dict[int, list[str]],
-                 todo: int) -> StereoReconstructor:
-    """Frame 0 prepared and saved, and what resuming redoes or skips reported."""
-    recon = StereoReconstructor(job.rig, images.first, job.settings, job.roi)
-    job.store.save(0, recon.frame0, inputs[0])
-    _report_redone(job.outdir, redone)
-    if todo < len(job.frames) - 1:
-        log.warning("resuming: %d of %d frames already done", len(job.frames) - 1 - todo, len(job.frames) - 1)
-    return recon
-
-
 def _dic_frames(job: RunSettings, images: _Images, inputs: list[dict[str, str]]) -> Sequence[StereoFrame]:
     """Subset-DIC frames, each from frame 0's matches alone: skipped when already done, else run in any order."""
     n, store = len(job.frames), job.store
     if job.scheduler:
         check_address(job.scheduler)  # before frame 0's work, not after it
+    recon = StereoReconstructor(job.rig, images.first, job.settings, job.roi)
+    store.save(0, recon.frame0, inputs[0])
     todo, redone = [], {}
     for k in range(1, n):
         done, why = store.load(k, inputs[k])
@@ -296,18 +287,20 @@ def _dic_frames(job: RunSettings, images: _Images, inputs: list[dict[str, str]])
             todo.append(k)
             if why:
                 redone[k] = why
-    if (job.workers > 1 or job.scheduler) and todo:
-        # The workers boot while frame 0 is prepared here (else their start-up is serial time).
-        with cluster_meanwhile(job.workers, job.scheduler) as client:
-            recon = _first_frame(job, images, inputs, redone, len(todo))
-            _cluster_frames(client(), job, recon, todo, [img.shape for img in images.first], inputs)
-        return _SavedFrames(store, inputs, recon.frame0)
-    recon = _first_frame(job, images, inputs, redone, len(todo))
-    for k in todo:
-        frame, _ = recon.frame([images(k, c) for c in range(len(images.first))])
-        store.save(k, frame, inputs[k])
-        # Not kept: memory stays flat over a long series; the files are read back at the end.
-        job.tick(k)
+    _report_redone(job.outdir, redone)
+    if len(todo) < n - 1:
+        log.warning("resuming: %d of %d frames already done", n - 1 - len(todo), n - 1)
+
+    if job.workers > 1 or job.scheduler:
+        if todo:
+            with cluster(job.workers, job.scheduler) as client:
+                _cluster_frames(client, job, recon, todo, [img.shape for img in images.first], inputs)
+    else:
+        for k in todo:
+            frame, _ = recon.frame([images(k, c) for c in range(len(images.first))])
+            store.save(k, frame, inputs[k])
+            # Not kept: memory stays flat over a long series; the files are read back at the end.
+            job.tick(k)
     return _SavedFrames(store, inputs, recon.frame0)
 
 
