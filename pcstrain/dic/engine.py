@@ -381,14 +381,10 @@ class Reference:
 
     def _components(self) -> np.ndarray:
         """Connected part (4-neighbours) of the grid each point belongs to."""
-        g = self.grid
-        if len(g.rows) == 0:
+        imap, rows, cols = self.grid.index_map()  # over the points' bounding box: a small ROI stays small
+        if len(rows) == 0:
             return np.zeros(0, np.int32)
-        # Over the points' bounding box only: a small ROI of a big image stays small (labels are the same).
-        rows, cols = g.rows - g.rows.min(), g.cols - g.cols.min()
-        occupied = np.zeros((rows.max() + 1, cols.max() + 1), np.uint8)
-        occupied[rows, cols] = 1
-        _, lab = cv2.connectedComponents(occupied, connectivity=4)
+        _, lab = cv2.connectedComponents((imap >= 0).astype(np.uint8), connectivity=4)
         return lab[rows, cols]
 
     def _seed(self, solver: "_Solver", state: "_State", members: np.ndarray) -> None:
