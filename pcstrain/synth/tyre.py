@@ -35,15 +35,13 @@ PAPER_DEPTH_MM = 230.8
 PAPER_F_PX = 3.5e-3 / 4.8e-6
 
 
-def paper_rig(lens: str = "rational", scale: float = 1.0) -> tuple[Rig, np.ndarray, np.ndarray]:
+def paper_rig(lens: str = "rational") -> tuple[Rig, np.ndarray, np.ndarray]:
     """The tyre paper's rig with wide-angle lenses, in the first camera's frame.
 
     Parameters
     ----------
     lens : str
         Lens model of both cameras.
-    scale : float
-        Sensor pixels per paper pixel along each axis (0.5: a 640 x 512 sensor, the same field).
 
     Returns
     -------
@@ -51,10 +49,9 @@ def paper_rig(lens: str = "rational", scale: float = 1.0) -> tuple[Rig, np.ndarr
     R0, t0 : ndarray
         The layout-to-camera transform.
     """
-    f, size = PAPER_F_PX * scale, (round(1280 * scale), round(1024 * scale))
-    rig, R0, t0 = layout_rig(PAPER_BASELINE_MM, PAPER_DEPTH_MM, np.radians(PAPER_PAN_DEG), f, size)
+    rig, R0, t0 = layout_rig(PAPER_BASELINE_MM, PAPER_DEPTH_MM, np.radians(PAPER_PAN_DEG), PAPER_F_PX, (1280, 1024))
     for name, cam in rig.cameras.items():
-        rig.cameras[name] = wide_angle_camera(lens, f, cam.image_size, cam.R, cam.t)
+        rig.cameras[name] = wide_angle_camera(lens, PAPER_F_PX, cam.image_size, cam.R, cam.t)
     return rig, R0, t0
 
 
