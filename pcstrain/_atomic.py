@@ -17,6 +17,7 @@ import threading
 from pathlib import Path
 from typing import IO, Iterator
 
+from pcstrain import _interrupt
 from pcstrain.errors import InputError
 
 
@@ -56,6 +57,7 @@ class _Journal:
             if backup is not None:
                 with contextlib.suppress(FileNotFoundError):
                     os.unlink(backup)
+        self.files, self.folders = {}, []  # kept: a rollback after this point has nothing to undo
 
     def rollback(self) -> None:
         for path, backup in reversed(self.files.items()):
@@ -76,17 +78,18 @@ _OPEN: contextvars.ContextVar[frozenset[Path]] = contextvars.ContextVar("pcstrai
 
 
 @contextlib.contextmanager
-def _signals_held() -> Iterator[None]:
+def _signals_held() -> Iterator[list[int]]:
     """SIGINT and SIGTERM that arrive in this block are handled when it ends (by the handlers in
-    place before it), so a rename and its record, or a commit, are never cut in two."""
-    if threading.current_thread() is not threading.main_thread():
-        yield  # signal handlers run in the main thread only
-        return
+    place before it), so a rename and its record, or a commit, are never cut in two. Yields the
+    list of the signals held so far."""
     pending: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield pending  # signal handlers run in the main thread only
+        return
     held = (signal.SIGINT, signal.SIGTERM)
     previous = {s: signal.signal(s, lambda signum, frame: pending.append(signum)) for s in held}
     try:
-        yield
+        yield pending
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -114,13 +117,18 @@ def output_transaction() -> Iterator[None]:
     token = _JOURNAL.set(journal)
     try:
         yield
+        with _signals_held() as held:  # inside the try: a signal up to the commit still rolls back
+            # A signal whose raise was swallowed (in a gc callback, a __del__) fails the block here.
+            _interrupt.check()
+            if not held:  # else the held signal's handler runs first, as this block ends
+                journal.commit()
+        if journal.files:  # that handler let the block go on (an ignored signal)
+            with _signals_held():
+                journal.commit()
     except BaseException:
         with _signals_held():
             journal.rollback()
         raise
-    else:
-        with _signals_held():
-            journal.commit()
     finally:
         _JOURNAL.reset(token)
 

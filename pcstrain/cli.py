@@ -12,6 +12,7 @@ from typing import List, Optional
 import typer
 
 from pcstrain.choices import Axis, Lens, Measure, Mode, Radial, Reference, Surface, Weighting
+from pcstrain import _interrupt
 from pcstrain.errors import InputError
 from pcstrain._atomic import output_transaction
 from pcstrain.io.paths import check_outputs
@@ -643,27 +644,15 @@ def demo_cmd(outdir: Path = typer.Argument(Path("demo_out"), help="folder for th
     run_demo(outdir, say=_say)
 
 
-class _Interrupted(BaseException):
-    """SIGINT or SIGTERM, raised past typer (which would otherwise end a non-standalone run with status 0)."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signum)
-        self.signum = signum
-
-
-_STOPPING = {"on": False}
-
-
 def _on_signal(signum, frame) -> None:
-    if _STOPPING["on"]:
+    if _interrupt.pending() is not None:
         return  # a repeated signal must not cut short the removal of this run's files
-    _STOPPING["on"] = True
     if "multiprocessing" in sys.modules:  # worker processes (dask) end with the command
         import multiprocessing
 
         for child in multiprocessing.active_children():
             child.terminate()
-    raise _Interrupted(signum)
+    _interrupt.interrupt(signum)  # raised past typer (which would end a non-standalone run with status 0)
 
 
 def _click_module():
@@ -705,13 +694,17 @@ def main(argv: Optional[list[str]] = None) -> None:
     for sig, default in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, signal.SIG_DFL)):
         if signal.getsignal(sig) is default:  # respect an inherited "ignore"
             handlers[sig] = signal.signal(sig, _on_signal)
-    _STOPPING["on"] = False
+    _interrupt.clear()
     try:
         _QUIET["on"] = False
-        with output_transaction():
-            code = app(args=argv, standalone_mode=False, prog_name="pcstrain")
-            if isinstance(code, int) and code:
-                raise typer.Exit(code)  # typer's own Ctrl-C and ctx.exit(n): the outputs go too
+        try:
+            with output_transaction():
+                code = app(args=argv, standalone_mode=False, prog_name="pcstrain")
+                if isinstance(code, int) and code:
+                    raise typer.Exit(code)  # typer's own Ctrl-C and ctx.exit(n): the outputs go too
+        except Exception:
+            _interrupt.check()  # a failure after a signal whose raise was lost: the signal's doing
+            raise
     except InputError as exc:
         typer.echo(f"pcstrain: error: {_as_flags(str(exc))}", err=True)
         sys.exit(2)
@@ -725,7 +718,7 @@ def main(argv: Optional[list[str]] = None) -> None:
     except typer.Abort:
         typer.echo("pcstrain: interrupted", err=True)
         sys.exit(130)
-    except (KeyboardInterrupt, _Interrupted) as exc:
+    except (KeyboardInterrupt, _interrupt.Interrupted) as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
         typer.echo(f"pcstrain: interrupted by {signal.Signals(signum).name} (nothing of this run is left "
                    "half-written; reconstruct resumes on rerun)", err=True)
@@ -738,3 +731,4 @@ def main(argv: Optional[list[str]] = None) -> None:
     finally:
         for sig, previous in handlers.items():
             signal.signal(sig, previous)
+        _interrupt.clear()  # a later in-process call of the library is not this run's to stop
