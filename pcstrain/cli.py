@@ -1,6 +1,7 @@
 """The ``pcstrain`` command: parses arguments and calls the public API, nothing more."""
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import re
@@ -273,22 +274,22 @@ def dic_cmd(
     subset_max: Optional[int] = typer.Option(None, "--subset-max", help="failed or weakly textured subsets grow by "
                                              "4 px and are retried up to this size"),
 ) -> None:
-    import numpy as np
+    check_outputs({"-o": output}, {"REF": ref, "CUR": cur, "--mask": mask})
+    rect, window = _parse_roi(roi), _contrast_window(contrast_window)
+    from pcstrain.io.images import read_grey
+
+    # One full image in memory at a time, in its own type: the engine keeps only what the ROI needs.
+    a = read_grey(ref, native=True)
+    m = read_grey(mask, native=True) if mask is not None else None  # a float copy would be 8x an 8-bit mask
+    import numpy as np  # bad values and unreadable images are refused before numba's start-up
 
     from pcstrain.dic.engine import DICSettings, Reference
     from pcstrain.dic.roi import roi_mask
     from pcstrain.io.dic_table import write_dic_csv
-    from pcstrain.io.images import read_grey
 
-    check_outputs({"-o": output}, {"REF": ref, "CUR": cur, "--mask": mask})
-    # One full image in memory at a time, in its own type: the engine keeps only what the ROI needs.
-    a = read_grey(ref, native=True)
-    rect = _parse_roi(roi)
-    m = read_grey(mask, native=True) if mask is not None else None  # a float copy would be 8x an 8-bit mask
     region = roi_mask(a.shape, rect=rect, mask=m)
     reference = Reference.prepare(a, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min,
-                                                   contrast_window=_contrast_window(contrast_window),
-                                                   subset_max=subset_max), roi=region)
+                                                   contrast_window=window, subset_max=subset_max), roi=region)
     shape = a.shape
     del a, region, m
     b = read_grey(cur, native=True)
@@ -685,6 +686,7 @@ def main(argv: Optional[list[str]] = None) -> None:
 
     Usage errors exit 2, bad input 2, internal errors 3, SIGINT 130 and SIGTERM 143; a
     command that does not finish leaves none of its outputs (see ``output_transaction``).
+    ``argv`` None: the arguments are the process's own, and the process ends with the command.
     """
     logging.basicConfig(level=logging.WARNING, format="pcstrain: warning: %(message)s")
     for handler in logging.getLogger().handlers:
@@ -695,6 +697,10 @@ def main(argv: Optional[list[str]] = None) -> None:
         if signal.getsignal(sig) is default:  # respect an inherited "ignore"
             handlers[sig] = signal.signal(sig, _on_signal)
     _interrupt.clear()
+    if argv is None:
+        # Nearly every object the start-up makes (numba's, scipy's) lives to the end: collecting the
+        # young ones every 700 allocations only walks survivors (measured: 0.1 s CPU of a DIC run).
+        gc.set_threshold(5000, *gc.get_threshold()[1:])
     try:
         _QUIET["on"] = False
         try:
@@ -732,3 +738,7 @@ def main(argv: Optional[list[str]] = None) -> None:
         for sig, previous in handlers.items():
             signal.signal(sig, previous)
         _interrupt.clear()  # a later in-process call of the library is not this run's to stop
+        if argv is None:
+            # The process ends next, and its outputs are committed or removed: the interpreter's
+            # final collections need not walk every object of numba, scipy and the run (0.3 s CPU).
+            gc.freeze()
