@@ -9,7 +9,8 @@ OpenCV's pyramidal LK on the same grid, run in turn; prints the median wall time
 points/s of each, their ratio (target >= 0.33), and the fixed per-image cost: a run
 on a ROI of a few subsets less the start-up of `python -c "import pcstrain.cli"` (target
 <= 0.4 s at 1024x1024), and numba's own per-process floor (a process calling one trivial
-cached kernel, less one importing numpy alone) with the cost of each further kernel. Run
+cached kernel, less one importing numpy alone) with the cost of each further kernel and of
+the garbage collections at the interpreter's exit. Run
 it twice: the first run may compile numba's cache.
 
 ``--memory``: a big x big image with a roi x roi ROI; prints the peak RSS and time
@@ -70,13 +71,14 @@ import numba
 KERNEL = "@numba.njit(cache=True)\ndef k{0}(x):\n    return x + {0}.0\n"
 
 
-def _floor(tmp: str, n: int) -> list[str]:
-    """The command of a process that imports numpy and numba and calls ``n`` trivial cached kernels."""
+def _floor(tmp: str, n: int, freeze: bool = False) -> list[str]:
+    """The command of a process that imports numpy and numba and calls ``n`` trivial cached kernels;
+    ``freeze``: then ``gc.freeze()``, so the interpreter's final collections skip numba's objects."""
     folder = f"{tmp}/floor{n}"
     os.makedirs(folder, exist_ok=True)
     with open(f"{folder}/kernels{n}.py", "w") as f:
         f.write(KERNELS.format("".join(KERNEL.format(k) for k in range(n))))
-    calls = "; ".join(f"m.k{k}(1.0)" for k in range(n))
+    calls = "; ".join(f"m.k{k}(1.0)" for k in range(n)) + ("; import gc; gc.freeze()" if freeze else "")
     return [sys.executable, "-c", f"import sys; sys.path.insert(0, {folder!r}); import numpy; import kernels{n} as m; "
             + calls]
 
@@ -99,7 +101,7 @@ def speed(size: int, step: int, subset: int, runs: int) -> None:
         for cmd in (dic, floor1, floor6):  # numba's cache, the OS's file cache
             _run(cmd)
         cmds = {"dic": dic, "lk": lk, "one": one, "start": start, "floor1": floor1, "floor6": floor6,
-                "numpy": numpy_only}
+                "frozen1": _floor(tmp, 1, freeze=True), "numpy": numpy_only}
         times: dict[str, list[float]] = {name: [] for name in cmds}
         cpu: dict[str, list[float]] = {name: [] for name in cmds}
         for _ in range(runs):  # in turn, so drifts in the machine's load hit both alike
@@ -120,7 +122,8 @@ def speed(size: int, step: int, subset: int, runs: int) -> None:
     floor = med["floor1"] - med["numpy"]
     print(f"numba's per-process floor: {floor:.2f} s wall, {c['floor1'] - c['numpy']:.2f} s CPU (import numba, "
           f"one trivial cached kernel; a process importing numpy alone subtracted); each further kernel "
-          f"{(c['floor6'] - c['floor1']) / 5 * 1e3:.0f} ms CPU")
+          f"{(c['floor6'] - c['floor1']) / 5 * 1e3:.0f} ms CPU; of the floor, the interpreter's final collections "
+          f"{c['floor1'] - c['frozen1']:.2f} s CPU (which `pcstrain` skips with gc.freeze())")
     print(f"fixed per-image cost less numba's floor: {med['one'] - med['start'] - floor:.2f} s wall; in CPU seconds "
           f"{c['one'] - c['start']:.2f} less {c['floor1'] - c['numpy']:.2f}")
 
