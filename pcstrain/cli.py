@@ -101,6 +101,16 @@ def _progress(total: int, unit: str):
     return tqdm(total=total, unit=unit, disable=_QUIET["on"] or not sys.stderr.isatty(), leave=False)
 
 
+def _frame_done(bar):
+    """The per-frame callback of a series run: a frame's end is a safe point to raise a signal whose
+    first raise was lost (distributed's gc callbacks), then the bar moves on."""
+    def done(k: int, n: int) -> None:
+        _interrupt.check()
+        bar.update(1)
+
+    return done
+
+
 def _parse_roi(text: Optional[str]) -> Optional[tuple[int, int, int, int]]:
     if text is None:
         return None
@@ -379,13 +389,13 @@ def reconstruct_cmd(
                                contrast_window=_contrast_window(contrast_window), subset_max=subset_max)
         if pair_list is None:
             series = reconstruct_series(rig, frames, output, settings, region,
-                                        workers, scheduler, progress=lambda k, n: bar.update(1), mode=mode,
+                                        workers, scheduler, progress=_frame_done(bar), mode=mode,
                                         reference=reference)
         else:
             sizes = [rig.cameras[a].image_size for a, _ in pair_list]  # --roi is in each pair's reference camera
             series, _ = reconstruct_pairs(rig, pair_list, frames, output, settings,
                                           [roi_mask((h, w), rect=rect) for w, h in sizes], workers, scheduler,
-                                          progress=lambda k, n: bar.update(1), mode=mode, reference=reference)
+                                          progress=_frame_done(bar), mode=mode, reference=reference)
     valid = series.valid.sum(axis=1)
     _say(f"{output / 'points.csv'}: {series.n_frames} frames, {series.n_points} points, "
          f"valid per frame {int(valid.min())}..{int(valid.max())}")

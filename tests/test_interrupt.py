@@ -75,3 +75,26 @@ def test_recorded_signal_fails_the_transaction(tmp_path):
                 pass  # swallowed, as a gc callback would
     _interrupt.clear()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_frame_end_raises_a_lost_signal():
+    """A series run checks at each frame's end (the CLI's per-frame callback): frames stop there."""
+    from pcstrain.cli import _frame_done
+
+    class Bar:
+        n = 0
+
+        def update(self, k):
+            self.n += k
+
+    bar = Bar()
+    done = _frame_done(bar)
+    done(1, 3)
+    try:
+        _interrupt.interrupt(signal.SIGTERM)
+    except _interrupt.Interrupted:
+        pass  # lost, as in a gc callback
+    with pytest.raises(_interrupt.Interrupted):
+        done(2, 3)
+    _interrupt.clear()
+    assert bar.n == 1
