@@ -63,6 +63,20 @@ def test_calibrate_import_loads_neither_opencv_nor_numba(tmp_path):
     assert json.loads((tmp_path / "calibration.json").read_text())["cameras"]["cam1"]["image_size"] == [1280, 1024]
 
 
+@pytest.mark.parametrize("extra, needle", [([], "no such image file"), (["--roi", "1,2"], "--roi")])
+def test_dic_refuses_bad_input_before_numba_starts(tmp_path, extra, needle):
+    (tmp_path / "cur.png").write_bytes(b"")
+    argv = ["dic", str(tmp_path / "ref.png"), str(tmp_path / "cur.png"), "-o", str(tmp_path / "o.csv"), *extra]
+    if extra:
+        (tmp_path / "ref.png").write_bytes(b"")
+    code = ("import contextlib, io\nfrom pcstrain.cli import main\nerr = io.StringIO()\n"
+            f"with contextlib.redirect_stderr(err):\n    try:\n        main({argv!r})\n    except SystemExit as e:\n"
+            "        assert e.code == 2, e.code\nprint(err.getvalue())\n" + _LOADED.replace("print(", "print('@@' + "))
+    out = _run(code)
+    assert needle in out.split("@@")[0]
+    assert not {"numba", "scipy"} & set(json.loads(out.split("@@")[1]))
+
+
 def test_every_public_name_still_resolves():
     for name in pcstrain.__all__:
         assert getattr(pcstrain, name) is not None, name
