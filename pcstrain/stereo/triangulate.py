@@ -28,18 +28,11 @@ def intersect_rays(origins: np.ndarray, directions: np.ndarray,
     gap : (M,) ndarray
         RMS perpendicular distance from X to the K rays, mm.
     """
-    o = np.asarray(origins, float)
-    d = np.asarray(directions, float)
-    W = np.eye(3) - d[..., :, None] * d[..., None, :] if metric is None else np.asarray(metric, float)
-    A = W.sum(axis=0)
-    b = np.einsum("kmij,kmj->mi", W, o)
-    X = np.full((A.shape[0], 3), np.nan)
-    ok = np.all(np.isfinite(A), axis=(1, 2)) & np.all(np.isfinite(b), axis=1)
-    ok[ok] = np.abs(np.linalg.det(A[ok])) > 1e-12 * np.maximum(np.abs(A[ok]).max(axis=(1, 2)), 1.0) ** 3
-    X[ok] = np.linalg.solve(A[ok], b[ok][:, :, None])[:, :, 0]
-    off = X[None] - o
-    perp = off - np.sum(off * d, axis=-1, keepdims=True) * d
-    gap = np.sqrt(np.mean(np.sum(perp ** 2, axis=-1), axis=0))
+    o = np.ascontiguousarray(origins, float)
+    d = np.ascontiguousarray(directions, float)
+    W = None if metric is None else np.ascontiguousarray(metric, float)
+    X, gap = np.empty((o.shape[1], 3)), np.empty(o.shape[1])
+    _intersect_all(o, d, W, X, gap)
     return X, gap
 
 
@@ -103,6 +96,64 @@ def _solve3(A, b, out) -> bool:
 
 
 @numba.njit(cache=True)
+def _perpendicular(d, W):
+    """W[k] = I - d[k] d[k]^T: the squared perpendicular distance to each ray as a metric."""
+    for k in range(d.shape[0]):
+        for i in range(3):
+            for j in range(3):
+                W[k, i, j] = (1.0 if i == j else 0.0) - d[k, i] * d[k, j]
+
+
+@numba.njit(cache=True)
+def _intersect(o, W, A, b, x) -> bool:
+    """x minimising the sum over the rays k of w^T W[k] w, w = x - o[k], leaving A = sum W[k] and
+    b = sum W[k] o[k]; False where they are non-finite or A is singular."""
+    A[:], b[:] = 0.0, 0.0
+    for k in range(o.shape[0]):
+        for i in range(3):
+            for j in range(3):
+                A[i, j] += W[k, i, j]
+                b[i, 0] += W[k, i, j] * o[k, j]
+    for i in range(3):
+        if not np.isfinite(b[i, 0]):
+            return False
+    return _solve3(A, b, x)
+
+
+@numba.njit(cache=True)
+def _gap(x, o, d) -> float:
+    """RMS perpendicular distance from the point x (3 x 1) to the rays (o[k], d[k])."""
+    g2 = 0.0
+    for k in range(o.shape[0]):
+        along = 0.0
+        for i in range(3):
+            along += (x[i, 0] - o[k, i]) * d[k, i]
+        for i in range(3):
+            g2 += (x[i, 0] - o[k, i] - along * d[k, i]) ** 2
+    return np.sqrt(g2 / o.shape[0])
+
+
+@numba.njit(cache=True)
+def _intersect_all(o, d, W, X, gap):
+    """:func:`intersect_rays` for (K, M, 3) rays; ``W`` (K, M, 3, 3) or None for :func:`_perpendicular`."""
+    K, M = o.shape[0], o.shape[1]
+    A = np.empty((3, 3))
+    b = np.empty((3, 1))
+    x = np.empty((3, 1))
+    Wm = np.empty((K, 3, 3))
+    for m in range(M):
+        if W is None:
+            _perpendicular(d[:, m], Wm)
+        else:
+            Wm[:] = W[:, m]
+        if _intersect(o[:, m], Wm, A, b, x):
+            X[m] = x[:, 0]
+            gap[m] = _gap(x, o[:, m], d[:, m])
+        else:
+            X[m], gap[m] = np.nan, np.nan
+
+
+@numba.njit(cache=True)
 def _least_reprojection(o, d, ok, X, gap, reproj, J):
     """Per point: the rays' least-squares intersection, the footprints there, the least-reprojection
     point X, its RMS ray gap and reprojection residual and dX/d(pixel) J (NaN where a ray failed,
@@ -121,18 +172,11 @@ def _least_reprojection(o, d, ok, X, gap, reproj, J):
         X[m], gap[m], reproj[m] = np.nan, np.nan, np.nan
         if not ok[m]:
             continue
-        # The start: least squares with W = I - d d^T (squared perpendicular distances).
-        A[:], b[:] = 0.0, 0.0
-        for k in range(K):
-            for i in range(3):
-                for j in range(3):
-                    w = (1.0 if i == j else 0.0) - d[0, k, m, i] * d[0, k, m, j]
-                    A[i, j] += w
-                    b[i, 0] += w * o[0, k, m, j]
-        if not _solve3(A, b, x):
+        # The start: least squares with the squared perpendicular distances.
+        _perpendicular(d[0, :, m], W)
+        if not _intersect(o[0, :, m], W, A, b, x):
             continue
         # Each camera's footprint B at the start, its projector P = B (B^T B)^-1 and metric P P^T.
-        A[:], b[:] = 0.0, 0.0
         for k in range(K):
             for j in range(2):
                 t = 0.0
@@ -158,24 +202,17 @@ def _least_reprojection(o, d, ok, X, gap, reproj, J):
             for i in range(3):
                 for j in range(3):
                     W[k, i, j] = P[k, i, 0] * P[k, j, 0] + P[k, i, 1] * P[k, j, 1]
-                    A[i, j] += W[k, i, j]
-                    b[i, 0] += W[k, i, j] * o[0, k, m, j]
-        if not _solve3(A, b, x):
+        if not _intersect(o[0, :, m], W, A, b, x):
             continue
-        g2 = 0.0
         r2 = 0.0
         for k in range(K):
-            along = 0.0
             for i in range(3):
                 v[i] = x[i, 0] - o[0, k, m, i]
-                along += v[i] * d[0, k, m, i]
-            for i in range(3):
-                g2 += (v[i] - along * d[0, k, m, i]) ** 2
             # |P^T w|^2: w^T P P^T w without the cancellation of w's large part along the ray.
             for j in range(2):
                 r2 += (P[k, 0, j] * v[0] + P[k, 1, j] * v[1] + P[k, 2, j] * v[2]) ** 2
         X[m] = x[:, 0]
-        gap[m] = np.sqrt(g2 / K)
+        gap[m] = _gap(x, o[0, :, m], d[0, :, m])
         reproj[m] = np.sqrt(r2 / K)
         for k in range(K):
             _solve3(A, P[k], J[k, m])
