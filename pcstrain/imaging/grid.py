@@ -4,11 +4,20 @@ The lattice vectors are re-estimated at every dot, so perspective and the
 curvature of a wrapped sheet are followed as long as they change slowly from one
 dot to the next. Labels are relative to the seed; fixing them absolutely (and the
 grid's orientation) is the caller's job, from marker dots.
+
+Growth can go wrong where the lattice changes quickly (a patch labelled whole steps
+off, sheared, or a stray dot far from its label), so the labels are then checked
+against the dots' places: each dot's neighbours in the image must follow one local
+affine map from label steps to pixel steps. Only dots joined to the seed by such
+coherent neighbour links keep their labels; a wrong patch meets the rest only across
+incoherent links, so it is cut off and dropped, never handed on.
 """
 from __future__ import annotations
 
 import numba
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 #: A predicted dot position accepts the nearest blob within this fraction of the local pitch.
@@ -16,6 +25,13 @@ CAPTURE = 0.3
 _UNSET = -(1 << 30)
 #: Nearest neighbours kept per dot for the predictions' look-ups (a 5 x 5 block around it).
 _NEIGHBOURS = 25
+#: Nearest labelled dots in the image whose label steps a dot's local affine map must fit.
+COHERENT_NEIGHBOURS = 12
+#: A neighbour fits a dot's local map when its pixel step is within this fraction of the
+#: local pitch of the map's step for its label step.
+COHERENT_TOLERANCE = 0.2
+#: Fewest neighbours that must fit a dot's map (spanning both grid axes) for it to be coherent.
+MIN_COHERENT = 6
 
 
 def _initial_basis(points: np.ndarray, tree: cKDTree, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -46,8 +62,70 @@ def label_grid(points: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
     far = near_dist[:, -1] if len(points) > _NEIGHBOURS else np.full(len(points), np.inf)
     labels = _grow(points, np.ascontiguousarray(near_ids), far, seed, np.asarray(e1, float), np.asarray(e2, float))
     reached = labels[:, 0] != _UNSET
+    reached = coherent_with(points, labels, reached, seed)
     labels[~reached] = 0
     return labels, reached
+
+
+def coherent_with(points: np.ndarray, labels: np.ndarray, reached: np.ndarray, seed: int) -> np.ndarray:
+    """Which labelled dots are joined to ``points[seed]`` through coherent neighbour links.
+
+    Parameters
+    ----------
+    points : (N, 2) array
+        All dot centres, px.
+    labels : (N, 2) int array
+        Their grid labels, where ``reached``.
+    reached : (N,) bool array
+        Which dots are labelled.
+    seed : int
+        The dot whose labels the others are relative to.
+
+    Returns
+    -------
+    (N,) bool ndarray
+        A dot's local map (pixel step = c + B label step) is fitted to its labelled ones of
+        its :data:`COHERENT_NEIGHBOURS` nearest dots in the image; those off by more than
+        :data:`COHERENT_TOLERANCE` of the local pitch are left out and it is fitted again.
+        A labelled dot is coherent when at least :data:`MIN_COHERENT` neighbours fit the map,
+        the map puts the dot itself within the tolerance (c), and no unlabelled neighbour lies
+        off the map's lattice (rows skipped). A link from a coherent dot to a coherent
+        neighbour that fits its map is coherent; the dots reached from the seed over coherent
+        links are True.
+    """
+    n = len(points)
+    k = min(COHERENT_NEIGHBOURS, n - 1)
+    if k < MIN_COHERENT:
+        return np.zeros(n, bool)
+    _, nb = cKDTree(points).query(points, k=k + 1)
+    nb = nb[:, 1:]
+    dp = points[nb] - points[:, None]
+    dl = (labels[nb] - labels[:, None]).astype(float)
+    # Affine in the label step with a constant: the constant is where the neighbours put the dot itself.
+    X = np.concatenate([np.ones(nb.shape + (1,)), dl], axis=2)
+    fit = reached[nb]
+    for _ in range(4):  # refit without the neighbours off the map: a patch off by whole steps stays out
+        G = np.einsum("nki,nkj->nij", X * fit[..., None], X)
+        H = np.einsum("nki,nkj->nij", X * fit[..., None], dp)
+        # Label steps on one line do not fix the map (a whole column's offset would pass for a shear).
+        good = np.linalg.cond(G) < 1e6
+        G[~good] = np.eye(3)
+        C = np.linalg.solve(G, H)
+        pitch = np.linalg.norm(C[:, 1:], axis=2).min(axis=1)
+        off = np.linalg.norm(dp - np.einsum("nki,nij->nkj", X, C), axis=2)
+        fit = reached[nb] & good[:, None] & (off <= COHERENT_TOLERANCE * pitch[:, None])
+    # An unlabelled neighbour between the map's lattice points: the map skips rows or columns.
+    B = np.swapaxes(C[:, 1:], 1, 2)
+    B[~good] = np.eye(2)
+    step = np.round(np.linalg.solve(B[:, None], (dp - C[:, None, 0])[..., None]))[..., 0]
+    stray = np.linalg.norm(dp - C[:, None, 0] - np.einsum("nki,nij->nkj", step, C[:, 1:]), axis=2)
+    ok = (reached & (fit.sum(axis=1) >= MIN_COHERENT) & (np.linalg.norm(C[:, 0], axis=1) <= COHERENT_TOLERANCE * pitch)
+          & ~np.any(~reached[nb] & (stray > COHERENT_TOLERANCE * pitch[:, None]), axis=1))
+    link = fit & ok[:, None] & ok[nb]
+    rows = np.repeat(np.arange(n), k)[link.ravel()]
+    graph = coo_matrix((np.ones(len(rows)), (rows, nb.ravel()[link.ravel()])), shape=(n, n))
+    _, comp = connected_components(graph, directed=False)
+    return ok & (comp == comp[seed]) if ok[seed] else np.eye(1, n, seed, dtype=bool)[0]
 
 
 @numba.njit(cache=True)
