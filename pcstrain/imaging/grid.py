@@ -32,6 +32,9 @@ COHERENT_NEIGHBOURS = 12
 COHERENT_TOLERANCE = 0.2
 #: Fewest neighbours that must fit a dot's map (spanning both grid axes) for it to be coherent.
 MIN_COHERENT = 6
+#: Least fraction of a dot's labelled neighbours that must fit its map: where two maps meet at a
+#: kink (a sheared patch), either one fits only part of the neighbours.
+COHERENT_FRACTION = 0.8
 
 
 def _initial_basis(points: np.ndarray, tree: cKDTree, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -87,7 +90,8 @@ def coherent_with(points: np.ndarray, labels: np.ndarray, reached: np.ndarray, s
         A dot's local map (pixel step = c + B label step) is fitted to its labelled ones of
         its :data:`COHERENT_NEIGHBOURS` nearest dots in the image; those off by more than
         :data:`COHERENT_TOLERANCE` of the local pitch are left out and it is fitted again.
-        A labelled dot is coherent when at least :data:`MIN_COHERENT` neighbours fit the map,
+        A labelled dot is coherent when at least :data:`MIN_COHERENT` neighbours and
+        :data:`COHERENT_FRACTION` of its labelled ones fit the map,
         the map puts the dot itself within the tolerance (c), and no unlabelled neighbour lies
         off the map's lattice (rows skipped). A link from a coherent dot to a coherent
         neighbour that fits its map is coherent; the dots reached from the seed over coherent
@@ -119,7 +123,9 @@ def coherent_with(points: np.ndarray, labels: np.ndarray, reached: np.ndarray, s
     B[~good] = np.eye(2)
     step = np.round(np.linalg.solve(B[:, None], (dp - C[:, None, 0])[..., None]))[..., 0]
     stray = np.linalg.norm(dp - C[:, None, 0] - np.einsum("nki,nij->nkj", step, C[:, 1:]), axis=2)
-    ok = (reached & (fit.sum(axis=1) >= MIN_COHERENT) & (np.linalg.norm(C[:, 0], axis=1) <= COHERENT_TOLERANCE * pitch)
+    fits = fit.sum(axis=1)
+    ok = (reached & (fits >= MIN_COHERENT) & (fits >= COHERENT_FRACTION * reached[nb].sum(axis=1))
+          & (np.linalg.norm(C[:, 0], axis=1) <= COHERENT_TOLERANCE * pitch)
           & ~np.any(~reached[nb] & (stray > COHERENT_TOLERANCE * pitch[:, None]), axis=1))
     link = fit & ok[:, None] & ok[nb]
     rows = np.repeat(np.arange(n), k)[link.ravel()]
