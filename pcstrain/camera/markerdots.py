@@ -7,9 +7,12 @@ contrast-weighted centroid over a slightly grown mask (all of the blurred edge
 counts, so blur does not shift it); the perspective bias of a disc's centroid is
 removed later, when the calibration knows the pose. The three markers are the
 blobs with a hole. The lattice is grown outwards from a marker, re-estimating the
-local grid vectors at every dot; the markers then fix the grid steps (i, j) of
-every dot from the origin marker, and a dot whose place disagrees with a local
-homography of its labelled neighbours is dropped as ambiguous.
+local grid vectors at every dot, and only the dots whose labels are coherent with
+their image neighbours' and joined to the marker through them keep their labels
+(a patch labelled whole steps off is dropped, see :mod:`pcstrain.imaging.grid`);
+the markers then fix the grid steps (i, j) of every dot from the origin marker, and
+a dot whose place disagrees with its labelled neighbours along a grid line is
+dropped as ambiguous.
 """
 from __future__ import annotations
 
@@ -294,7 +297,7 @@ def detect_plate(image: np.ndarray, nx: int, ny: int) -> PlateDetection:
     markers = np.flatnonzero(blobs.is_marker)
     rel, reached = label_grid(blobs.centres, int(markers[0]))
     if not reached[markers].all():
-        raise PlateNotFound(f"{found}, but the markers are not on one grid")
+        raise PlateNotFound(f"{found}, but the markers are not on one coherently labelled grid")
     orient = _orient(rel[markers], nx, ny)
     if orient is None:
         raise PlateNotFound(f"{found}, but they are not {nx} and {ny} grid steps from a common origin")

@@ -53,7 +53,8 @@ def _initial_basis(points: np.ndarray, tree: cKDTree, seed: int) -> tuple[np.nda
 
 
 def label_grid(points: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Integer lattice labels (N, 2) relative to ``points[seed]``, and a mask of the dots reached."""
+    """Integer lattice labels (N, 2) relative to ``points[seed]``, and a mask of the dots reached and
+    labelled coherently with their neighbours (:func:`coherent_with`); the others' labels are 0."""
     points = np.asarray(points, float)
     if len(points) < 5:
         return np.zeros((len(points), 2), np.int64), np.zeros(len(points), bool)
@@ -120,11 +121,12 @@ def coherent_with(points: np.ndarray, labels: np.ndarray, reached: np.ndarray, s
         fit = reached[nb] & good[:, None] & (off <= COHERENT_TOLERANCE * pitch[:, None])
     # An unlabelled neighbour between the map's lattice points: the map skips rows or columns.
     B = np.swapaxes(C[:, 1:], 1, 2)
+    good &= np.abs(np.linalg.det(B)) > 1e-6 * pitch ** 2
     B[~good] = np.eye(2)
     step = np.round(np.linalg.solve(B[:, None], (dp - C[:, None, 0])[..., None]))[..., 0]
     stray = np.linalg.norm(dp - C[:, None, 0] - np.einsum("nki,nij->nkj", step, C[:, 1:]), axis=2)
     fits = fit.sum(axis=1)
-    ok = (reached & (fits >= MIN_COHERENT) & (fits >= COHERENT_FRACTION * reached[nb].sum(axis=1))
+    ok = (reached & good & (fits >= MIN_COHERENT) & (fits >= COHERENT_FRACTION * reached[nb].sum(axis=1))
           & (np.linalg.norm(C[:, 0], axis=1) <= COHERENT_TOLERANCE * pitch)
           & ~np.any(~reached[nb] & (stray > COHERENT_TOLERANCE * pitch[:, None]), axis=1))
     link = fit & ok[:, None] & ok[nb]
