@@ -295,17 +295,26 @@ def detect_plate(image: np.ndarray, nx: int, ny: int) -> PlateDetection:
     if n < MIN_DOTS or m != 3:
         raise PlateNotFound(found)
     markers = np.flatnonzero(blobs.is_marker)
-    rel, reached = label_grid(blobs.centres, int(markers[0]))
-    if not reached[markers].all():
-        raise PlateNotFound(f"{found}, but the markers are not on one coherently labelled grid")
-    orient = _orient(rel[markers], nx, ny)
-    if orient is None:
-        raise PlateNotFound(f"{found}, but they are not {nx} and {ny} grid steps from a common origin")
-    o, S = orient
-    ij = (rel - rel[markers[o]]) @ S.T
-    use = reached & ~blobs.is_marker
-    ij, uv, areas = ij[use], blobs.centres[use], blobs.areas[use]
-    ok = _consistent(ij, uv)
-    if ok.sum() < MIN_DOTS:
-        raise PlateNotFound(f"{found}, only {int(ok.sum())} dots labelled consistently")
-    return PlateDetection(ij[ok], uv[ok], areas[ok], n)
+    # Grown from each marker in turn: where the growth from one goes astray (and its labels are cut
+    # off as incoherent), the growth from another may reach all three; the most dots labelled win.
+    best, why = None, ""
+    for seed in markers:
+        rel, reached = label_grid(blobs.centres, int(seed))
+        if not reached[markers].all():
+            why = why or f"{found}, but the markers are not on one coherently labelled grid"
+            continue
+        orient = _orient(rel[markers], nx, ny)
+        if orient is None:
+            why = why or f"{found}, but they are not {nx} and {ny} grid steps from a common origin"
+            continue
+        o, S = orient
+        use = reached & ~blobs.is_marker
+        ij, uv, areas = ((rel - rel[markers[o]]) @ S.T)[use], blobs.centres[use], blobs.areas[use]
+        ok = _consistent(ij, uv)
+        if best is None or ok.sum() > len(best.ij):
+            best = PlateDetection(ij[ok], uv[ok], areas[ok], n)
+    if best is None:
+        raise PlateNotFound(why)
+    if len(best.ij) < MIN_DOTS:
+        raise PlateNotFound(f"{found}, only {len(best.ij)} dots labelled consistently")
+    return best
