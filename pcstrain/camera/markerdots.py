@@ -16,7 +16,6 @@ dropped as ambiguous.
 """
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -257,9 +256,10 @@ def _consistent(ij: np.ndarray, uv: np.ndarray) -> np.ndarray:
     for di, dj in ((1, 0), (0, 1)):
         def at(k):
             return grid[gi + k * di, gj + k * dj]
-        with warnings.catch_warnings():  # a dot with neither neighbour has no pitch: it stays unchecked
-            warnings.simplefilter("ignore", RuntimeWarning)
-            pitch = np.nanmedian(np.linalg.norm(np.stack([at(1) - uv, uv - at(-1)]), axis=2), axis=0)
+        # The mean step to the neighbours there are; NaN with neither, and the dot stays unchecked
+        # (no warnings filter: views are detected in parallel threads and filters are process-wide).
+        ahead, behind = np.linalg.norm(at(1) - uv, axis=1), np.linalg.norm(uv - at(-1), axis=1)
+        pitch = np.where(np.isnan(ahead), behind, np.where(np.isnan(behind), ahead, (ahead + behind) / 2))
         guesses = ((at(1) + at(-1)) / 2, 2 * at(1) - at(2), 2 * at(-1) - at(-2))
         for g in guesses:
             err = np.linalg.norm(g - uv, axis=1)
