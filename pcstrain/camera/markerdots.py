@@ -7,13 +7,15 @@ contrast-weighted centroid over a slightly grown mask (all of the blurred edge
 counts, so blur does not shift it); the perspective bias of a disc's centroid is
 removed later, when the calibration knows the pose. The three markers are the
 blobs with a hole. The lattice is grown outwards from a marker, re-estimating the
-local grid vectors at every dot; the markers then fix the grid steps (i, j) of
-every dot from the origin marker, and a dot whose place disagrees with a local
-homography of its labelled neighbours is dropped as ambiguous.
+local grid vectors at every dot, and only the dots whose labels are coherent with
+their image neighbours' and joined to the marker through them keep their labels
+(a patch labelled whole steps off is dropped, see :mod:`pcstrain.imaging.grid`);
+the markers then fix the grid steps (i, j) of every dot from the origin marker, and
+a dot whose place disagrees with its labelled neighbours along a grid line is
+dropped as ambiguous.
 """
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -254,9 +256,10 @@ def _consistent(ij: np.ndarray, uv: np.ndarray) -> np.ndarray:
     for di, dj in ((1, 0), (0, 1)):
         def at(k):
             return grid[gi + k * di, gj + k * dj]
-        with warnings.catch_warnings():  # a dot with neither neighbour has no pitch: it stays unchecked
-            warnings.simplefilter("ignore", RuntimeWarning)
-            pitch = np.nanmedian(np.linalg.norm(np.stack([at(1) - uv, uv - at(-1)]), axis=2), axis=0)
+        # The mean step to the neighbours there are; NaN with neither, and the dot stays unchecked
+        # (no warnings filter: views are detected in parallel threads and filters are process-wide).
+        ahead, behind = np.linalg.norm(at(1) - uv, axis=1), np.linalg.norm(uv - at(-1), axis=1)
+        pitch = np.where(np.isnan(ahead), behind, np.where(np.isnan(behind), ahead, (ahead + behind) / 2))
         guesses = ((at(1) + at(-1)) / 2, 2 * at(1) - at(2), 2 * at(-1) - at(-2))
         for g in guesses:
             err = np.linalg.norm(g - uv, axis=1)
@@ -292,17 +295,26 @@ def detect_plate(image: np.ndarray, nx: int, ny: int) -> PlateDetection:
     if n < MIN_DOTS or m != 3:
         raise PlateNotFound(found)
     markers = np.flatnonzero(blobs.is_marker)
-    rel, reached = label_grid(blobs.centres, int(markers[0]))
-    if not reached[markers].all():
-        raise PlateNotFound(f"{found}, but the markers are not on one grid")
-    orient = _orient(rel[markers], nx, ny)
-    if orient is None:
-        raise PlateNotFound(f"{found}, but they are not {nx} and {ny} grid steps from a common origin")
-    o, S = orient
-    ij = (rel - rel[markers[o]]) @ S.T
-    use = reached & ~blobs.is_marker
-    ij, uv, areas = ij[use], blobs.centres[use], blobs.areas[use]
-    ok = _consistent(ij, uv)
-    if ok.sum() < MIN_DOTS:
-        raise PlateNotFound(f"{found}, only {int(ok.sum())} dots labelled consistently")
-    return PlateDetection(ij[ok], uv[ok], areas[ok], n)
+    # Grown from each marker in turn: where the growth from one goes astray (and its labels are cut
+    # off as incoherent), the growth from another may reach all three; the most dots labelled win.
+    best, why = None, ""
+    for seed in markers:
+        rel, reached = label_grid(blobs.centres, int(seed))
+        if not reached[markers].all():
+            why = why or f"{found}, but the markers are not on one coherently labelled grid"
+            continue
+        orient = _orient(rel[markers], nx, ny)
+        if orient is None:
+            why = why or f"{found}, but they are not {nx} and {ny} grid steps from a common origin"
+            continue
+        o, S = orient
+        use = reached & ~blobs.is_marker
+        ij, uv, areas = ((rel - rel[markers[o]]) @ S.T)[use], blobs.centres[use], blobs.areas[use]
+        ok = _consistent(ij, uv)
+        if best is None or ok.sum() > len(best.ij):
+            best = PlateDetection(ij[ok], uv[ok], areas[ok], n)
+    if best is None:
+        raise PlateNotFound(why)
+    if len(best.ij) < MIN_DOTS:
+        raise PlateNotFound(f"{found}, only {len(best.ij)} dots labelled consistently")
+    return best
