@@ -196,12 +196,13 @@ def _add_row(out, c, j, order, r0, r1, r2):
 
 @numba.njit(cache=True, inline="always", fastmath=_FAST)
 def _row5(c, o, a0, a1, a2, a3, a4, a5):
-    return a0 * c[o] + a1 * c[o + 1] + a2 * c[o + 2] + a3 * c[o + 3] + a4 * c[o + 4] + a5 * c[o + 5]
+    return (a0 * c[o] + a1 * c[o + np.uint64(1)] + a2 * c[o + np.uint64(2)] + a3 * c[o + np.uint64(3)]
+            + a4 * c[o + np.uint64(4)] + a5 * c[o + np.uint64(5)])
 
 
 @numba.njit(cache=True, inline="always", fastmath=_FAST)
 def _row3(c, o, a0, a1, a2, a3):
-    return a0 * c[o] + a1 * c[o + 1] + a2 * c[o + 2] + a3 * c[o + 3]
+    return a0 * c[o] + a1 * c[o + np.uint64(1)] + a2 * c[o + np.uint64(2)] + a3 * c[o + np.uint64(3)]
 
 
 @numba.njit(cache=True, inline="always", fastmath=_FAST)
@@ -254,6 +255,13 @@ def _pass(coef, w, interp, window, half, order, p, cx, cy, ref, gx, gy, rx, ry, 
     for a in range(acc.size):
         acc[a] = 0.0
     tap = 2 if interp == 5 else 1
+    # Unsigned tap offsets (every tap lies inside the window): no negative-index wraparound per
+    # tap, which is a tenth of the pass.
+    uw1 = np.uint64(w)
+    uw2 = np.uint64(2 * w)
+    uw3 = np.uint64(3 * w)
+    uw4 = np.uint64(4 * w)
+    uw5 = np.uint64(5 * w)
     for jj in range(side):
         j = float(jj - half)
         x0, x1, x2, y0, y1, y2 = _row_warp(p, order, cx, cy, j)
@@ -278,23 +286,23 @@ def _pass(coef, w, interp, window, half, order, p, cx, cy, ref, gx, gy, rx, ry, 
             y = y0 + i * (y1 + i * y2)
             fxf = np.floor(x)
             fyf = np.floor(y)
-            o = (int(fyf) - tap) * w + int(fxf) - tap
+            o = np.uint64((int(fyf) - tap) * w + int(fxf) - tap)
             if interp == 5:
                 u0, u1, u2, u3, u4, u5 = quintic_weights(x - fxf)
                 v0, v1, v2, v3, v4, v5 = quintic_weights(y - fyf)
                 g = v0 * _row5(coef, o, u0, u1, u2, u3, u4, u5)
-                g += v1 * _row5(coef, o + w, u0, u1, u2, u3, u4, u5)
-                g += v2 * _row5(coef, o + 2 * w, u0, u1, u2, u3, u4, u5)
-                g += v3 * _row5(coef, o + 3 * w, u0, u1, u2, u3, u4, u5)
-                g += v4 * _row5(coef, o + 4 * w, u0, u1, u2, u3, u4, u5)
-                g += v5 * _row5(coef, o + 5 * w, u0, u1, u2, u3, u4, u5)
+                g += v1 * _row5(coef, o + uw1, u0, u1, u2, u3, u4, u5)
+                g += v2 * _row5(coef, o + uw2, u0, u1, u2, u3, u4, u5)
+                g += v3 * _row5(coef, o + uw3, u0, u1, u2, u3, u4, u5)
+                g += v4 * _row5(coef, o + uw4, u0, u1, u2, u3, u4, u5)
+                g += v5 * _row5(coef, o + uw5, u0, u1, u2, u3, u4, u5)
             else:
                 u0, u1, u2, u3 = cubic_weights(x - fxf)
                 v0, v1, v2, v3 = cubic_weights(y - fyf)
                 g = v0 * _row3(coef, o, u0, u1, u2, u3)
-                g += v1 * _row3(coef, o + w, u0, u1, u2, u3)
-                g += v2 * _row3(coef, o + 2 * w, u0, u1, u2, u3)
-                g += v3 * _row3(coef, o + 3 * w, u0, u1, u2, u3)
+                g += v1 * _row3(coef, o + uw1, u0, u1, u2, u3)
+                g += v2 * _row3(coef, o + uw2, u0, u1, u2, u3)
+                g += v3 * _row3(coef, o + uw3, u0, u1, u2, u3)
             c = rx - half + ii
             g -= fm
             s0 += g
