@@ -527,7 +527,7 @@ def _solve(ref, gx, gy, rx, ry, coef, window, interp, cx, cy, L, sums, p, half, 
     return zn, max_iter, NOT_CONVERGED
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def icgn(ref, gx, gy, ref_origin, coef, cur_origin, window, interp, centres, idx, chol, chol_ok, sums, params, half,
          order, max_iter, tol, projector, zfloor, min_std, zncc_out, iter_out, status_out):
     """Solve the subsets ``idx`` of ``centres`` (n, 2) integer image (x, y), each starting from and
@@ -568,7 +568,7 @@ def shift_guess(p, dx, dy, order, out):
             out[o + 2] += p[o + 4] * dx + p[o + 5] * dy
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def propagate(imap, rows, cols, zncc_min, ref, gx, gy, ref_origin, coef, cur_origin, window, interp, centres, chol,
               chol_ok, sums, params, half, order, max_iter, tol, projector, zfloor, min_std, zncc, iters, status, tried):
     """Reliability-guided propagation in waves: the untried grid neighbours of the points solved

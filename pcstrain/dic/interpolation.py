@@ -82,7 +82,7 @@ def _horizon(z, n):
     return min(n, int(np.ceil(np.log(1e-16) / np.log(abs(z)))) + 1)
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def _prefilter_rows(a: np.ndarray, poles: np.ndarray) -> None:
     """In-place recursive B-spline prefilter along each row, mirror boundaries."""
     rows, n = a.shape
@@ -105,7 +105,7 @@ def _prefilter_rows(a: np.ndarray, poles: np.ndarray) -> None:
                 c[k] = z * (c[k + 1] - c[k])
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def _prefilter_cols(a: np.ndarray, poles: np.ndarray) -> None:
     """The same along each column, a whole row of columns per step (contiguous, no transpose)."""
     n, cols = a.shape

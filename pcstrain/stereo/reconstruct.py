@@ -9,8 +9,13 @@ intersection succeeded.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
+from functools import partial
+from typing import TypeVar
 
+import numba
 import numpy as np
 
 from pcstrain.camera.rig import Rig
@@ -40,6 +45,8 @@ RAY_MISFIT_FACTOR = 5.0
 #: a pixel (nu at 0.1 % axial strain through the ray-traced cell: +1.4 % bias without, +0.3 % with).
 #: The price is precision: on DICe's real static rig the displacement noise is 1.06x what it is without.
 TRACK_PREFILTER = 0.8
+
+_T = TypeVar("_T")
 
 
 @dataclass
@@ -87,6 +94,24 @@ class StereoFrame:
         if track_mode is not None:
             frame.track_mode = np.where(valid[None, :], track_mode, LOST).astype(np.int8)
         return frame
+
+
+def _side_by_side(tasks: list[Callable[[], _T]]) -> list[_T]:
+    """The results of ``tasks`` (the cameras' matches of a frame), run side by side on numba's threads
+    shared out among them, one after another where there is one thread. A match propagates in a few
+    hundred short parallel waves whose starts and uneven ends cost a fifth of its CPU time on two
+    threads; matches of different cameras share nothing and need no waves between them."""
+    threads = numba.get_num_threads()
+    k = min(len(tasks), threads)
+    if k <= 1:
+        return [task() for task in tasks]
+
+    def run(task: Callable[[], _T]) -> _T:
+        numba.set_num_threads(threads // k)  # this pool thread's own setting
+        return task()
+
+    with ThreadPoolExecutor(max_workers=k) as pool:
+        return list(pool.map(run, tasks))
 
 
 def _pixels(res: DICResult) -> np.ndarray:
@@ -258,13 +283,14 @@ class StereoReconstructor:
         the same result in any order, on any worker, after any resume."""
         if len(images) != len(self.rig.cameras):
             raise InputError(f"{len(images)} images for {len(self.rig.cameras)} cameras")
-        own = self.reference.match(images[0], lost_ok=True)  # a frame that lost the pattern: all invalid
-        n = len(own.valid)
+        n = len(self.reference.grid.centres)
+        # A frame that lost the pattern: all invalid.
+        own, *others = _side_by_side([partial(self.reference.match, images[0], lost_ok=True)]
+                                     + [partial(view.match, img, n) for view, img in zip(self.views, images[1:])])
         views, results = [(_pixels(own), own.valid, own.zncc)], [own]
         temporal = [_covariance(own, n)]
         matched = [(own, None)]
-        for view, img in zip(self.views, images[1:]):
-            pixels, valid, zncc, res = view.match(img, n)
+        for view, (pixels, valid, zncc, res) in zip(self.views, others):
             views.append((pixels, valid, zncc))
             results.append(res)
             temporal.append(_covariance(res, n, view.members))
