@@ -296,6 +296,7 @@ def _pass(coef, w, interp, window, half, order, p, cx, cy, ref, gx, gy, rx, ry, 
                 g += v3 * _row5(coef, o + uw3, u0, u1, u2, u3, u4, u5)
                 g += v4 * _row5(coef, o + uw4, u0, u1, u2, u3, u4, u5)
                 g += v5 * _row5(coef, o + uw5, u0, u1, u2, u3, u4, u5)
+                g *= 1.0 / 14400.0  # the weights' scale, squared
             else:
                 u0, u1, u2, u3 = cubic_weights(x - fxf)
                 v0, v1, v2, v3 = cubic_weights(y - fyf)
@@ -303,6 +304,7 @@ def _pass(coef, w, interp, window, half, order, p, cx, cy, ref, gx, gy, rx, ry, 
                 g += v1 * _row3(coef, o + uw1, u0, u1, u2, u3)
                 g += v2 * _row3(coef, o + uw2, u0, u1, u2, u3)
                 g += v3 * _row3(coef, o + uw3, u0, u1, u2, u3)
+                g *= 1.0 / 36.0
             c = rx - half + ii
             g -= fm
             s0 += g

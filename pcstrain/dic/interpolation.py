@@ -140,25 +140,26 @@ FAST = {"contract", "arcp", "reassoc", "afn"}
 
 @numba.njit(cache=True, inline="always", fastmath=FAST)
 def cubic_weights(t):
-    """Cubic B-spline weights for taps i-1 .. i+2 at fraction t."""
+    """Cubic B-spline weights for taps i-1 .. i+2 at fraction t, times 6 (a sample is scaled by 1/36
+    once rather than each weight)."""
     s = 1.0 - t
     t2 = t * t
-    return (s * s * s / 6.0, (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0, (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0,
-            t2 * t / 6.0)
+    return s * s * s, 3.0 * t2 * t - 6.0 * t2 + 4.0, -3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0, t2 * t
 
 
 @numba.njit(cache=True, inline="always", fastmath=FAST)
 def quintic_weights(t):
-    """Quintic B-spline weights for taps i-2 .. i+3 at fraction t (closed form, Horner)."""
+    """Quintic B-spline weights for taps i-2 .. i+3 at fraction t (closed form, Horner), times 120 (a
+    sample is scaled by 1/14400 once rather than each weight)."""
     s = 1.0 - t
     t2 = t * t
     s2 = s * s
-    return (s2 * s2 * s / 120.0,
-            (26.0 + t * (-50.0 + t * (20.0 + t * (20.0 + t * (-20.0 + 5.0 * t))))) / 120.0,
-            (66.0 + t2 * (-60.0 + t2 * (30.0 - 10.0 * t))) / 120.0,
-            (26.0 + t * (50.0 + t * (20.0 + t * (-20.0 + t * (-20.0 + 10.0 * t))))) / 120.0,
-            (1.0 + t * (5.0 + t * (10.0 + t * (10.0 + t * (5.0 - 5.0 * t))))) / 120.0,
-            t2 * t2 * t / 120.0)
+    return (s2 * s2 * s,
+            26.0 + t * (-50.0 + t * (20.0 + t * (20.0 + t * (-20.0 + 5.0 * t)))),
+            66.0 + t2 * (-60.0 + t2 * (30.0 - 10.0 * t)),
+            26.0 + t * (50.0 + t * (20.0 + t * (-20.0 + t * (-20.0 + 10.0 * t)))),
+            1.0 + t * (5.0 + t * (10.0 + t * (10.0 + t * (5.0 - 5.0 * t)))),
+            t2 * t2 * t)
 
 
 @numba.njit(cache=True, fastmath=FAST)
@@ -186,7 +187,7 @@ def sample_at(coef, order, x, y):
             r = coef[iy - 2 + j]
             acc += b[j] * (a[0] * r[ix - 2] + a[1] * r[ix - 1] + a[2] * r[ix] + a[3] * r[ix + 1]
                            + a[4] * r[ix + 2] + a[5] * r[ix + 3])
-    return acc
+    return acc * (1.0 / 36.0 if order == 3 else 1.0 / 14400.0)
 
 
 @numba.njit(parallel=True, cache=True)
