@@ -28,7 +28,7 @@ from pcstrain.dic.icgn import (MIN_TEXTURE, NOT_REACHED, OK, OUT_OF_IMAGE, STATU
 from pcstrain.dic.interpolation import MARGIN, BSplineImage
 from pcstrain.dic.preprocess import local_contrast, prefilter
 from pcstrain.dic.roi import Grid, roi_mask, subset_grid
-from pcstrain.dic.uncertainty import match_covariance, noise_correlation
+from pcstrain.dic.uncertainty import match_covariance, noise_correlation, translation_inverse
 from pcstrain.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -306,6 +306,15 @@ class Reference:
             self._factors[order] = (L, ok, sums)
         return self._factors[order]
 
+    def translation_inverse(self) -> np.ndarray:
+        """The translation blocks (n, 2, 2) of the subsets' inverse Hessians for this order
+        (:func:`pcstrain.dic.uncertainty.translation_inverse`), computed once."""
+        key = ("translation", self.settings.order)
+        if key not in self._factors:
+            L, ok, _ = self.hessian_factors()
+            self._factors[key] = translation_inverse(L, ok, self.settings.order)
+        return self._factors[key]
+
     def noise_inflation(self) -> np.ndarray:
         """Each subset's match variance inflation (n,) from the prefilter's correlated noise
         (:func:`pcstrain.dic.uncertainty.noise_correlation`; 1 without a prefilter), computed once."""
@@ -373,7 +382,7 @@ class Reference:
                 continue
             solver.propagate(state)
         valid = state.tried & (state.status == OK) & (state.zncc >= s.zncc_min)
-        cov = match_covariance(self.texture, state.zncc, solver.chol, state.params, valid, s.half, s.order,
+        cov = match_covariance(self.texture, state.zncc, self.translation_inverse(), state.params, valid, s.half, s.order,
                                self.noise_inflation())
         result = DICResult(self.grid.centres.copy(), state.params, state.zncc, valid, state.status, state.iters,
                            s.order, self.grid, cov)

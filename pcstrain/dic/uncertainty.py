@@ -23,7 +23,36 @@ from pcstrain.dic.icgn import basis, n_params
 from pcstrain.dic.preprocess import gaussian_kernel
 
 
-def match_covariance(texture: np.ndarray, zncc: np.ndarray, chol: np.ndarray, params: np.ndarray,
+def translation_inverse(chol: np.ndarray, ok: np.ndarray, order: int) -> np.ndarray:
+    """The translation block (n, 2, 2) of each subset's inverse Gauss-Newton Hessian, NaN where its
+    Cholesky factor is not (``ok`` False): it depends on the reference alone.
+
+    Parameters
+    ----------
+    chol : (n, p, p)
+        Lower Cholesky factors of the subsets' Gauss-Newton Hessians.
+    ok : (n,) bool
+        Where the factors hold.
+    order : int
+        Shape-function order (:mod:`pcstrain.dic.icgn`'s parameter order).
+
+    Returns
+    -------
+    (n, 2, 2) ndarray
+    """
+    npar = n_params(order)
+    out = np.full((len(ok), 2, 2), np.nan)
+    k = np.flatnonzero(ok)
+    if len(k):
+        # H^-1 = L^-T L^-1: inner products of the columns of L^-1 at u and v.
+        e = np.zeros((npar, 2))
+        e[0, 0] = e[basis(order).shape[0], 1] = 1.0
+        z = np.linalg.solve(chol[k], np.broadcast_to(e, (len(k), npar, 2)))
+        out[k] = np.swapaxes(z, 1, 2) @ z
+    return out
+
+
+def match_covariance(texture: np.ndarray, zncc: np.ndarray, hinv: np.ndarray, params: np.ndarray,
                      valid: np.ndarray, half: int, order: int, inflation: np.ndarray | None = None) -> np.ndarray:
     """Covariance (n, 2, 2) of the displacement (u, v) at each subset centre, px^2.
 
@@ -36,8 +65,8 @@ def match_covariance(texture: np.ndarray, zncc: np.ndarray, chol: np.ndarray, pa
         Each reference subset's intensity standard deviation (over its (2 half + 1)^2 pixels).
     zncc : (n,)
         The matches' ZNCC at convergence.
-    chol : (n, p, p)
-        Lower Cholesky factors of the subsets' Gauss-Newton Hessians.
+    hinv : (n, 2, 2)
+        The translation blocks of the subsets' inverse Hessians (:func:`translation_inverse`).
     params : (n, p)
         Converged warps (first or second order, :mod:`pcstrain.dic.icgn`'s parameter order).
     valid : (n,) bool
@@ -62,18 +91,13 @@ def match_covariance(texture: np.ndarray, zncc: np.ndarray, chol: np.ndarray, pa
     var = 2.0 * m * texture[k] ** 2 * np.clip(1.0 - zncc[k], 0.0, None) / (m - npar)
     if inflation is not None:
         var = var * inflation[k]
-    # Translation block of H^-1 = L^-T L^-1: inner products of the columns of L^-1 at u and v.
-    e = np.zeros((npar, 2))
-    e[0, 0] = e[nb, 1] = 1.0
-    z = np.linalg.solve(chol[k], np.broadcast_to(e, (len(k), npar, 2)))
-    Hinv = np.swapaxes(z, 1, 2) @ z
     p = params[k]
     A = np.empty((len(k), 2, 2))
     A[:, 0, 0] = 1.0 + p[:, 1]
     A[:, 0, 1] = p[:, 2]
     A[:, 1, 0] = p[:, nb + 1]
     A[:, 1, 1] = 1.0 + p[:, nb + 2]
-    out[k] = var[:, None, None] * (A @ Hinv @ np.swapaxes(A, 1, 2))
+    out[k] = var[:, None, None] * (A @ hinv[k] @ np.swapaxes(A, 1, 2))
     return out
 
 

@@ -242,7 +242,7 @@ class StereoReconstructor:
         self.views = [_CameraView.prepare(img, self.frame0.pixels[k], self.frame0.valid, self.reference.grid, track)
                       for k, img in enumerate(images0[1:], start=1)]
         for ref in [self.reference] + [v.reference for v in self.views]:
-            ref.hessian_factors()  # once here, shared by every frame and worker
+            ref.translation_inverse()  # once here (and the Hessians it needs), shared by every frame and worker
             ref.noise_inflation()
 
     def _consistent(self, camera: int):
