@@ -105,6 +105,47 @@ def _read_into(path: Path, flags: int) -> np.ndarray | None:
         raise InputError(f"{path}: not a readable image (OpenCV: {err.err})") from None
 
 
+def mapped_copy(img: np.ndarray, path: str | os.PathLike) -> np.ndarray:
+    """``img``'s pixels in a temporary file, as a read-only memory map of it.
+
+    Slicing the map reads only the pages used, and those are the file's, which the system can
+    evict: an image far larger than the part of it that is used costs little memory. The file
+    (in ``TMPDIR``) has no name from the moment it is mapped, so nothing is left behind when the
+    process ends, however it ends.
+
+    Parameters
+    ----------
+    img : ndarray
+        The decoded image; free it after the call.
+    path : path-like
+        The image's file, for the message.
+
+    Returns
+    -------
+    np.memmap
+        Of ``img``'s shape, type and values.
+
+    Raises
+    ------
+    InputError
+        Naming the file when the temporary folder has no room for its pixels.
+    """
+    import tempfile
+
+    img = np.ascontiguousarray(img)
+    with tempfile.TemporaryFile() as fh:  # unlinked at once (O_TMPFILE where the system has it)
+        try:
+            if hasattr(os, "posix_fallocate"):  # a full disk fails here, not when a page is first read
+                os.posix_fallocate(fh.fileno(), 0, img.nbytes)
+            img.tofile(fh)
+            fh.flush()
+        except OSError as err:
+            raise InputError(f"{path}: no room for its {img.nbytes / 2**20:.0f} MB of decoded pixels in the "
+                             f"temporary folder {tempfile.gettempdir()} ({err.strerror}); free some or set "
+                             "TMPDIR to another") from None
+        return np.memmap(fh, dtype=img.dtype, mode="r", shape=img.shape)  # the map outlives the file object
+
+
 def read_grey_u8(path: str | os.PathLike) -> np.ndarray:
     """Read an image as 8-bit grey (for OpenCV detectors), rescaling 16-bit input.
 
