@@ -70,3 +70,47 @@ def test_dic_bad_images(pair, tmp_path, capsys):
     empty.write_bytes(b"")
     code, _, err = _run(["dic", str(empty), str(small), "-o", str(tmp_path / "o.csv")], capsys)
     _assert_one_line_error(code, err, "empty.png", "empty file")
+
+
+@pytest.fixture(scope="module")
+def wide_pair(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("wide")
+    sp = Speckle.random(640, 480, seed=5)
+    cv2.imwrite(str(folder / "ref.png"), render_speckle(sp, 640, 480, rng=np.random.default_rng(0)))
+    cv2.imwrite(str(folder / "cur.png"), render_speckle(sp, 640, 480, lambda x, y: (x - 0.6, y + 0.3),
+                                                        rng=np.random.default_rng(1)))
+    return folder
+
+
+def _engine_inputs(monkeypatch):
+    """Records the arrays the engine is given to prepare and match."""
+    from pcstrain.dic.engine import Reference
+
+    seen = []
+    prepare, match = Reference.prepare.__func__, Reference.match
+    monkeypatch.setattr(Reference, "prepare", classmethod(lambda cls, image, *a, **k: seen.append(image) or
+                                                          prepare(cls, image, *a, **k)))
+    monkeypatch.setattr(Reference, "match", lambda self, current, *a, **k: seen.append(current) or
+                        match(self, current, *a, **k))
+    return seen
+
+
+@pytest.mark.parametrize("roi, mapped", [("300,200,379,259", True), ("20,20,619,459", False)])
+def test_dic_of_a_small_roi_in_a_large_image_reads_it_from_a_map_with_the_same_results(
+        wide_pair, tmp_path, capsys, monkeypatch, roi, mapped):
+    from pcstrain import cli
+
+    outputs = {}
+    for limit in (0, 2**40):  # every image large, then none
+        monkeypatch.setattr(cli, "MAP_BYTES", limit)
+        seen = _engine_inputs(monkeypatch)
+        out = tmp_path / f"o{limit}.csv"
+        code, _, _ = _run(["dic", str(wide_pair / "ref.png"), str(wide_pair / "cur.png"), "-o", str(out),
+                           "--roi", roi, "--step", "8"], capsys)
+        assert code == 0
+        # Mapped only where the image is large against the ROI's box (over 4x its area).
+        assert [isinstance(a, np.memmap) for a in seen] == [mapped and limit == 0] * 2
+        outputs[limit] = out.read_bytes()
+    assert outputs[0] == outputs[2**40]
+    df = pd.read_csv(tmp_path / "o0.csv")
+    assert len(df) > 20 and df.valid.all() and np.allclose(df.u, 0.6, atol=0.02)
