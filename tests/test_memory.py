@@ -165,3 +165,29 @@ def test_a_png_claiming_more_pixels_than_can_be_held_is_refused(tmp_path):
                          + chunk(b"IDAT", zlib.compress(bytes(1000))) + chunk(b"IEND", b""))
         with pytest.raises(InputError, match=f"huge{side}.png"):
             read_grey(path, native=True)
+
+
+def test_dic_of_a_small_roi_holds_no_decoded_image_when_numba_starts(tmp_path):
+    # Beside numba's ~150 MB a full 10240^2 image was a third of the peak: both images are decoded
+    # before it starts, and one far larger than the ROI is then read from a file-backed map.
+    n = 6000
+    tile = cv2.GaussianBlur((np.random.default_rng(4).random((1000, 1000)) * 255).astype(np.uint8), (0, 0), 1.5)
+    ref = np.tile(tile, (n // 1000, n // 1000))
+    cv2.imwrite(str(tmp_path / "ref.png"), ref, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    cv2.imwrite(str(tmp_path / "cur.png"), np.roll(ref, (1, 2), axis=(0, 1)), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    script = (
+        "import sys\nfrom pcstrain.cli import main\nimport typer._adapters, pcstrain.io.images, pcstrain.dic.roi\n"
+        "anon = lambda: int(open('/proc/self/status').read().split('RssAnon:')[1].split()[0]) / 1024\n"
+        "seen = {}\n"
+        "sys.addaudithook(lambda event, args: event == 'import' and args[0] == 'numba' and seen.setdefault('numba', anon()))\n"
+        "before = anon()\n"
+        "try:\n    main(['-q', 'dic', sys.argv[1] + '/ref.png', sys.argv[1] + '/cur.png', '-o', sys.argv[1] + '/o.csv',"
+        " '--roi', '3000,3000,3199,3199'])\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+        "print(seen['numba'] - before)\n")
+    out = subprocess.run([sys.executable, "-c", script, str(tmp_path)], capture_output=True, text=True, check=True,
+                         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    grown = float(out.stdout.split()[-1])
+    assert (tmp_path / "o.csv").exists()
+    # Held in memory, one image alone is 34 MB; what remains is the ROI's rows of the region mask (1 MB)
+    # and the decoder's and allocator's leftovers.
+    assert grown < 0.25 * n * n / 2**20, grown
