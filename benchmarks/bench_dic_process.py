@@ -14,8 +14,9 @@ the garbage collections at the interpreter's exit. Run
 it twice: the first run may compile numba's cache.
 
 ``--memory``: a big x big image with a roi x roi ROI; prints the peak RSS and time
-of `pcstrain dic` (target <= 300 MB at 10240 / 300), and the baseline of every run
-(pcstrain's imports and numba's start-up).
+of `pcstrain dic` (target <= 300 MB at 10240 / 300), split at numba's import: the
+peak while decoding, and after it the baseline of every run (pcstrain's imports and
+numba's start-up) and the rest; and what the run holds at its exit.
 """
 from __future__ import annotations
 
@@ -130,9 +131,41 @@ def speed(size: int, step: int, subset: int, runs: int) -> None:
 
 #: Runs a command's Python code and prints its own peak RSS (VmHWM, kB) last: the peak of this
 #: program alone. A child's ru_maxrss also holds its parent's peak at the fork (Linux keeps it over exec).
+#: Also the peak before numba's import (then reset, so VmHWM is the peak from numba's start on); with
+#: SAMPLE set, the largest RSS sampled every 10 ms from then on, split into anonymous, file-backed
+#: and, of these, the resident pages of mapped images (deleted temporary files).
 PEAK = """
-import atexit, runpy, sys
-atexit.register(lambda: print("VmHWM", open("/proc/self/status").read().split("VmHWM:")[1].split()[0], file=sys.stderr))
+import atexit, os, runpy, sys, threading, time
+def status(key):
+    return int(open("/proc/self/status").read().split(key + ":")[1].split()[0])
+def mapped():
+    name, kb = "", 0
+    for line in open("/proc/self/smaps"):
+        parts = line.split()
+        if "-" in parts[0] and len(parts) >= 5:
+            name = line
+        elif parts[0] == "Rss:" and "(deleted)" in name:
+            kb += int(parts[1])
+    return kb
+def sample():
+    while True:
+        now = {"RSS": status("VmRSS"), "ANON": status("RssAnon"), "FILE": status("RssFile"), "MAPPED": mapped()}
+        if now["RSS"] > most.get("RSS", 0):
+            most.update(now)
+        time.sleep(0.01)
+def numba_starts(event, args):
+    if event == "import" and args[0] == "numba" and "numba" not in sys.modules and not seen:
+        seen.append(status("VmHWM"))
+        with open("/proc/self/clear_refs", "w") as f:  # 5: reset the peak to the present RSS
+            f.write("5")
+        if os.environ.get("SAMPLE"):
+            threading.Thread(target=sample, daemon=True).start()
+def report():
+    print("PRE", seen[0] if seen else 0, *(f"{k} {v}" for k, v in most.items()), "VmHWM", status("VmHWM"),
+          file=sys.stderr)
+seen, most = [], {}
+sys.addaudithook(numba_starts)
+atexit.register(report)
 if sys.argv[1] == "-m":
     sys.argv = [sys.argv[2]] + sys.argv[3:]
     runpy.run_module(sys.argv[0], run_name="__main__")
@@ -153,13 +186,18 @@ cv2.imwrite(f"{folder}/cur.png", np.roll(ref, (1, 2), axis=(0, 1)))
 """
 
 
-def _own_peak(*args: str) -> tuple[float, int]:
-    """Wall seconds and the process's own peak RSS (MB) of ``python -m ...`` or ``python -c CODE``."""
+def _own_peak(*args: str, sample: bool = False) -> tuple[float, dict[str, int]]:
+    """Wall seconds and the process's own memory figures (MB; see ``PEAK``) of ``python -m ...`` or
+    ``python -c CODE``: its peak ``VmHWM`` from numba's import on, the peak before it ``PRE`` and, with
+    ``sample``, the largest sampled RSS ``RSS`` and its parts ``ANON``, ``FILE`` and ``MAPPED``."""
     t0 = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", PEAK, *args], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-c", PEAK, *args], capture_output=True, text=True,
+                         env=dict(os.environ, SAMPLE="1" if sample else ""))
     if out.returncode:
         raise SystemExit(f"{' '.join(args[:3])} ... failed: {out.stderr.strip()}")
-    return time.perf_counter() - t0, int(out.stderr.split("VmHWM")[-1].split()[0]) // 1024
+    words = out.stderr.split("PRE")[-1].split()
+    return time.perf_counter() - t0, {"PRE": int(words[0]) // 1024,
+                                      **{k: int(v) // 1024 for k, v in zip(words[1::2], words[2::2])}}
 
 
 def memory(big: int, roi: int) -> None:
@@ -170,15 +208,23 @@ def memory(big: int, roi: int) -> None:
         cmd = ["-m", "pcstrain", "--quiet", "dic", f"{tmp}/ref.png", f"{tmp}/cur.png", "-o", f"{tmp}/o.csv",
                "--roi", f"{c - roi // 2},{c - roi // 2},{c + roi // 2 - 1},{c + roi // 2 - 1}"]
         _own_peak(*cmd)
-        wall, peak = _own_peak(*cmd)
+        wall, run = _own_peak(*cmd)
+        _, parts = _own_peak(*cmd, sample=True)  # timed without the sampling
         # The fixed part: pcstrain's imports and numba's start-up (its first cached call).
         _, base = _own_peak("import pcstrain.cli, pcstrain.dic.engine, pcstrain.io.images\n"
                             "from pcstrain.dic.interpolation import BSplineImage\n"
-                            "import numpy as np; BSplineImage.from_image(np.ones((8, 8)))")
+                            "import numpy as np; BSplineImage.from_image(np.ones((8, 8)))\n"
+                            "import time; time.sleep(0.05)", sample=True)
         n = sum(1 for _ in open(f"{tmp}/o.csv")) - 1
+    peak = max(run["PRE"], run["VmHWM"])
     print(f"{big}x{big} PNG pair, {roi}x{roi} ROI: {n} points in {wall:.1f} s, peak RSS {peak} MB "
-          f"(target <= 300 MB); of it the baseline (imports, numba's start-up) {base} MB, one {big}x{big} "
-          f"8-bit image {big * big / 2**20:.0f} MB")
+          f"(target <= 300 MB); one {big}x{big} 8-bit image {big * big / 2**20:.0f} MB")
+    print(f"  before numba's import (decoding): peak {run['PRE']} MB")
+    print(f"  from numba's import on: peak {run['VmHWM']} MB = baseline (imports, numba's start-up) {base['VmHWM']} MB"
+          f" + the rest {run['VmHWM'] - base['VmHWM']} MB")
+    print(f"  its largest sample {parts['RSS']} MB: anonymous {parts['ANON']} MB (the baseline's {base['ANON']}), "
+          f"file-backed {parts['FILE']} MB (the baseline's {base['FILE']}), of it the mapped images' pages "
+          f"{parts['MAPPED']} MB")
 
 
 def main() -> None:
