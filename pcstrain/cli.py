@@ -256,12 +256,14 @@ def calibrate_import_cmd(
     _say(f"{output}: {len(rig.cameras)} cameras from {file}" + (f", baseline {rig.baseline():.3f} mm" if len(rig.cameras) > 1 else ""))
 
 
-#: An image is handed to the engine as a file-backed map when it is over this size and this many
-#: times the ROI's box: in memory it would sit beside numba's start-up, of which it is then a half.
+#: An image over MAP_BYTES and MAP_RATIO times the ROI's box is handed to the engine as a file-backed
+#: map: held in memory, all of it would sit beside numba's ~150 MB for the whole run, while the engine
+#: reads only the ROI's part (a 10240² 8-bit image is 100 MB).
 MAP_BYTES, MAP_RATIO = 16 * 2**20, 4
 
 
-def _roi_box(shape: tuple[int, int], rect: Optional[tuple[int, int, int, int]], mask, reach: int) -> tuple[int, int]:
+def _roi_box(shape: tuple[int, int], rect: Optional[tuple[int, int, int, int]], mask: "Optional[np.ndarray]",
+             reach: int) -> tuple[int, int]:
     """(H, W) of the box around the region of interest (``rect`` and the mask's non-zero pixels)
     grown by ``reach`` px on each side, within the image."""
     import numpy as np
@@ -277,7 +279,7 @@ def _roi_box(shape: tuple[int, int], rect: Optional[tuple[int, int, int, int]], 
             max(min(x1 + reach, w - 1) - max(x0 - reach, 0) + 1, 0))
 
 
-def _mapped_if_large(img, path: Path, box: tuple[int, int]):
+def _mapped_if_large(img: "np.ndarray", path: Path, box: tuple[int, int]) -> "np.ndarray":
     """``img``, or a read-only map of a temporary file holding it when it is large against ``box``."""
     if img.nbytes <= MAP_BYTES or img.shape[0] * img.shape[1] <= MAP_RATIO * box[0] * box[1]:
         return img

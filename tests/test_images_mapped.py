@@ -25,5 +25,5 @@ def test_a_mapped_copy_is_the_image_read_only_and_leaves_no_file(tmp_path, monke
 def test_a_full_temporary_folder_is_refused_naming_the_image(monkeypatch):
     # /dev/full: every write fails with ENOSPC, as on a full disk.
     monkeypatch.setattr(tempfile, "TemporaryFile", lambda *a, **k: open("/dev/full", "w+b"))
-    with pytest.raises(InputError, match=r"ref\.png: .*100 MB .*TMPDIR"):
+    with pytest.raises(InputError, match=r"ref\.png: .*100 MB .*No space left on device.*TMPDIR"):
         mapped_copy(np.zeros((10240, 10240), np.uint8), "ref.png")

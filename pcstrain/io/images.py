@@ -110,8 +110,7 @@ def mapped_copy(img: np.ndarray, path: str | os.PathLike) -> np.ndarray:
 
     Slicing the map reads only the pages used, and those are the file's, which the system can
     evict: an image far larger than the part of it that is used costs little memory. The file
-    (in ``TMPDIR``) has no name from the moment it is mapped, so nothing is left behind when the
-    process ends, however it ends.
+    (in ``TMPDIR``) has no name, so nothing is left behind when the process ends, however it ends.
 
     Parameters
     ----------
@@ -133,17 +132,16 @@ def mapped_copy(img: np.ndarray, path: str | os.PathLike) -> np.ndarray:
     import tempfile
 
     img = np.ascontiguousarray(img)
-    with tempfile.TemporaryFile() as fh:  # unlinked at once (O_TMPFILE where the system has it)
-        try:
-            if hasattr(os, "posix_fallocate"):  # a full disk fails here, not when a page is first read
-                os.posix_fallocate(fh.fileno(), 0, img.nbytes)
-            img.tofile(fh)
+    try:
+        with tempfile.TemporaryFile() as fh:  # nameless (O_TMPFILE), or unlinked at once where there is none
+            # Written, not mapped for writing: a full disk is an error here, not a signal at a page's first use.
+            fh.write(memoryview(img).cast("B"))  # the system's error, where ndarray.tofile gives a count
             fh.flush()
-        except OSError as err:
-            raise InputError(f"{path}: no room for its {img.nbytes / 2**20:.0f} MB of decoded pixels in the "
-                             f"temporary folder {tempfile.gettempdir()} ({err.strerror}); free some or set "
-                             "TMPDIR to another") from None
-        return np.memmap(fh, dtype=img.dtype, mode="r", shape=img.shape)  # the map outlives the file object
+            return np.memmap(fh, dtype=img.dtype, mode="r", shape=img.shape)  # the map outlives the file object
+    except OSError as err:
+        raise InputError(f"{path}: cannot hold its {img.nbytes / 2**20:.0f} MB of decoded pixels in a temporary "
+                         f"file ({err.strerror or err}); free space in {tempfile.tempdir or 'the temporary folder'} "
+                         "or set TMPDIR to another folder") from None
 
 
 def read_grey_u8(path: str | os.PathLike) -> np.ndarray:
