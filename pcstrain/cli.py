@@ -288,6 +288,16 @@ def _mapped_if_large(img: "np.ndarray", path: Path, box: tuple[int, int]) -> "np
     return mapped_copy(img, path)
 
 
+def _current_image(cur: Path, ref: Path, shape: tuple[int, int], box: tuple[int, int]) -> "np.ndarray":
+    """The current image, checked to be the reference's size, mapped when large against ``box``."""
+    from pcstrain.io.images import read_grey
+
+    b = read_grey(cur, native=True)
+    if b.shape != shape:
+        raise InputError(f"{cur}: image is {b.shape[1]}x{b.shape[0]}, the reference {ref} is {shape[1]}x{shape[0]}")
+    return _mapped_if_large(b, cur, box)
+
+
 @app.command("dic", help="""2-D subset DIC between two greyscale images.
 
 \b
@@ -318,32 +328,31 @@ def dic_cmd(
 ) -> None:
     check_outputs({"-o": output}, {"REF": ref, "CUR": cur, "--mask": mask})
     rect, window = _parse_roi(roi), _contrast_window(contrast_window)
+    import numpy as np
+
     from pcstrain.dic.roi import roi_mask
     from pcstrain.io.images import read_grey
 
-    # Bad values and unreadable images are refused, and both images decoded, before numba's start-up.
-    # One full image in memory at a time, in its own type; one far larger than the ROI is handed on as
-    # a file-backed map, of which the engine reads the ROI's part alone.
+    # Bad values and unreadable images are refused before numba's start-up. One full image in memory
+    # at a time, in its own type; one far larger than the ROI is handed on as a file-backed map, of
+    # which the engine reads the ROI's part alone.
     a = read_grey(ref, native=True)
     m = read_grey(mask, native=True) if mask is not None else None  # a float copy would be 8x an 8-bit mask
     region = roi_mask(a.shape, rect=rect, mask=m)
     box = _roi_box(a.shape, rect, m, max(subset, subset_max or 0))
     del m
     a = _mapped_if_large(a, ref, box)
-    b = read_grey(cur, native=True)
-    if b.shape != a.shape:
-        raise InputError(f"{cur}: image is {b.shape[1]}x{b.shape[0]}, the reference {ref} is "
-                         f"{a.shape[1]}x{a.shape[0]}")
-    b = _mapped_if_large(b, cur, box)
-    import numpy as np
+    # Mapped, the reference is out of memory: the current image (as large) is decoded before numba too.
+    b = _current_image(cur, ref, a.shape, box) if isinstance(a, np.memmap) else None
 
     from pcstrain.dic.engine import DICSettings, Reference
     from pcstrain.io.dic_table import write_dic_csv
 
     reference = Reference.prepare(a, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min,
                                                    contrast_window=window, subset_max=subset_max), roi=region)
+    shape = a.shape
     del a, region
-    result = reference.match(b)
+    result = reference.match(b if b is not None else _current_image(cur, ref, shape, box))
     write_dic_csv(result, output)
     _say(f"{output}: {result.summary()}; median ZNCC {np.nanmedian(result.zncc[result.valid]) if result.valid.any() else float('nan'):.4f}")
 

@@ -82,16 +82,19 @@ def wide_pair(tmp_path_factory):
     return folder
 
 
-def _engine_inputs(monkeypatch):
-    """Records the arrays the engine is given to prepare and match."""
+def _reads_and_engine_inputs(monkeypatch):
+    """Records the images read and whether the engine is given a map to prepare and to match, in order."""
     from pcstrain.dic.engine import Reference
+    from pcstrain.io import images
 
     seen = []
-    prepare, match = Reference.prepare.__func__, Reference.match
-    monkeypatch.setattr(Reference, "prepare", classmethod(lambda cls, image, *a, **k: seen.append(image) or
-                                                          prepare(cls, image, *a, **k)))
-    monkeypatch.setattr(Reference, "match", lambda self, current, *a, **k: seen.append(current) or
-                        match(self, current, *a, **k))
+    read, prepare, match = images.read_grey, Reference.prepare.__func__, Reference.match
+    monkeypatch.setattr(images, "read_grey", lambda path, *a, **k: seen.append(("read", path.name)) or
+                        read(path, *a, **k))
+    monkeypatch.setattr(Reference, "prepare", classmethod(lambda cls, image, *a, **k: seen.append(
+        ("prepare", isinstance(image, np.memmap))) or prepare(cls, image, *a, **k)))
+    monkeypatch.setattr(Reference, "match", lambda self, current, *a, **k: seen.append(
+        ("match", isinstance(current, np.memmap))) or match(self, current, *a, **k))
     return seen
 
 
@@ -103,13 +106,17 @@ def test_dic_of_a_small_roi_in_a_large_image_reads_it_from_a_map_with_the_same_r
     outputs = {}
     for limit in (0, 2**40):  # every image large, then none
         monkeypatch.setattr(cli, "MAP_BYTES", limit)
-        seen = _engine_inputs(monkeypatch)
+        seen = _reads_and_engine_inputs(monkeypatch)
         out = tmp_path / f"o{limit}.csv"
         code, _, _ = _run(["dic", str(wide_pair / "ref.png"), str(wide_pair / "cur.png"), "-o", str(out),
                            "--roi", roi, "--step", "8"], capsys)
         assert code == 0
-        # Mapped only where the image is large against the ROI's box (over 4x its area).
-        assert [isinstance(a, np.memmap) for a in seen] == [mapped and limit == 0] * 2
+        # Mapped only where the image is large against the ROI's box (over 4x its area); in memory, the
+        # current image is read once the reference is prepared (and freed): one full image at a time.
+        if mapped and limit == 0:
+            assert seen == [("read", "ref.png"), ("read", "cur.png"), ("prepare", True), ("match", True)]
+        else:
+            assert seen == [("read", "ref.png"), ("prepare", False), ("read", "cur.png"), ("match", False)]
         outputs[limit] = out.read_bytes()
     assert outputs[0] == outputs[2**40]
     df = pd.read_csv(tmp_path / "o0.csv")
