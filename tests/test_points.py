@@ -94,3 +94,35 @@ def test_vtp_frames_are_lz4_compressed_and_read_back_exactly(tmp_path):
     assert np.array_equal(back.points, mesh.points)
     for name in ("zncc", "id"):
         assert np.array_equal(back.point_data[name], mesh.point_data[name])
+
+
+def _printf_rows(k, ids, pos, quality, valid, pair=None):
+    """points.csv rows as C's printf gives them, a value at a time (the format's definition)."""
+    cols = [[str(k)] * len(ids), [str(int(i)) for i in ids]]
+    cols += [["" if np.isnan(x) else "%.6f" % x for x in c] for c in (*pos.T, quality)]
+    cols += [[str(int(x)) for x in c] for c in ([valid] if pair is None else [valid, pair])]
+    return "".join(",".join(row) + "\n" for row in zip(*cols)).encode()
+
+
+def test_points_rows_match_printf_byte_for_byte():
+    """Values next to a rounding half (where a scaled product rounds the wrong way), signed
+    zeros, tiny values, NaN, Inf and extreme ids all come out as printf's %.6f and %d."""
+    from pcstrain.io.points_files import points_csv_rows
+
+    rng = np.random.default_rng(3)
+    n = 30000
+    halves = (rng.integers(-10**9, 10**9, n) + 0.5) / 1e6  # e.g. 0.0000005 lies just below or above its half
+    vals = np.concatenate([rng.normal(0, 300, n), rng.normal(0, 1e-6, n), halves, rng.uniform(-1e9, 1e9, n),
+                           [0.0, -0.0, 5e-7, -5e-7, 0.9999995, 999999999.9999995, 2.5e-6, -2.5e-6]])
+    rng.shuffle(vals)
+    N = len(vals) // 4
+    pos, quality = vals[:3 * N].reshape(N, 3), vals[3 * N:4 * N].copy()
+    pos[rng.random(N) < 0.1] = np.nan
+    quality[rng.random(N) < 0.1] = np.nan
+    ids = rng.integers(-2**63, 2**63 - 1, N)
+    ids[:2] = [-2**63, 2**63 - 1]
+    valid, pair = rng.random(N) < 0.5, rng.integers(0, 11, N)
+    assert points_csv_rows(4, ids, pos, quality, valid) == _printf_rows(4, ids, pos, quality, valid)
+    assert points_csv_rows(4, ids, pos, quality, valid, pair) == _printf_rows(4, ids, pos, quality, valid, pair)
+    pos[1, 2], pos[2, 0], quality[3] = np.inf, -np.inf, 3e12
+    assert points_csv_rows(0, ids, pos, quality, valid) == _printf_rows(0, ids, pos, quality, valid)
