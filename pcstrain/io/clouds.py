@@ -59,7 +59,23 @@ def read_cloud(path: str | os.PathLike, frame: int = 0) -> np.ndarray:
 
 
 def write_ply(points: np.ndarray, fields: dict[str, np.ndarray], path: str | os.PathLike) -> None:
-    """A binary PLY point cloud with extra per-point properties (e.g. ``id``), atomically.
+    """A binary PLY point cloud with extra per-point properties (e.g. ``id``), atomically (see :func:`ply_bytes`).
+
+    Raises
+    ------
+    InputError
+        When an integer field does not fit a 32-bit PLY ``int``.
+    """
+    try:
+        data = ply_bytes(points, fields)
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def ply_bytes(points: np.ndarray, fields: dict[str, np.ndarray]) -> bytes:
+    """A binary PLY point cloud with extra per-point properties, as the bytes of its file.
 
     Integer fields are written as PLY ``int`` (exact), float fields as ``double`` (a field of
     three components per point as ``NAME_x``, ``NAME_y``, ``NAME_z``); readers
@@ -80,7 +96,7 @@ def write_ply(points: np.ndarray, fields: dict[str, np.ndarray], path: str | os.
     for name, v in flat.items():
         if v.dtype.kind in "iub":
             if len(v) and (v.min() < np.iinfo(np.int32).min or v.max() > np.iinfo(np.int32).max):
-                raise InputError(f"{path}: field {name} does not fit a PLY int")
+                raise InputError(f"PLY field {name} does not fit a PLY int")
             columns.append((name, "<i4", v))
         else:
             columns.append((name, "<f8", v.astype(float)))
@@ -92,7 +108,4 @@ def write_ply(points: np.ndarray, fields: dict[str, np.ndarray], path: str | os.
               f"element vertex {len(P)}\n"
               + "".join(f"property {ply_type[t]} {n}\n" for n, t, _ in columns)
               + "end_header\n")
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            fh.write(header.encode("ascii"))
-            fh.write(table.tobytes())
+    return header.encode("ascii") + table.tobytes()

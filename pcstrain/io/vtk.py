@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 from typing import Iterable
 
@@ -25,10 +26,32 @@ def write_vtp(mesh, path: str | os.PathLike) -> Path:
         ``path``.
     """
     with atomic_path(path) as tmp:
-        # LZ4 (read by ParaView since VTK 8): a quarter of zlib's time for ~10 % larger files, and a
-        # series' VTPs are most of its output-writing time.
-        mesh.save(str(tmp), compression="lz4")
+        _save(mesh, tmp)
     return Path(path)
+
+
+def vtp_bytes(mesh) -> bytes:
+    """A pyvista PolyData as the bytes of its .vtp file (made where no output folder is at hand).
+
+    Parameters
+    ----------
+    mesh : pyvista.PolyData
+
+    Returns
+    -------
+    bytes
+        What :func:`write_vtp` writes.
+    """
+    with tempfile.TemporaryDirectory(prefix="pcstrain-vtp-") as tmp:
+        path = Path(tmp) / "frame.vtp"
+        _save(mesh, path)
+        return path.read_bytes()
+
+
+def _save(mesh, path: Path) -> None:
+    # LZ4 (read by ParaView since VTK 8): a quarter of zlib's time for ~10 % larger files, and a
+    # series' VTPs are most of its output-writing time.
+    mesh.save(str(path), compression="lz4")
 
 
 def write_vtk_series(meshes: Iterable, pvd: str | os.PathLike, frames_dir: str) -> Path:
@@ -50,15 +73,38 @@ def write_vtk_series(meshes: Iterable, pvd: str | os.PathLike, frames_dir: str) 
     """
     pvd = Path(pvd)
     make_folder(pvd.parent / frames_dir)
-    entries = []
+    n = 0
     for k, mesh in enumerate(meshes):
-        rel = f"{frames_dir}/frame_{k:05d}.vtp"
-        write_vtp(mesh, pvd.parent / rel)
-        entries.append(f'    <DataSet timestep="{k}" file="{rel}"/>')
+        write_vtp(mesh, pvd.parent / series_vtp(frames_dir, k))
+        n = k + 1
+    return write_pvd(pvd, frames_dir, n)
+
+
+def series_vtp(frames_dir: str, k: int) -> str:
+    """Frame ``k``'s .vtp file of a series, relative to the .pvd's folder."""
+    return f"{frames_dir}/frame_{k:05d}.vtp"
+
+
+def write_pvd(pvd: str | os.PathLike, frames_dir: str, n_frames: int) -> Path:
+    """The .pvd time index over frames ``0 .. n_frames - 1`` of ``frames_dir`` (see :func:`series_vtp`).
+
+    Parameters
+    ----------
+    pvd : path-like
+    frames_dir : str
+        Folder of the frames' .vtp files, relative to the .pvd's folder.
+    n_frames : int
+
+    Returns
+    -------
+    Path
+        ``pvd``.
+    """
+    entries = [f'    <DataSet timestep="{k}" file="{series_vtp(frames_dir, k)}"/>' for k in range(n_frames)]
     with atomic_open(pvd) as fh:
         fh.write('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
                  + "\n".join(entries) + "\n  </Collection>\n</VTKFile>\n")
-    return pvd
+    return Path(pvd)
 
 
 def write_strain_vtk(points: np.ndarray, triangles: np.ndarray, fields: dict[str, np.ndarray], folder: str | os.PathLike,

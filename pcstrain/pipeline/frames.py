@@ -127,9 +127,31 @@ def frame_inputs(job: RunSettings) -> list[dict[str, str]]:
     return out
 
 
+@dataclass(frozen=True)
+class FramePieces:
+    """A frame's own shares of the run's outputs, made with the frame (on whichever worker made it).
+
+    Parameters
+    ----------
+    csv : bytes
+        Its rows of points.csv.
+    vtp, ply : bytes
+        Its point cloud's .vtp and .ply files.
+    """
+
+    csv: bytes
+    vtp: bytes
+    ply: bytes
+
+    #: Bumped whenever what goes into the pieces changes, so that pieces saved before are made again.
+    FORMAT = 1
+
+
 #: A frame's optional arrays (subset DIC's uncertainties, adaptive subset sizes, target dots' tracking modes),
 #: saved and loaded when present.
 OPTIONAL = ("covariance", "displacement_covariance", "pixel_sigma", "subset", "track_mode")
+#: The fields of :class:`FramePieces`, in order.
+PIECES = ("csv", "vtp", "ply")
 
 
 class FrameStore:
@@ -158,8 +180,9 @@ class FrameStore:
         """The frame files there now, in order."""
         return sorted(self.folder.glob("frame_*.npz")) if self.folder.is_dir() else []
 
-    def save(self, k: int, frame: StereoFrame, inputs: dict[str, str]) -> None:
-        """Write frame ``k`` atomically; the file stays when the run is interrupted (a rerun resumes).
+    def save(self, k: int, frame: StereoFrame, inputs: dict[str, str], pieces: FramePieces) -> None:
+        """Write frame ``k`` and its output pieces atomically, in one file; it stays when the run is
+        interrupted (a rerun resumes), and the pieces are never those of other inputs.
 
         Parameters
         ----------
@@ -167,8 +190,12 @@ class FrameStore:
         frame : StereoFrame
         inputs : dict
             The frame's input digests (one of :func:`frame_inputs`).
+        pieces : FramePieces
+            Made from ``frame`` (and frame 0 of the same inputs).
         """
         extra = {name: getattr(frame, name) for name in OPTIONAL if getattr(frame, name) is not None}
+        extra.update({f"piece_{name}": np.frombuffer(getattr(pieces, name), np.uint8) for name in PIECES},
+                     pieces_format=np.array(FramePieces.FORMAT))
         with atomic_path(self.path(k), keep=True) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, points=frame.points, valid=frame.valid, zncc=frame.zncc, ray_gap=frame.ray_gap,
@@ -204,6 +231,29 @@ class FrameStore:
                                    *(z[name] if name in z.files else None for name in OPTIONAL)), []
         except (OSError, ValueError, KeyError):
             return None, ["a damaged frame file"]
+
+    def pieces(self, k: int, inputs: dict[str, str]) -> FramePieces | None:
+        """Frame ``k``'s output pieces as saved with it, if its inputs match ``inputs`` and the pieces
+        are of the current :attr:`FramePieces.FORMAT` (None otherwise: they are to be made again).
+
+        Parameters
+        ----------
+        k : int
+        inputs : dict
+            The frame's input digests now.
+
+        Returns
+        -------
+        FramePieces or None
+        """
+        try:
+            with np.load(self.path(k)) as z:
+                if (str(z["key"]) != inputs_key(inputs) or "pieces_format" not in z.files
+                        or int(z["pieces_format"]) != FramePieces.FORMAT):
+                    return None
+                return FramePieces(*(z[f"piece_{name}"].tobytes() for name in PIECES))
+        except (OSError, ValueError, KeyError):
+            return None
 
     def remove_beyond(self, n_frames: int) -> None:
         """Frame files beyond ``n_frames`` (left by a longer earlier run) go, so the folder holds one run."""

@@ -12,7 +12,6 @@ frame to frame, in order.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,19 +23,15 @@ from pcstrain.camera.rig import Rig
 from pcstrain.pipeline.cluster import check_address, cluster, host_threads
 from pcstrain.dic.engine import DICSettings
 from pcstrain.errors import InputError
-from pcstrain._atomic import atomic_path, make_folder
+from pcstrain._atomic import make_folder
 from pcstrain._heap import release_freed
-from pcstrain.io.clouds import write_ply
-from pcstrain.io.vtk import write_vtk_series
 from pcstrain.io.jsonio import write_json
 from pcstrain.io.images import read_grey
 from pcstrain.optics.cell import RAY_OK, camera_fluid_rays
 from pcstrain.points import PointSeries
-from pcstrain.io.points_files import fill_series_h5, write_points_csv
-from pcstrain.dic.ptv import MODE_TEXT
 from pcstrain.dic.tracking import iter_track
-from pcstrain.render.maps import surface_polydata
-from pcstrain.pipeline.frames import FrameStore, RunSettings, frame_inputs
+from pcstrain.pipeline.frames import FramePieces, FrameStore, RunSettings, frame_inputs
+from pcstrain.pipeline.outputs import frame_pieces, write_outputs
 from pcstrain.pipeline.resume import OutdirLock, inputs_key
 from pcstrain.stereo.reconstruct import MAX_REPROJ_PX, StereoFrame, StereoReconstructor
 from pcstrain.stereo.triangulate import triangulate_pixels
@@ -70,8 +65,9 @@ def _read_checked(path: Path, shape: tuple[int, int], native: bool = False) -> n
 
 
 def _frame_task(recon: StereoReconstructor, paths: list[Path], shapes: list[tuple[int, int]], k: int,
-                totals: dict[str, int]) -> tuple[int, StereoFrame]:
-    """One frame on a dask worker; the client saves what it returns (workers need no access to OUTDIR)."""
+                totals: dict[str, int]) -> tuple[int, StereoFrame, FramePieces]:
+    """One frame and its output pieces on a dask worker; the client saves what it returns (workers need
+    no access to OUTDIR)."""
     from distributed import get_worker
 
     from pcstrain.pipeline.cluster import use_core_share
@@ -82,7 +78,7 @@ def _frame_task(recon: StereoReconstructor, paths: list[Path], shapes: list[tupl
             raise InputError(f"dask worker {get_worker().address} cannot read {p}: the workers need the images at the "
                              f"same path as this machine (a shared filesystem)")
     frame, _ = recon.frame([_read_checked(p, shape, native=True) for p, shape in zip(paths, shapes)])
-    return k, frame
+    return k, frame, frame_pieces(k, frame, recon.frame0)
 
 
 def reconstruct_series(rig: Rig, frames: list[list[Path]], outdir: Path, settings: DICSettings = DICSettings(),
@@ -165,7 +161,7 @@ def _reconstruct_locked(job: RunSettings) -> PointSeries:
         ordered = reconstruct_targets(rig, [images.camera(c) for c in range(len(rig.cameras))], images.first,
                                       refine=job.mode == "hybrid", roi=job.roi, reference=job.reference)
         for k, frame in enumerate(ordered):
-            job.store.save(k, frame, inputs[k])
+            job.store.save(k, frame, inputs[k], frame_pieces(k, frame, ordered[0]))
     elif job.reference == "previous":
         ordered = _incremental_frames(job, images, inputs)
     else:
@@ -173,7 +169,9 @@ def _reconstruct_locked(job: RunSettings) -> PointSeries:
     _check_frames(rig, ordered, frames)
     release_freed()  # the frames' working arrays are gone: the writers start from a small heap
     series = _series_of(ordered)
-    write_outputs(series, ordered, rig, job.outdir)
+    # Each frame's pieces as saved with it; made again only for a frame saved without them (or older ones).
+    write_outputs(series, ordered, rig, job.outdir,
+                  pieces=lambda k: job.store.pieces(k, inputs[k]) or frame_pieces(k, ordered[k], ordered[0]))
     job.store.remove_beyond(len(frames))
     write_json({"mode": job.mode, "reference": job.reference, "dic": dataclasses.asdict(job.settings),  # for the report
                 "cameras": rig.names, "cell": rig.cell is not None, "frames": len(frames),
@@ -240,7 +238,7 @@ def _incremental_frames(job: RunSettings, images: _Images, inputs: list[dict[str
     n, store = len(job.frames), job.store
     recon = StereoReconstructor(job.rig, images.first, job.settings, job.roi)
     out = [recon.frame0]
-    store.save(0, recon.frame0, inputs[0])
+    store.save(0, recon.frame0, inputs[0], frame_pieces(0, recon.frame0, recon.frame0))
     for k in range(1, n):
         done, why = store.load(k, inputs[k])
         if done is None:
@@ -267,7 +265,7 @@ def _incremental_frames(job: RunSettings, images: _Images, inputs: list[dict[str
         zn = np.fmin.reduce(np.stack([v.zncc for v in views]), axis=0)
         X, gap, reproj, ok = triangulate_pixels(job.rig, np.where(valid[None, :, None], pixels, np.nan))
         frame = StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels)
-        store.save(k, frame, inputs[k])
+        store.save(k, frame, inputs[k], frame_pieces(k, frame, recon.frame0))
         out.append(frame)
         job.tick(k)
     return out
@@ -279,7 +277,7 @@ def _dic_frames(job: RunSettings, images: _Images, inputs: list[dict[str, str]])
     if job.scheduler:
         check_address(job.scheduler)  # before frame 0's work, not after it
     recon = StereoReconstructor(job.rig, images.first, job.settings, job.roi)
-    store.save(0, recon.frame0, inputs[0])
+    store.save(0, recon.frame0, inputs[0], frame_pieces(0, recon.frame0, recon.frame0))
     todo, redone = [], {}
     for k in range(1, n):
         done, why = store.load(k, inputs[k])
@@ -298,7 +296,7 @@ def _dic_frames(job: RunSettings, images: _Images, inputs: list[dict[str, str]])
     else:
         for k in todo:
             frame, _ = recon.frame([images(k, c) for c in range(len(images.first))])
-            store.save(k, frame, inputs[k])
+            store.save(k, frame, inputs[k], frame_pieces(k, frame, recon.frame0))
             # Not kept: memory stays flat over a long series; the files are read back at the end.
             job.tick(k)
     return _SavedFrames(store, inputs, recon.frame0)
@@ -352,79 +350,12 @@ def _cluster_frames(client, job: RunSettings, recon: StereoReconstructor, todo: 
     try:
         for fut in as_completed(list(futures)):
             try:
-                k, frame = fut.result()
+                k, frame, pieces = fut.result()
             except KilledWorker as exc:
                 raise InputError(f"{frames[futures[fut]][0]}: this frame's task ended {exc.allowed_failures + 1} dask "
                                  "workers in turn (out of memory?)") from None
             fut.release()  # the worker may drop it: memory stays flat over a long series
-            job.store.save(k, frame, inputs[k])
+            job.store.save(k, frame, inputs[k], pieces)
             job.tick(k)
     finally:
         client.cancel(list(futures) + [shared])
-
-
-def _uncertainty_fields(frame: StereoFrame, ok: np.ndarray) -> dict[str, np.ndarray]:
-    """Per-point arrays of a frame's VTP: position sigma and covariance, displacement sigma, pixel sigmas."""
-    cov, dcov = frame.covariance[ok], frame.displacement_covariance[ok]
-    return {"sigma_mm": np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), "covariance_mm2": cov.reshape(-1, 9),
-            "displacement_sigma_mm": np.sqrt(np.diagonal(dcov, axis1=1, axis2=2)),
-            "pixel_sigma_px": np.transpose(frame.pixel_sigma[:, ok], (1, 0, 2)).reshape(int(ok.sum()),
-                                                                                     2 * len(frame.pixel_sigma))}
-
-
-def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, outdir: Path,
-                  pairs: list[tuple[str, str]] | None = None, pair: np.ndarray | None = None) -> None:
-    """points.csv, series.h5 (with pixels per camera and ray gaps), per-frame VTP with a PVD index, and PLY.
-
-    With ``pairs`` (a merged 360-degree series), ``pair`` gives each point's pair index:
-    points.csv gets the ``pair`` column, series.h5 the ``pair`` array, and ``pixels[k, c]``
-    is camera ``c`` of the point's own pair (``cameras`` then lists the pairs' names).
-    """
-    import h5py
-
-    write_points_csv(series, outdir / "points.csv", pair=pair)
-    extra = {} if pair is None else {"pair": np.asarray(pair, dtype=np.int64)}
-    with atomic_path(outdir / "series.h5") as tmp:
-        # One temporary file, filled here (a nested atomic write would leave its temporary behind
-        # when an interrupt rolls the outputs back); the per-frame arrays go in frame by frame.
-        F, n = series.valid.shape
-        with h5py.File(tmp, "w") as h5:
-            fill_series_h5(h5, series, cameras=np.array(rig.names if pairs is None else pairs, dtype="S"), **extra)
-            def per_frame(name: str, shape: tuple[int, ...], dtype=float):
-                return h5.create_dataset(name, (F,) + shape, dtype, chunks=(1,) + shape, compression="gzip")
-
-            disp, pix = per_frame("displacements", (n, 3)), per_frame("pixels", frames[0].pixels.shape)
-            gap, reproj = per_frame("ray_gap", (n,)), per_frame("reproj_px", (n,))
-            # Uncertainties (subset DIC only) and adaptive subset sizes: NaN in a frame that has none.
-            optional = {"covariance": (n, 3, 3), "displacement_covariance": (n, 3, 3),
-                        "pixel_sigma": frames[0].pixels.shape, "subset": (n,), "track_mode": frames[0].pixels.shape[:2]}
-            unc = {name: per_frame("subset_px" if name == "subset" else name, shape,
-                                   np.int8 if name == "track_mode" else float)
-                   for name, shape in optional.items() if getattr(frames[0], name) is not None}
-            if "track_mode" in unc:
-                unc["track_mode"].attrs["codes"] = json.dumps(MODE_TEXT)
-            for k, f in enumerate(frames):
-                disp[k] = series.positions[k] - series.positions[0]
-                pix[k], gap[k], reproj[k] = f.pixels, f.ray_gap, f.reproj_px
-                for name, dset in unc.items():
-                    value = getattr(f, name)
-                    dset[k] = np.nan if value is None else value
-
-    store = FrameStore(outdir)
-
-    def cloud(k: int, f: StereoFrame):
-        # Only the valid points, each with its id; a displacement with no frame-0 position stays NaN.
-        ok = f.valid
-        fields = {"id": series.ids[ok], "zncc": f.zncc[ok], "reprojection_px": f.reproj_px[ok],
-                  "displacement_mm": (series.positions[k] - series.positions[0])[ok]}
-        write_ply(f.points[ok], fields, store.path(k, ".ply"))
-        if f.covariance is not None:
-            fields.update(_uncertainty_fields(f, ok))
-        if f.subset is not None:
-            fields["subset_px"] = f.subset[ok]
-        if f.track_mode is not None:
-            # Per point the highest code over its cameras: hybrid's 2 (DIC only) where any camera lost the blob.
-            fields["track_mode"] = f.track_mode[:, ok].max(axis=0)
-        return surface_polydata(f.points[ok], None, fields)
-
-    write_vtk_series((cloud(k, f) for k, f in enumerate(frames)), outdir / "points.pvd", "frames")
