@@ -2,8 +2,10 @@
 
 Speed: one frame of two 1280 x 1024 images with ~10,000 points (split into the 2-D
 matches and the stereo side: rays, refraction, triangulation), and frames per minute
-over a series with 1 and 2 workers, every worker on one numba thread (so the ratio
-shows how frames scale with processes, not with numba's threads).
+over a series of N and 2N frames with 1 and 2 workers, every worker on one numba thread (so
+the ratio shows how frames scale with processes, not with numba's threads): over the whole
+series, and in the steady state (the slope from N to 2N frames, without frame 0's and the
+cluster's fixed start-up cost).
 
 Memory (``--memory``): peak RSS of ``reconstruct_series`` on 2 MP (1600 x 1200) frames,
 each run in a fresh process, for a short and a long series: the peak must not grow
@@ -105,19 +107,26 @@ def speed(n_frames: int) -> None:
     write_outputs = timer(run, "write_outputs", "outputs")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        frames = write_series(tmp, images, n_frames)
-        rates = {}
+        frames = write_series(tmp, images, 2 * n_frames, distinct=n_frames)
+        seconds = {}
         numba.set_num_threads(1)  # one thread per worker, also for the single in-process worker
         for workers in (1, 2):
-            t = time.perf_counter()
-            spent["outputs"] = 0.0
-            reconstruct_series(rig, frames, tmp / f"out{workers}", DICSettings(step=10), workers=workers)
-            dt = time.perf_counter() - t
-            rates[workers] = 60 * n_frames / dt
-            print(f"{n_frames} frames with {workers} worker(s), one numba thread each: {dt:.1f} s = "
-                  f"{rates[workers]:.0f} frames/min (of it writing the outputs {spent['outputs']:.1f} s)")
+            for n in (n_frames, 2 * n_frames):
+                t, c = time.perf_counter(), time.process_time()
+                spent["outputs"] = 0.0
+                reconstruct_series(rig, frames[:n], tmp / f"out{workers}_{n}", DICSettings(step=10), workers=workers)
+                seconds[workers, n] = dt = time.perf_counter() - t
+                print(f"{n} frames with {workers} worker(s), one numba thread each: {dt:.1f} s = {60 * n / dt:.0f} "
+                      f"frames/min ({time.process_time() - c:.1f} s CPU in this process; of it writing the outputs "
+                      f"{spent['outputs']:.1f} s)")
         run.write_outputs = write_outputs
-        print(f"2 workers / 1 worker: {rates[2] / rates[1]:.2f}x (target >= 1.7x on 2 cores; "
+        whole = {n: seconds[1, n] / seconds[2, n] for n in (n_frames, 2 * n_frames)}
+        # The slope from N to 2N frames: frame 0, the cluster's start and other fixed costs cancel.
+        steady = {w: 60 * n_frames / (seconds[w, 2 * n_frames] - seconds[w, n_frames]) for w in (1, 2)}
+        print(f"2 workers / 1 worker over the whole series: {whole[n_frames]:.2f}x ({n_frames} frames), "
+              f"{whole[2 * n_frames]:.2f}x ({2 * n_frames} frames)")
+        print(f"steady state (frames {n_frames} to {2 * n_frames}): {steady[1]:.0f} and {steady[2]:.0f} frames/min, "
+              f"2 workers / 1 worker {steady[2] / steady[1]:.2f}x (target >= 1.7x on 2 cores; "
               f"{os.cpu_count()} cores here)")
 
 
@@ -153,7 +162,7 @@ def memory(long: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--frames", type=int, default=20, help="N: series of N and 2N frames")
     ap.add_argument("--memory", action="store_true", help="peak RSS on 2 MP frames instead of speed")
     ap.add_argument("--long", type=int, default=60, help="frames of the long series of --memory")
     ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
