@@ -137,11 +137,14 @@ class FramePieces:
         Its rows of points.csv.
     vtp, ply : bytes
         Its point cloud's .vtp and .ply files.
+    h5 : dict of bytes
+        Its compressed chunk of each per-frame dataset of series.h5, by dataset name.
     """
 
     csv: bytes
     vtp: bytes
     ply: bytes
+    h5: dict[str, bytes]
 
     #: Bumped whenever what goes into the pieces changes, so that pieces saved before are made again.
     FORMAT = 1
@@ -152,6 +155,7 @@ class FramePieces:
 OPTIONAL = ("covariance", "displacement_covariance", "pixel_sigma", "subset", "track_mode")
 #: The fields of :class:`FramePieces`, in order.
 PIECES = ("csv", "vtp", "ply")
+_H5 = "piece_h5_"  # before the name of each of a frame's series.h5 chunks
 
 
 class FrameStore:
@@ -195,6 +199,7 @@ class FrameStore:
         """
         extra = {name: getattr(frame, name) for name in OPTIONAL if getattr(frame, name) is not None}
         extra.update({f"piece_{name}": np.frombuffer(getattr(pieces, name), np.uint8) for name in PIECES},
+                     **{f"{_H5}{name}": np.frombuffer(data, np.uint8) for name, data in pieces.h5.items()},
                      pieces_format=np.array(FramePieces.FORMAT))
         with atomic_path(self.path(k), keep=True) as tmp:
             with open(tmp, "wb") as fh:
@@ -251,7 +256,8 @@ class FrameStore:
                 if (str(z["key"]) != inputs_key(inputs) or "pieces_format" not in z.files
                         or int(z["pieces_format"]) != FramePieces.FORMAT):
                     return None
-                return FramePieces(*(z[f"piece_{name}"].tobytes() for name in PIECES))
+                return FramePieces(*(z[f"piece_{name}"].tobytes() for name in PIECES),
+                                   {name[len(_H5):]: z[name].tobytes() for name in z.files if name.startswith(_H5)})
         except (OSError, ValueError, KeyError):
             return None
 

@@ -4,6 +4,7 @@ with the frame so that they are made in parallel, and the run's files assembled 
 from __future__ import annotations
 
 import json
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
@@ -26,7 +27,8 @@ if TYPE_CHECKING:
 
 def frame_pieces(k: int, frame: StereoFrame, first: StereoFrame, ids: np.ndarray | None = None,
                  pair: np.ndarray | None = None) -> FramePieces:
-    """Frame ``k``'s rows of points.csv and its VTP and PLY clouds, as the run's files hold them.
+    """Frame ``k``'s rows of points.csv, its VTP and PLY clouds and its chunks of series.h5, as the run's
+    files hold them.
 
     Parameters
     ----------
@@ -47,9 +49,9 @@ def frame_pieces(k: int, frame: StereoFrame, first: StereoFrame, ids: np.ndarray
                                    np.stack([first.zncc, frame.zncc]))
     csv = points_csv_rows(k, both.ids, both.positions[1], both.quality[1], both.valid[1], pair)
     # Only the valid points, each with its id; a displacement with no frame-0 position stays NaN.
-    ok = frame.valid
+    ok, displacement = frame.valid, both.positions[1] - both.positions[0]
     fields = {"id": both.ids[ok], "zncc": frame.zncc[ok], "reprojection_px": frame.reproj_px[ok],
-              "displacement_mm": (both.positions[1] - both.positions[0])[ok]}
+              "displacement_mm": displacement[ok]}
     ply = ply_bytes(frame.points[ok], fields)
     if frame.covariance is not None:
         fields.update(_uncertainty_fields(frame, ok))
@@ -58,7 +60,8 @@ def frame_pieces(k: int, frame: StereoFrame, first: StereoFrame, ids: np.ndarray
     if frame.track_mode is not None:
         # Per point the highest code over its cameras: hybrid's 2 (DIC only) where any camera lost the blob.
         fields["track_mode"] = frame.track_mode[:, ok].max(axis=0)
-    return FramePieces(csv, vtp_bytes(surface_polydata(frame.points[ok], None, fields)), ply)
+    h5 = _h5_chunks(_h5_arrays(frame, first, displacement))
+    return FramePieces(csv, vtp_bytes(surface_polydata(frame.points[ok], None, fields)), ply, h5)
 
 
 def _uncertainty_fields(frame: StereoFrame, ok: np.ndarray) -> dict[str, np.ndarray]:
@@ -91,28 +94,37 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
         Frame ``k``'s :class:`FramePieces` (e.g. as saved with the frame); made here from
         ``frames`` when not given.
     """
-    if pieces is None:
-        first = frames[0]
+    import h5py
 
+    first = frames[0]
+    if pieces is None:
         def pieces(k: int) -> FramePieces:
             return frame_pieces(k, frames[k], first, series.ids, pair)
 
-    _write_pieces(pieces, series.n_frames, outdir, pair is not None)
-    _write_series_h5(series, frames, rig, outdir, pairs, pair)
-
-
-def _write_pieces(pieces: Callable[[int], FramePieces], n_frames: int, outdir: Path, pair: bool) -> None:
-    """points.csv from the frames' rows in frame order, and each frame's VTP and PLY, then the PVD index."""
     store = FrameStore(outdir)
     make_folder(store.folder)
-    with atomic_open(outdir / "points.csv", "wb") as csv:
-        csv.write(points_csv_header(pair))
-        for k in range(n_frames):
-            piece = pieces(k)
-            csv.write(piece.csv)
-            write_file(store.path(k, ".vtp"), piece.vtp)
-            write_file(store.path(k, ".ply"), piece.ply)
-    write_pvd(outdir / "points.pvd", FrameStore.FOLDER, n_frames)
+    F = series.n_frames
+    extra = {} if pair is None else {"pair": np.asarray(pair, dtype=np.int64)}
+    # One temporary file each for points.csv and series.h5, filled here (a nested atomic write would leave
+    # its temporary behind when an interrupt rolls the outputs back); the frames' pieces go in frame by frame.
+    with atomic_open(outdir / "points.csv", "wb") as csv, atomic_path(outdir / "series.h5") as tmp:
+        with h5py.File(tmp, "w") as h5:
+            fill_series_h5(h5, series, cameras=np.array(rig.names if pairs is None else pairs, dtype="S"), **extra)
+            layout = _h5_arrays(first, first, series.positions[0])
+            datasets = {name: h5.create_dataset(name, (F,) + a.shape, a.dtype, chunks=(1,) + a.shape,
+                                                compression="gzip", compression_opts=GZIP_LEVEL)
+                        for name, a in layout.items()}
+            if "track_mode" in datasets:
+                datasets["track_mode"].attrs["codes"] = json.dumps(MODE_TEXT)
+            csv.write(points_csv_header(pair is not None))
+            for k in range(F):
+                piece = pieces(k)
+                csv.write(piece.csv)
+                write_file(store.path(k, ".vtp"), piece.vtp)
+                write_file(store.path(k, ".ply"), piece.ply)
+                for name, dset in datasets.items():
+                    dset.id.write_direct_chunk((k,) + (0,) * len(layout[name].shape), piece.h5[name])
+    write_pvd(outdir / "points.pvd", FrameStore.FOLDER, F)
 
 
 def write_file(path: Path, data: bytes) -> None:
@@ -121,33 +133,30 @@ def write_file(path: Path, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
-def _write_series_h5(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, outdir: Path,
-                     pairs: list[tuple[str, str]] | None, pair: np.ndarray | None) -> None:
-    import h5py
+#: series.h5's per-frame arrays beyond the positions: the frame's attribute (None: the displacement) -> dataset.
+FRAME_ARRAYS = {None: "displacements", "pixels": "pixels", "ray_gap": "ray_gap", "reproj_px": "reproj_px",
+                "covariance": "covariance", "displacement_covariance": "displacement_covariance",
+                "pixel_sigma": "pixel_sigma", "subset": "subset_px", "track_mode": "track_mode"}
+#: The per-frame arrays a frame may lack (uncertainties with subset DIC only, adaptive subset sizes,
+#: target dots' tracking modes): present in series.h5 when frame 0 has them, NaN in a frame that has none.
+_OPTIONAL = ("covariance", "displacement_covariance", "pixel_sigma", "subset", "track_mode")
+#: series.h5's gzip level (h5py's default; readable by any HDF5).
+GZIP_LEVEL = 4
 
-    extra = {} if pair is None else {"pair": np.asarray(pair, dtype=np.int64)}
-    with atomic_path(outdir / "series.h5") as tmp:
-        # One temporary file, filled here (a nested atomic write would leave its temporary behind
-        # when an interrupt rolls the outputs back); the per-frame arrays go in frame by frame.
-        F, n = series.valid.shape
-        with h5py.File(tmp, "w") as h5:
-            fill_series_h5(h5, series, cameras=np.array(rig.names if pairs is None else pairs, dtype="S"), **extra)
-            def per_frame(name: str, shape: tuple[int, ...], dtype=float):
-                return h5.create_dataset(name, (F,) + shape, dtype, chunks=(1,) + shape, compression="gzip")
 
-            disp, pix = per_frame("displacements", (n, 3)), per_frame("pixels", frames[0].pixels.shape)
-            gap, reproj = per_frame("ray_gap", (n,)), per_frame("reproj_px", (n,))
-            # Uncertainties (subset DIC only) and adaptive subset sizes: NaN in a frame that has none.
-            optional = {"covariance": (n, 3, 3), "displacement_covariance": (n, 3, 3),
-                        "pixel_sigma": frames[0].pixels.shape, "subset": (n,), "track_mode": frames[0].pixels.shape[:2]}
-            unc = {name: per_frame("subset_px" if name == "subset" else name, shape,
-                                   np.int8 if name == "track_mode" else float)
-                   for name, shape in optional.items() if getattr(frames[0], name) is not None}
-            if "track_mode" in unc:
-                unc["track_mode"].attrs["codes"] = json.dumps(MODE_TEXT)
-            for k, f in enumerate(frames):
-                disp[k] = series.positions[k] - series.positions[0]
-                pix[k], gap[k], reproj[k] = f.pixels, f.ray_gap, f.reproj_px
-                for name, dset in unc.items():
-                    value = getattr(f, name)
-                    dset[k] = np.nan if value is None else value
+def _h5_arrays(frame: StereoFrame, first: StereoFrame, displacement: np.ndarray) -> dict[str, np.ndarray]:
+    """The frame's per-frame arrays of series.h5 by dataset name, in the datasets' types."""
+    out = {}
+    for attr, name in FRAME_ARRAYS.items():
+        like = displacement if attr is None else getattr(first, attr)
+        if like is None:
+            continue  # frame 0 has none: neither has the file
+        value = displacement if attr is None else getattr(frame, attr)
+        out[name] = np.ascontiguousarray(np.full(like.shape, np.nan) if value is None else value,
+                                         np.int8 if attr == "track_mode" else float)
+    return out
+
+
+def _h5_chunks(arrays: dict[str, np.ndarray]) -> dict[str, bytes]:
+    """Each array as its gzip-compressed chunk of series.h5 (a chunk holds one frame)."""
+    return {name: zlib.compress(a.tobytes(), GZIP_LEVEL) for name, a in arrays.items()}
