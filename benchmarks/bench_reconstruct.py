@@ -49,7 +49,8 @@ def scene(size: tuple[int, int], f_px: float, supersample: int = 2):
 
 
 def write_series(folder: Path, images, n_frames: int, distinct: int | None = None) -> list[list[Path]]:
-    """n_frames image pairs; with ``distinct``, that many are rendered and the rest are hard links to them."""
+    """n_frames image pairs; with ``distinct``, that many are rendered and the rest are hard links to them,
+    frame 0's left out (a copy of the reference frame is not a typical frame: it loses most points)."""
     frames = []
     for k in range(n_frames):
         paths = [folder / f"{name}_{k:04d}.png" for name in ("left", "right")]
@@ -57,7 +58,7 @@ def write_series(folder: Path, images, n_frames: int, distinct: int | None = Non
             for p, img in zip(paths, images(0.0005 * k)):
                 cv2.imwrite(str(p), img)
         else:
-            for p, src in zip(paths, frames[k % distinct]):
+            for p, src in zip(paths, frames[1 + (k - 1) % (distinct - 1)]):
                 os.link(src, p)
         frames.append(paths)
     return frames
