@@ -109,17 +109,18 @@ def speed(n_frames: int) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         frames = write_series(tmp, images, 2 * n_frames, distinct=n_frames)
-        seconds = {}
+        seconds, cpu = {}, {}
         numba.set_num_threads(1)  # one thread per worker, also for the single in-process worker
         for workers in (1, 2):
             for n in (n_frames, 2 * n_frames):
-                t, c = time.perf_counter(), time.process_time()
+                t, c, a = time.perf_counter(), time.process_time(), _all_cpu()
                 spent["outputs"] = 0.0
                 reconstruct_series(rig, frames[:n], tmp / f"out{workers}_{n}", DICSettings(step=10), workers=workers)
                 seconds[workers, n] = dt = time.perf_counter() - t
+                cpu[workers, n] = _all_cpu() - a
                 print(f"{n} frames with {workers} worker(s), one numba thread each: {dt:.1f} s = {60 * n / dt:.0f} "
-                      f"frames/min ({time.process_time() - c:.1f} s CPU in this process; of it writing the outputs "
-                      f"{spent['outputs']:.1f} s)")
+                      f"frames/min, {cpu[workers, n]:.1f} s CPU over all processes ({time.process_time() - c:.1f} s "
+                      f"in this one; of it writing the outputs {spent['outputs']:.1f} s)")
         run.write_outputs = write_outputs
         whole = {n: seconds[1, n] / seconds[2, n] for n in (n_frames, 2 * n_frames)}
         # The slope from N to 2N frames: frame 0, the cluster's start and other fixed costs cancel.
@@ -129,6 +130,19 @@ def speed(n_frames: int) -> None:
         print(f"steady state (frames {n_frames} to {2 * n_frames}): {steady[1]:.0f} and {steady[2]:.0f} frames/min, "
               f"2 workers / 1 worker {steady[2] / steady[1]:.2f}x (target >= 1.7x on 2 cores; "
               f"{os.cpu_count()} cores here)")
+        # On a loaded machine the wall times say little; the CPU a steady frame costs over all processes
+        # bounds what 2 otherwise idle cores give (both busy, nothing waiting on the client).
+        per = {w: (cpu[w, 2 * n_frames] - cpu[w, n_frames]) / n_frames for w in (1, 2)}
+        print(f"steady-state CPU per frame over all processes: {per[1]:.2f} s with 1 worker, {per[2]:.2f} s with 2; "
+              f"on 2 idle cores at most {2 * per[1] / per[2]:.2f}x")
+
+
+def _all_cpu() -> float:
+    """CPU seconds of this process and of its finished children (the dask workers of a run that has ended)."""
+    import resource
+
+    return sum(u.ru_utime + u.ru_stime for u in map(resource.getrusage, (resource.RUSAGE_SELF,
+                                                                         resource.RUSAGE_CHILDREN)))
 
 
 def _child(folder: str, n_frames: int) -> None:
