@@ -134,12 +134,11 @@ def write_file(path: Path, data: bytes) -> None:
 
 
 #: series.h5's per-frame arrays beyond the positions: the frame's attribute (None: the displacement) -> dataset.
+#: Those a frame may lack (uncertainties with subset DIC only, adaptive subset sizes, target dots' tracking
+#: modes) are in the file when frame 0 has them, NaN in a frame that has none.
 FRAME_ARRAYS = {None: "displacements", "pixels": "pixels", "ray_gap": "ray_gap", "reproj_px": "reproj_px",
                 "covariance": "covariance", "displacement_covariance": "displacement_covariance",
                 "pixel_sigma": "pixel_sigma", "subset": "subset_px", "track_mode": "track_mode"}
-#: The per-frame arrays a frame may lack (uncertainties with subset DIC only, adaptive subset sizes,
-#: target dots' tracking modes): present in series.h5 when frame 0 has them, NaN in a frame that has none.
-_OPTIONAL = ("covariance", "displacement_covariance", "pixel_sigma", "subset", "track_mode")
 #: series.h5's per-frame datasets: byte shuffle then gzip at this level (stock HDF5 filters, which h5py,
 #: MATLAB and the HDF5 tools read). Measured per 11k-point frame: shuffle + level 1 68 ms CPU for 0.84 of
 #: the raw size, gzip level 4 alone 112 ms for 0.93.
