@@ -1,5 +1,6 @@
-"""Each frame's output pieces (points.csv rows, VTP, PLY) are made with the frame and saved with it:
-a rerun gives the same files byte for byte whether its frames were resumed or redone."""
+"""Each frame's output pieces (points.csv rows, VTP, PLY, series.h5 chunks) are made with the frame on its
+dask worker and saved with it: a rerun gives the same files byte for byte whether its frames were resumed
+(with or without pieces) or redone in this process."""
 import shutil
 
 import cv2
@@ -18,7 +19,8 @@ SETTINGS = DICSettings(subset=21, step=12)
 
 @pytest.fixture(scope="module")
 def series(tmp_path_factory):
-    """A quarter-size rig looking at a speckled plane moving 0.1 mm per frame, and one full run of it."""
+    """A quarter-size rig looking at a speckled plane moving 0.1 mm per frame, and one full run of it on
+    two dask workers."""
     folder = tmp_path_factory.mktemp("pieces")
     rig, R0, t0 = layout_rig(350.0, np.sqrt(230.0 ** 2 - 175.0 ** 2), np.radians(59.0), 450.0, (256, 192))
     speckle = Speckle.random(120, 100, radius=1.2, density=0.5, seed=5)
@@ -29,7 +31,7 @@ def series(tmp_path_factory):
         frames.append([folder / f"{name}_{k}.png" for name in rig.cameras])
         for path, cam in zip(frames[-1], rig.cameras.values()):
             cv2.imwrite(str(path), render(cam, plane, speckle.evaluate, rng=rng, supersample=2))
-    reconstruct_series(rig, frames, folder / "full", SETTINGS)
+    reconstruct_series(rig, frames, folder / "full", SETTINGS, workers=2)
     return rig, frames, folder / "full"
 
 
@@ -73,8 +75,11 @@ def test_pieces_saved_with_the_frame_are_the_files(series):
     rig, frames, full = series
     store = FrameStore(full)
     inputs = _inputs(rig, frames, full)
-    rows = b"".join(store.pieces(k, inputs[k]).csv for k in range(len(frames)))
-    assert (full / "points.csv").read_bytes().partition(b"\n")[2] == rows
+    # Frames 1.. came from the workers with their pieces; frame 0, made in this process, has its pieces made last.
+    assert store.pieces(0, inputs[0]) is None
+    rows = b"".join(store.pieces(k, inputs[k]).csv for k in range(1, len(frames)))
+    first, _, rest = (full / "points.csv").read_bytes().partition(b"\n")[2].partition(b"\n1,")
+    assert b"\n1," + rest == b"\n" + rows and all(line.startswith(b"0,") for line in first.split(b"\n"))
     assert store.pieces(2, inputs[2]).vtp == store.path(2, ".vtp").read_bytes()
     assert store.pieces(2, inputs[2]).ply == store.path(2, ".ply").read_bytes()
     other = dict(inputs[2], images="another image")

@@ -184,7 +184,7 @@ class FrameStore:
         """The frame files there now, in order."""
         return sorted(self.folder.glob("frame_*.npz")) if self.folder.is_dir() else []
 
-    def save(self, k: int, frame: StereoFrame, inputs: dict[str, str], pieces: FramePieces) -> None:
+    def save(self, k: int, frame: StereoFrame, inputs: dict[str, str], pieces: FramePieces | None = None) -> None:
         """Write frame ``k`` and its output pieces atomically, in one file; it stays when the run is
         interrupted (a rerun resumes), and the pieces are never those of other inputs.
 
@@ -194,13 +194,15 @@ class FrameStore:
         frame : StereoFrame
         inputs : dict
             The frame's input digests (one of :func:`frame_inputs`).
-        pieces : FramePieces
-            Made from ``frame`` (and frame 0 of the same inputs).
+        pieces : FramePieces, optional
+            Made from ``frame`` (and frame 0 of the same inputs); without them they are made when
+            the outputs are written.
         """
         extra = {name: getattr(frame, name) for name in OPTIONAL if getattr(frame, name) is not None}
-        extra.update({f"piece_{name}": np.frombuffer(getattr(pieces, name), np.uint8) for name in PIECES},
-                     **{f"{_H5}{name}": np.frombuffer(data, np.uint8) for name, data in pieces.h5.items()},
-                     pieces_format=np.array(FramePieces.FORMAT))
+        if pieces is not None:
+            extra.update({f"piece_{name}": np.frombuffer(getattr(pieces, name), np.uint8) for name in PIECES},
+                         **{f"{_H5}{name}": np.frombuffer(data, np.uint8) for name, data in pieces.h5.items()},
+                         pieces_format=np.array(FramePieces.FORMAT))
         with atomic_path(self.path(k), keep=True) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, points=frame.points, valid=frame.valid, zncc=frame.zncc, ray_gap=frame.ray_gap,

@@ -1,6 +1,6 @@
-"""A reconstruction's output files: each frame's own pieces (its points.csv rows, VTP and PLY), made
-with the frame so that they are made in parallel, and the run's files assembled from them
-(points.csv, series.h5, the VTP/PLY per frame with the PVD index)."""
+"""A reconstruction's output files: each frame's own pieces (its points.csv rows, VTP and PLY, series.h5
+chunks), made with the frame on its dask worker so that they are made in parallel, and the run's files
+assembled from them (points.csv, series.h5, the VTP/PLY per frame with the PVD index)."""
 from __future__ import annotations
 
 import json

@@ -161,7 +161,7 @@ def _reconstruct_locked(job: RunSettings) -> PointSeries:
         ordered = reconstruct_targets(rig, [images.camera(c) for c in range(len(rig.cameras))], images.first,
                                       refine=job.mode == "hybrid", roi=job.roi, reference=job.reference)
         for k, frame in enumerate(ordered):
-            job.store.save(k, frame, inputs[k], frame_pieces(k, frame, ordered[0]))
+            job.store.save(k, frame, inputs[k])
     elif job.reference == "previous":
         ordered = _incremental_frames(job, images, inputs)
     else:
@@ -169,7 +169,8 @@ def _reconstruct_locked(job: RunSettings) -> PointSeries:
     _check_frames(rig, ordered, frames)
     release_freed()  # the frames' working arrays are gone: the writers start from a small heap
     series = _series_of(ordered)
-    # Each frame's pieces as saved with it; made again only for a frame saved without them (or older ones).
+    # Each frame's pieces as saved with it by a dask worker; made here for the frames of this process (made
+    # with them, the VTK libraries would sit beside every frame's DIC working memory) and older frame files.
     write_outputs(series, ordered, rig, job.outdir,
                   pieces=lambda k: job.store.pieces(k, inputs[k]) or frame_pieces(k, ordered[k], ordered[0]))
     job.store.remove_beyond(len(frames))
@@ -238,7 +239,7 @@ def _incremental_frames(job: RunSettings, images: _Images, inputs: list[dict[str
     n, store = len(job.frames), job.store
     recon = StereoReconstructor(job.rig, images.first, job.settings, job.roi)
     out = [recon.frame0]
-    store.save(0, recon.frame0, inputs[0], frame_pieces(0, recon.frame0, recon.frame0))
+    store.save(0, recon.frame0, inputs[0])
     for k in range(1, n):
         done, why = store.load(k, inputs[k])
         if done is None:
@@ -265,7 +266,7 @@ def _incremental_frames(job: RunSettings, images: _Images, inputs: list[dict[str
         zn = np.fmin.reduce(np.stack([v.zncc for v in views]), axis=0)
         X, gap, reproj, ok = triangulate_pixels(job.rig, np.where(valid[None, :, None], pixels, np.nan))
         frame = StereoFrame.assemble(X, valid & ok, zn, gap, reproj, pixels)
-        store.save(k, frame, inputs[k], frame_pieces(k, frame, recon.frame0))
+        store.save(k, frame, inputs[k])
         out.append(frame)
         job.tick(k)
     return out
@@ -277,7 +278,7 @@ def _dic_frames(job: RunSettings, images: _Images, inputs: list[dict[str, str]])
     if job.scheduler:
         check_address(job.scheduler)  # before frame 0's work, not after it
     recon = StereoReconstructor(job.rig, images.first, job.settings, job.roi)
-    store.save(0, recon.frame0, inputs[0], frame_pieces(0, recon.frame0, recon.frame0))
+    store.save(0, recon.frame0, inputs[0])
     todo, redone = [], {}
     for k in range(1, n):
         done, why = store.load(k, inputs[k])
@@ -296,7 +297,7 @@ def _dic_frames(job: RunSettings, images: _Images, inputs: list[dict[str, str]])
     else:
         for k in todo:
             frame, _ = recon.frame([images(k, c) for c in range(len(images.first))])
-            store.save(k, frame, inputs[k], frame_pieces(k, frame, recon.frame0))
+            store.save(k, frame, inputs[k])
             # Not kept: memory stays flat over a long series; the files are read back at the end.
             job.tick(k)
     return _SavedFrames(store, inputs, recon.frame0)
