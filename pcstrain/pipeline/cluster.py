@@ -89,8 +89,12 @@ def _client(workers: int, scheduler: str | None) -> Iterator[object]:
         with client:
             yield client
         return
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=logging.ERROR) as local, Client(local) as client:
+    import dask
+
+    # No statistical profiler on our own workers: its stack sampling (every 10 ms) costs a share of every task's CPU.
+    with dask.config.set({"distributed.worker.profile.enabled": False}), \
+            LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                         silence_logs=logging.ERROR) as local, Client(local) as client:
         yield client
 
 
