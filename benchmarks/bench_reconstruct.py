@@ -2,8 +2,10 @@
 
 Speed: one frame of two 1280 x 1024 images with ~10,000 points (split into the 2-D
 matches and the stereo side: rays, refraction, triangulation), and frames per minute
-over a series with 1 and 2 workers, every worker on one numba thread (so the ratio
-shows how frames scale with processes, not with numba's threads).
+over a series of N and 2N frames with 1 and 2 workers, every worker on one numba thread (so
+the ratio shows how frames scale with processes, not with numba's threads): over the whole
+series, and in the steady state (the slope from N to 2N frames, without frame 0's and the
+cluster's fixed start-up cost).
 
 Memory (``--memory``): peak RSS of ``reconstruct_series`` on 2 MP (1600 x 1200) frames,
 each run in a fresh process, for a short and a long series: the peak must not grow
@@ -47,7 +49,8 @@ def scene(size: tuple[int, int], f_px: float, supersample: int = 2):
 
 
 def write_series(folder: Path, images, n_frames: int, distinct: int | None = None) -> list[list[Path]]:
-    """n_frames image pairs; with ``distinct``, that many are rendered and the rest are hard links to them."""
+    """n_frames image pairs; with ``distinct``, that many are rendered and the rest are hard links to them,
+    frame 0's left out (a copy of the reference frame is not a typical frame: it loses most points)."""
     frames = []
     for k in range(n_frames):
         paths = [folder / f"{name}_{k:04d}.png" for name in ("left", "right")]
@@ -55,7 +58,7 @@ def write_series(folder: Path, images, n_frames: int, distinct: int | None = Non
             for p, img in zip(paths, images(0.0005 * k)):
                 cv2.imwrite(str(p), img)
         else:
-            for p, src in zip(paths, frames[k % distinct]):
+            for p, src in zip(paths, frames[1 + (k - 1) % (distinct - 1)]):
                 os.link(src, p)
         frames.append(paths)
     return frames
@@ -105,20 +108,41 @@ def speed(n_frames: int) -> None:
     write_outputs = timer(run, "write_outputs", "outputs")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        frames = write_series(tmp, images, n_frames)
-        rates = {}
+        frames = write_series(tmp, images, 2 * n_frames, distinct=n_frames)
+        seconds, cpu = {}, {}
         numba.set_num_threads(1)  # one thread per worker, also for the single in-process worker
         for workers in (1, 2):
-            t = time.perf_counter()
-            spent["outputs"] = 0.0
-            reconstruct_series(rig, frames, tmp / f"out{workers}", DICSettings(step=10), workers=workers)
-            dt = time.perf_counter() - t
-            rates[workers] = 60 * n_frames / dt
-            print(f"{n_frames} frames with {workers} worker(s), one numba thread each: {dt:.1f} s = "
-                  f"{rates[workers]:.0f} frames/min (of it writing the outputs {spent['outputs']:.1f} s)")
+            for n in (n_frames, 2 * n_frames):
+                t, c, a = time.perf_counter(), time.process_time(), _all_cpu()
+                spent["outputs"] = 0.0
+                reconstruct_series(rig, frames[:n], tmp / f"out{workers}_{n}", DICSettings(step=10), workers=workers)
+                seconds[workers, n] = dt = time.perf_counter() - t
+                cpu[workers, n] = _all_cpu() - a
+                print(f"{n} frames with {workers} worker(s), one numba thread each: {dt:.1f} s = {60 * n / dt:.0f} "
+                      f"frames/min, {cpu[workers, n]:.1f} s CPU over all processes ({time.process_time() - c:.1f} s "
+                      f"in this one; of it writing the outputs {spent['outputs']:.1f} s)")
         run.write_outputs = write_outputs
-        print(f"2 workers / 1 worker: {rates[2] / rates[1]:.2f}x (target >= 1.7x on 2 cores; "
+        whole = {n: seconds[1, n] / seconds[2, n] for n in (n_frames, 2 * n_frames)}
+        # The slope from N to 2N frames: frame 0, the cluster's start and other fixed costs cancel.
+        steady = {w: 60 * n_frames / (seconds[w, 2 * n_frames] - seconds[w, n_frames]) for w in (1, 2)}
+        print(f"2 workers / 1 worker over the whole series: {whole[n_frames]:.2f}x ({n_frames} frames), "
+              f"{whole[2 * n_frames]:.2f}x ({2 * n_frames} frames)")
+        print(f"steady state (frames {n_frames} to {2 * n_frames}): {steady[1]:.0f} and {steady[2]:.0f} frames/min, "
+              f"2 workers / 1 worker {steady[2] / steady[1]:.2f}x (target >= 1.7x on 2 cores; "
               f"{os.cpu_count()} cores here)")
+        # On a loaded machine the wall times say little; the CPU a steady frame costs over all processes
+        # bounds what 2 otherwise idle cores give (both busy, nothing waiting on the client).
+        per = {w: (cpu[w, 2 * n_frames] - cpu[w, n_frames]) / n_frames for w in (1, 2)}
+        print(f"steady-state CPU per frame over all processes: {per[1]:.2f} s with 1 worker, {per[2]:.2f} s with 2; "
+              f"on 2 idle cores at most {2 * per[1] / per[2]:.2f}x")
+
+
+def _all_cpu() -> float:
+    """CPU seconds of this process and of its finished children (the dask workers of a run that has ended)."""
+    import resource
+
+    return sum(u.ru_utime + u.ru_stime for u in map(resource.getrusage, (resource.RUSAGE_SELF,
+                                                                         resource.RUSAGE_CHILDREN)))
 
 
 def _child(folder: str, n_frames: int) -> None:
@@ -153,7 +177,7 @@ def memory(long: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--frames", type=int, default=20, help="N: series of N and 2N frames")
     ap.add_argument("--memory", action="store_true", help="peak RSS on 2 MP frames instead of speed")
     ap.add_argument("--long", type=int, default=60, help="frames of the long series of --memory")
     ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
