@@ -31,6 +31,9 @@ from pcstrain.stereo.uncertainty import propagate, tracked_pixel_covariance
 #: A match whose ZNCC deficit (1 - ZNCC) exceeds this many times the field's median deficit
 #: is a shape-function misfit (grazing views, occlusion edges), not a measurement.
 MISFIT_FACTOR = 10.0
+#: A ZNCC deficit below this is a good match whatever the field's median (a frame identical to
+#: frame 0 correlates to ~1e-16 everywhere, and ten times that is no limit).
+MISFIT_FLOOR = 1e-4
 #: Matches into another camera are second order: it absorbs the perspective difference of a wide baseline.
 CROSS_ORDER = 2
 #: Feature matches at frame 0 whose rays miss each other by more than this (px) are false.
@@ -269,7 +272,7 @@ class StereoReconstructor:
         for _, ok, z in views:
             deficit = 1.0 - z
             typical = np.median(deficit[ok]) if ok.any() else 0.0
-            valid &= ok & (deficit <= MISFIT_FACTOR * typical)
+            valid &= ok & (deficit <= max(MISFIT_FACTOR * typical, MISFIT_FLOOR))
             zn = np.fmin(zn, np.where(ok, z, np.nan))
         X, gap, reproj, ok, J = triangulate_pixels(self.rig, np.where(valid[None, :, None], pixels, np.nan), True)
         pos, disp = covariances
