@@ -256,48 +256,6 @@ def calibrate_import_cmd(
     _say(f"{output}: {len(rig.cameras)} cameras from {file}" + (f", baseline {rig.baseline():.3f} mm" if len(rig.cameras) > 1 else ""))
 
 
-#: An image over MAP_BYTES and MAP_RATIO times the ROI's box is handed to the engine as a file-backed
-#: map: held in memory, all of it would sit beside numba's ~150 MB for the whole run, while the engine
-#: reads only the ROI's part (a 10240² 8-bit image is 100 MB).
-MAP_BYTES, MAP_RATIO = 16 * 2**20, 4
-
-
-def _roi_box(shape: tuple[int, int], rect: Optional[tuple[int, int, int, int]], mask: "Optional[np.ndarray]",
-             reach: int) -> tuple[int, int]:
-    """(H, W) of the box around the region of interest (``rect`` and the mask's non-zero pixels)
-    grown by ``reach`` px on each side, within the image."""
-    import numpy as np
-
-    h, w = shape
-    x0, y0, x1, y1 = rect if rect is not None else (0, 0, w - 1, h - 1)
-    if mask is not None:
-        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-        if not len(rows):
-            return 0, 0
-        x0, y0, x1, y1 = max(x0, cols[0]), max(y0, rows[0]), min(x1, cols[-1]), min(y1, rows[-1])
-    return (max(min(y1 + reach, h - 1) - max(y0 - reach, 0) + 1, 0),
-            max(min(x1 + reach, w - 1) - max(x0 - reach, 0) + 1, 0))
-
-
-def _mapped_if_large(img: "np.ndarray", path: Path, box: tuple[int, int]) -> "np.ndarray":
-    """``img``, or a read-only map of a temporary file holding it when it is large against ``box``."""
-    if img.nbytes <= MAP_BYTES or img.shape[0] * img.shape[1] <= MAP_RATIO * box[0] * box[1]:
-        return img
-    from pcstrain.io.images import mapped_copy
-
-    return mapped_copy(img, path)
-
-
-def _current_image(cur: Path, ref: Path, shape: tuple[int, int], box: tuple[int, int]) -> "np.ndarray":
-    """The current image, checked to be the reference's size, mapped when large against ``box``."""
-    from pcstrain.io.images import read_grey
-
-    b = read_grey(cur, native=True)
-    if b.shape != shape:
-        raise InputError(f"{cur}: image is {b.shape[1]}x{b.shape[0]}, the reference {ref} is {shape[1]}x{shape[0]}")
-    return _mapped_if_large(b, cur, box)
-
-
 @app.command("dic", help="""2-D subset DIC between two greyscale images.
 
 \b
@@ -328,32 +286,12 @@ def dic_cmd(
 ) -> None:
     check_outputs({"-o": output}, {"REF": ref, "CUR": cur, "--mask": mask})
     rect, window = _parse_roi(roi), _contrast_window(contrast_window)
+    from pcstrain.pipeline.pair_dic import correlate_files
+
+    result = correlate_files(ref, cur, output, rect=rect, mask=mask, subset=subset, step=step, order=order,
+                             zncc_min=zncc_min, contrast_window=window, subset_max=subset_max)
     import numpy as np
 
-    from pcstrain.dic.roi import roi_mask
-    from pcstrain.io.images import read_grey
-
-    # Bad values and unreadable images are refused before numba's start-up. One full image in memory
-    # at a time, in its own type; one far larger than the ROI is handed on as a file-backed map, of
-    # which the engine reads the ROI's part alone.
-    a = read_grey(ref, native=True)
-    m = read_grey(mask, native=True) if mask is not None else None  # a float copy would be 8x an 8-bit mask
-    region = roi_mask(a.shape, rect=rect, mask=m)
-    box = _roi_box(a.shape, rect, m, max(subset, subset_max or 0))
-    del m
-    a = _mapped_if_large(a, ref, box)
-    # Mapped, the reference is out of memory: the current image (as large) is decoded before numba too.
-    b = _current_image(cur, ref, a.shape, box) if isinstance(a, np.memmap) else None
-
-    from pcstrain.dic.engine import DICSettings, Reference
-    from pcstrain.io.dic_table import write_dic_csv
-
-    reference = Reference.prepare(a, DICSettings(subset=subset, step=step, order=order, zncc_min=zncc_min,
-                                                   contrast_window=window, subset_max=subset_max), roi=region)
-    shape = a.shape
-    del a, region
-    result = reference.match(b if b is not None else _current_image(cur, ref, shape, box))
-    write_dic_csv(result, output)
     _say(f"{output}: {result.summary()}; median ZNCC {np.nanmedian(result.zncc[result.valid]) if result.valid.any() else float('nan'):.4f}")
 
 

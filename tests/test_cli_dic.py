@@ -101,11 +101,11 @@ def _reads_and_engine_inputs(monkeypatch):
 @pytest.mark.parametrize("roi, mapped", [("300,200,379,259", True), ("20,20,619,459", False)])
 def test_dic_of_a_small_roi_in_a_large_image_reads_it_from_a_map_with_the_same_results(
         wide_pair, tmp_path, capsys, monkeypatch, roi, mapped):
-    from pcstrain import cli
+    from pcstrain.pipeline import pair_dic
 
     outputs = {}
     for limit in (0, 2**40):  # every image large, then none
-        monkeypatch.setattr(cli, "MAP_BYTES", limit)
+        monkeypatch.setattr(pair_dic, "MAP_BYTES", limit)
         seen = _reads_and_engine_inputs(monkeypatch)
         out = tmp_path / f"o{limit}.csv"
         code, _, _ = _run(["dic", str(wide_pair / "ref.png"), str(wide_pair / "cur.png"), "-o", str(out),
