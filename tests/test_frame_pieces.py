@@ -1,15 +1,21 @@
 """Each frame's output pieces (points.csv rows, VTP, PLY, series.h5 chunks) are made with the frame on its
 dask worker and saved with it: a rerun gives the same files byte for byte whether its frames were resumed
 (with or without pieces) or redone in this process."""
+import os
+import pickle
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+import pcstrain
+
 from pcstrain.dic.engine import DICSettings
 from pcstrain.pipeline.frames import FramePieces, FrameStore
-from pcstrain.pipeline.run import reconstruct_series
 from pcstrain.synth.render import Plane, render
 from pcstrain.synth.rigs import layout_rig
 from pcstrain.synth.speckle import Speckle
@@ -31,8 +37,23 @@ def series(tmp_path_factory):
         frames.append([folder / f"{name}_{k}.png" for name in rig.cameras])
         for path, cam in zip(frames[-1], rig.cameras.values()):
             cv2.imwrite(str(path), render(cam, plane, speckle.evaluate, rng=rng, supersample=2))
-    reconstruct_series(rig, frames, folder / "full", SETTINGS, workers=2)
+    _reconstruct_in_own_process(folder / "warm.pkl", rig, frames, folder / "warm", SETTINGS, None, 2)  # numba's cache
+    _reconstruct_in_own_process(folder / "full.pkl", rig, frames, folder / "full", SETTINGS, None, 2)
     return rig, frames, folder / "full"
+
+
+def _reconstruct_in_own_process(job, *args):
+    """``reconstruct_series(*args)`` in a new process, as a user's run and rerun are.
+
+    Every run of these tests then loads numba's kernels from its cache, as the dask workers do:
+    freshly compiled code (in a process that compiled a kernel itself) can differ from the cached
+    code in the last bits (numba/numba#10617; 1e-13 mm here), which byte-for-byte comparisons see.
+    """
+    with open(job, "wb") as fh:
+        pickle.dump(args, fh)
+    subprocess.run([sys.executable, "-c", "import pickle, sys; from pcstrain.pipeline.run import reconstruct_series; "
+                    "reconstruct_series(*pickle.load(open(sys.argv[1], 'rb')))", str(job)],
+                   check=True, env={**os.environ, "PYTHONPATH": str(Path(pcstrain.__file__).parents[1])})
 
 
 def _outputs(outdir):
@@ -64,7 +85,7 @@ def test_rerun_gives_the_same_files_whether_frames_were_resumed_or_redone(series
              pieces_format=np.array(FramePieces.FORMAT - 1))
     for name in want:
         (part / name).unlink()
-    reconstruct_series(rig, frames, part, SETTINGS)
+    _reconstruct_in_own_process(tmp_path / "job.pkl", rig, frames, part, SETTINGS)
     got = _outputs(part)
     assert sorted(got) == sorted(want)
     assert [name for name in want if got[name] != want[name]] == []
