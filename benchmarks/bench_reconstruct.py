@@ -4,8 +4,10 @@ Speed: one frame of two 1280 x 1024 images with ~10,000 points (split into the 2
 matches and the stereo side: rays, refraction, triangulation), and frames per minute
 over a series of N and 2N frames with 1 and 2 workers, every worker on one numba thread (so
 the ratio shows how frames scale with processes, not with numba's threads): over the whole
-series, and in the steady state (the slope from N to 2N frames, without frame 0's and the
-cluster's fixed start-up cost).
+series, and in the steady state: the rate at which the 2N-frame run saves frames once every
+worker has done its first two (without frame 0, the cluster's start-up and the outputs written
+at the end; one process makes its frames' outputs at the end, the workers with each frame), and
+the slope from N to 2N frames.
 
 Memory (``--memory``): peak RSS of ``reconstruct_series`` on 2 MP (1600 x 1200) frames,
 each run in a fresh process, for a short and a long series: the peak must not grow
@@ -109,13 +111,15 @@ def speed(n_frames: int) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         frames = write_series(tmp, images, 2 * n_frames, distinct=n_frames)
-        seconds, cpu = {}, {}
+        seconds, cpu, done = {}, {}, {}
         numba.set_num_threads(1)  # one thread per worker, also for the single in-process worker
         for workers in (1, 2):
             for n in (n_frames, 2 * n_frames):
                 t, c, a = time.perf_counter(), time.process_time(), _all_cpu()
                 spent["outputs"] = 0.0
-                reconstruct_series(rig, frames[:n], tmp / f"out{workers}_{n}", DICSettings(step=10), workers=workers)
+                stamps = done[workers, n] = []  # when each frame after frame 0 was saved
+                reconstruct_series(rig, frames[:n], tmp / f"out{workers}_{n}", DICSettings(step=10), workers=workers,
+                                   progress=lambda k, total, stamps=stamps: stamps.append(time.perf_counter()))
                 seconds[workers, n] = dt = time.perf_counter() - t
                 cpu[workers, n] = _all_cpu() - a
                 print(f"{n} frames with {workers} worker(s), one numba thread each: {dt:.1f} s = {60 * n / dt:.0f} "
@@ -123,13 +127,22 @@ def speed(n_frames: int) -> None:
                       f"in this one; of it writing the outputs {spent['outputs']:.1f} s)")
         run.write_outputs = write_outputs
         whole = {n: seconds[1, n] / seconds[2, n] for n in (n_frames, 2 * n_frames)}
-        # The slope from N to 2N frames: frame 0, the cluster's start and other fixed costs cancel.
+        # The slope from N to 2N frames: frame 0, the cluster's start and other fixed costs cancel (but two
+        # whole runs' noise adds up in it).
         steady = {w: 60 * n_frames / (seconds[w, 2 * n_frames] - seconds[w, n_frames]) for w in (1, 2)}
+        # The rate at which frames are saved once every worker has done its first two (its start-up paid),
+        # in the 2N-frame run: the steady state of one run, free of frame 0, the cluster's start and the end.
+        rate = {}
+        for w in (1, 2):
+            t = done[w, 2 * n_frames][2 * w - 1:]
+            rate[w] = 60 * (len(t) - 1) / (t[-1] - t[0])
         print(f"2 workers / 1 worker over the whole series: {whole[n_frames]:.2f}x ({n_frames} frames), "
               f"{whole[2 * n_frames]:.2f}x ({2 * n_frames} frames)")
-        print(f"steady state (frames {n_frames} to {2 * n_frames}): {steady[1]:.0f} and {steady[2]:.0f} frames/min, "
-              f"2 workers / 1 worker {steady[2] / steady[1]:.2f}x (target >= 1.7x on 2 cores; "
-              f"{os.cpu_count()} cores here)")
+        print(f"slope from {n_frames} to {2 * n_frames} frames: {steady[1]:.0f} and {steady[2]:.0f} frames/min, "
+              f"{steady[2] / steady[1]:.2f}x")
+        print(f"steady state (frames saved per minute after each worker's first two, {2 * n_frames} frames): "
+              f"{rate[1]:.0f} and {rate[2]:.0f} frames/min, 2 workers / 1 worker {rate[2] / rate[1]:.2f}x "
+              f"(target >= 1.7x on 2 cores; {os.cpu_count()} cores here)")
         # On a loaded machine the wall times say little; the CPU a steady frame costs over all processes
         # bounds what 2 otherwise idle cores give (both busy, nothing waiting on the client).
         per = {w: (cpu[w, 2 * n_frames] - cpu[w, n_frames]) / n_frames for w in (1, 2)}
