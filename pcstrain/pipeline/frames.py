@@ -227,17 +227,9 @@ class FrameStore:
         """
         from pcstrain.stereo.reconstruct import StereoFrame
 
-        path = self.path(k)
-        if not path.is_file():
-            return None, []
-        try:
-            with np.load(path) as z:
-                if str(z["key"]) != inputs_key(inputs):
-                    return None, changed(json.loads(str(z["inputs"])) if "inputs" in z.files else None, inputs)
-                return StereoFrame(z["points"], z["valid"], z["zncc"], z["ray_gap"], z["reproj_px"], z["pixels"],
-                                   *(z[name] if name in z.files else None for name in OPTIONAL)), []
-        except (OSError, ValueError, KeyError):
-            return None, ["a damaged frame file"]
+        return self._saved(k, inputs, lambda z: StereoFrame(
+            z["points"], z["valid"], z["zncc"], z["ray_gap"], z["reproj_px"], z["pixels"],
+            *(z[name] if name in z.files else None for name in OPTIONAL)))
 
     def pieces(self, k: int, inputs: dict[str, str]) -> FramePieces | None:
         """Frame ``k``'s output pieces as saved with it, if its inputs match ``inputs`` and the pieces
@@ -253,15 +245,27 @@ class FrameStore:
         -------
         FramePieces or None
         """
+        def read(z) -> FramePieces | None:
+            if "pieces_format" not in z.files or int(z["pieces_format"]) != FramePieces.FORMAT:
+                return None
+            return FramePieces(*(z[f"piece_{name}"].tobytes() for name in PIECES),
+                               {name[len(_H5):]: z[name].tobytes() for name in z.files if name.startswith(_H5)})
+
+        return self._saved(k, inputs, read)[0]
+
+    def _saved(self, k: int, inputs: dict[str, str], read: Callable) -> tuple[object | None, list[str]]:
+        """``read`` of frame ``k``'s open file if it was made from ``inputs``; else None and the inputs
+        that differ (none when there is no file)."""
+        path = self.path(k)
+        if not path.is_file():
+            return None, []
         try:
-            with np.load(self.path(k)) as z:
-                if (str(z["key"]) != inputs_key(inputs) or "pieces_format" not in z.files
-                        or int(z["pieces_format"]) != FramePieces.FORMAT):
-                    return None
-                return FramePieces(*(z[f"piece_{name}"].tobytes() for name in PIECES),
-                                   {name[len(_H5):]: z[name].tobytes() for name in z.files if name.startswith(_H5)})
+            with np.load(path) as z:
+                if str(z["key"]) != inputs_key(inputs):
+                    return None, changed(json.loads(str(z["inputs"])) if "inputs" in z.files else None, inputs)
+                return read(z), []
         except (OSError, ValueError, KeyError):
-            return None
+            return None, ["a damaged frame file"]
 
     def remove_beyond(self, n_frames: int) -> None:
         """Frame files beyond ``n_frames`` (left by a longer earlier run) go, so the folder holds one run."""
