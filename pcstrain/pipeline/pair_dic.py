@@ -54,8 +54,8 @@ def correlate_files(ref: Path, cur: Path, output: Path, rect: tuple[int, int, in
     a = images.read_grey(ref, native=True)
     m = images.read_grey(mask, native=True) if mask is not None else None  # a float copy: 8x an 8-bit mask
     region = roi_mask(a.shape, rect=rect, mask=m)
-    box = _roi_box(a.shape, rect, m, max(settings.get("subset", 31), settings.get("subset_max") or 0))
     del m
+    box = _roi_box(region, max(settings.get("subset", 31), settings.get("subset_max") or 0))
     a = _mapped_if_large(a, ref, box)
     # Mapped, the reference is out of memory: the current image (as large) is decoded before numba too.
     # Otherwise it is read once the reference is prepared and freed: one full image at a time.
@@ -72,19 +72,14 @@ def correlate_files(ref: Path, cur: Path, output: Path, rect: tuple[int, int, in
     return result
 
 
-def _roi_box(shape: tuple[int, int], rect: tuple[int, int, int, int] | None, mask: np.ndarray | None,
-             reach: int) -> tuple[int, int]:
-    """(H, W) of the box around the region of interest (``rect`` and the mask's non-zero pixels)
-    grown by ``reach`` px on each side, within the image."""
-    h, w = shape
-    x0, y0, x1, y1 = rect if rect is not None else (0, 0, w - 1, h - 1)
-    if mask is not None:
-        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-        if not len(rows):
-            return 0, 0
-        x0, y0, x1, y1 = max(x0, cols[0]), max(y0, rows[0]), min(x1, cols[-1]), min(y1, rows[-1])
-    return (max(min(y1 + reach, h - 1) - max(y0 - reach, 0) + 1, 0),
-            max(min(x1 + reach, w - 1) - max(x0 - reach, 0) + 1, 0))
+def _roi_box(region: np.ndarray, reach: int) -> tuple[int, int]:
+    """(H, W) of the box around the region of interest grown by ``reach`` px on each side, within the image."""
+    rows, cols = np.flatnonzero(region.any(axis=1)), np.flatnonzero(region.any(axis=0))
+    if not len(rows):
+        return 0, 0
+    h, w = region.shape
+    return (min(rows[-1] + reach, h - 1) - max(rows[0] - reach, 0) + 1,
+            min(cols[-1] + reach, w - 1) - max(cols[0] - reach, 0) + 1)
 
 
 def _mapped_if_large(img: np.ndarray, path: Path, box: tuple[int, int]) -> np.ndarray:
