@@ -6,11 +6,13 @@ of its nearest valid point, until it holds or the subset reaches ``subset_max``.
 Too little texture is judged by what the texture gives the match, its predicted
 displacement sigma (:mod:`pcstrain.dic.uncertainty`): more than WEAK times the
 field's median (a subset holding only a band edge correlates well but leaves the
-displacement along the edge free). A larger subset's result replaces the point's
-when it is valid and, for a point already valid, more certain. Points propagation
-never reached (beyond a failed band) are first tried at the base size. A subset
-that left the image is not retried (a larger one leaves it too), nor one that no
-longer fits in it. Each point keeps the size of the result it holds.
+displacement along the edge free) and more than WEAK_FLOOR_PX (an image matched with
+itself agrees to rounding, and its rounding-sized sigmas are no measure of texture).
+A larger subset's result replaces the point's when it is valid and, for a point
+already valid, more certain. Points propagation never reached (beyond a failed band)
+are first tried at the base size. A subset that left the image is not retried (a
+larger one leaves it too), nor one that no longer fits in it. Each point keeps the
+size of the result it holds.
 """
 from __future__ import annotations
 
@@ -33,6 +35,11 @@ GROWTH = 4
 RETRIED = (OK, NOT_CONVERGED, NO_TEXTURE, SINGULAR, NOT_REACHED)
 #: A valid point whose predicted sigma exceeds this many times the field's median has too little texture.
 WEAK = 2.0
+#: A predicted sigma below this (px) is never weak texture: a tenth of what the rounding of 8-bit grey
+#: levels alone leaves a well-textured subset (noise 0.29 grey, ~1e-3 px measured on noise-free renders),
+#: so a pair of different images does not come below it; an image matched with itself does (~1e-9 px), and its
+#: rounding-sized sigmas, scattered by orders of magnitude, would otherwise make a third of the field weak.
+WEAK_FLOOR_PX = 1e-4
 
 
 def _worst_sigma(result: "DICResult") -> np.ndarray:
@@ -78,7 +85,7 @@ def grow_failed(reference: "Reference", current: np.ndarray, result: "DICResult"
     ox, oy = reference.origin
     h_img, w_img = reference.image.shape
     sigma = _worst_sigma(out)
-    limit = WEAK * float(np.nanmedian(sigma[out.valid])) if out.valid.any() else np.inf
+    limit = max(WEAK * float(np.nanmedian(sigma[out.valid])), WEAK_FLOOR_PX) if out.valid.any() else np.inf
     # First the points propagation never reached (beyond a failed band) at the base size, then growth.
     for size in range(s.subset, (s.subset_max or 0) + 1, GROWTH):
         if not out.valid.any():

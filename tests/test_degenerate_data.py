@@ -1,0 +1,94 @@
+"""Exact data (an image compared with itself, a static target series, a cloud that does not move) keeps every
+point at zero displacement and zero strain: no limit scaled by a statistic of the data may collapse on them."""
+import logging
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from pcstrain.analysis.cylinder import zone_strains
+from pcstrain.analysis.strain import surface_strain
+from pcstrain.camera.model import Camera
+from pcstrain.dic.ptv import PTV_DIC, PTV_ONLY, find_targets, track_targets
+from pcstrain.points import PointSeries
+from pcstrain.synth.boards import dot_pattern
+from pcstrain.synth.render import Plane, render
+from pcstrain.synth.speckle import Speckle, render_speckle
+from test_cli_calibrate import _run
+
+
+def test_dic_of_an_image_with_itself_keeps_every_point_at_its_base_subset(tmp_path, capsys):
+    """Matched with itself, every subset's predicted sigma is rounding (~1e-9 px); scaled by their median,
+    the weak-texture limit had grown 71 of 196 subsets of this field."""
+    img = render_speckle(Speckle.random(256, 256, seed=4), 256, 256, rng=np.random.default_rng(0))
+    cv2.imwrite(str(tmp_path / "ref.png"), np.clip(np.round(img), 0, 255).astype(np.uint8))
+    out = tmp_path / "out.csv"
+    code, _, err = _run(["dic", str(tmp_path / "ref.png"), str(tmp_path / "ref.png"), "-o", str(out), "--step", "16",
+                         "--subset-max", "51"], capsys)
+    assert code == 0, err
+    df = pd.read_csv(out)
+    assert len(df) == 196 and (df.valid == 1).all()
+    assert np.abs(df[["u", "v", "exx", "eyy", "exy"]].to_numpy()).max() < 1e-9
+    assert (df.subset == 31).all()
+
+
+def _dots(n_cols: int, n_rows: int, pitch_mm: float = 3.0) -> tuple[Camera, np.ndarray]:
+    cam = Camera(K=[[2000, 0, 319.5], [0, 2000, 239.5], [0, 0, 1]], image_size=(640, 480))
+    j, i = np.mgrid[0:n_rows, 0:n_cols]
+    cent = np.column_stack([i.ravel() * pitch_mm, j.ravel() * pitch_mm])
+    return cam, cent - cent.mean(axis=0)
+
+
+def _dot_image(cam: Camera, cent: np.ndarray, seed: int = 0) -> np.ndarray:
+    return render(cam, Plane(np.eye(3), np.array([0.0, 0.0, 400.0])),
+                  dot_pattern(cent, np.full(len(cent), 1.2), (-40, -30), (40, 30)),
+                  rng=np.random.default_rng(seed), noise=0.0).astype(float)
+
+
+@pytest.fixture(scope="module")
+def dot_image():
+    return _dot_image(*_dots(12, 9))
+
+
+@pytest.mark.parametrize("refine,reference", [(True, "first"), (True, "previous"), (False, "first")])
+def test_a_static_target_series_keeps_every_target_where_it_was(dot_image, refine, reference):
+    """Frames identical to frame 0 (a static start, a copied file): every target tracked, not moved."""
+    img = dot_image
+    targets = find_targets(img)
+    assert len(targets.centroids) == 12 * 9
+    res = track_targets([img, img.copy(), img.copy()], targets, refine=refine, reference=reference)
+    for frame in res[1:]:
+        assert np.all(frame.mode == (PTV_DIC if refine else PTV_ONLY))
+        np.testing.assert_allclose(frame.positions, targets.centroids, atol=1e-9)
+
+
+def _static(points: np.ndarray, frames: int = 4) -> PointSeries:
+    n = len(points)
+    return PointSeries(np.arange(n), np.repeat(points[None], frames, axis=0), np.ones((frames, n), bool),
+                       np.ones((frames, n)))
+
+
+@pytest.mark.parametrize("measure", ["stretch", "green", "log", "small"])
+def test_a_flat_cloud_that_does_not_move_has_zero_strain_everywhere(measure, caplog):
+    j, i = np.mgrid[0:15, 0:20]
+    plate = np.column_stack([i.ravel() * 2.0, j.ravel() * 2.0, np.full(i.size, 300.0)])
+    with caplog.at_level(logging.WARNING):
+        field = surface_strain(_static(plate), "plane", measure)
+    assert not np.isnan(field.values).any()
+    assert np.abs(field.values).max() < 1e-12
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+
+
+def test_a_cylinder_that_does_not_move_has_zero_zone_strains_and_no_warning(caplog):
+    th, z = np.meshgrid(np.linspace(-1.2, 1.2, 30), np.linspace(0.0, 100.0, 25))
+    cyl = np.column_stack([50 * np.sin(th.ravel()), 300 - 50 * np.cos(th.ravel()), z.ravel()])
+    with caplog.at_level(logging.WARNING):
+        field = surface_strain(_static(cyl, 5), "cylinder")
+        zones = zone_strains(field)
+    assert not np.isnan(field.values).any() and np.abs(field.values).max() < 1e-12
+    for zone in zones.values():
+        for series in (zone.axial, zone.axial_fit, zone.radial_fit):
+            assert np.abs(series).max() < 1e-12
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+
