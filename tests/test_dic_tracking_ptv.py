@@ -157,3 +157,22 @@ def test_hybrid_previous_reference_follows_a_rotation_frame_0_cannot():
     good = lambda e: np.sum(np.isfinite(e) & (np.nan_to_num(e, nan=9.0) < 0.1))  # noqa: E731
     assert good(err["previous"]) == 49
     assert good(err["first"]) < 25
+
+
+def test_five_targets_are_found_labelled_and_tracked():
+    """Five targets, the fewest PTV takes, in two rows of 3 and 2: all labelled and tracked through a 2 px shift."""
+    cam = Camera(K=[[2000, 0, 99.5], [0, 2000, 79.5], [0, 0, 1]], image_size=(200, 160))
+    cent = np.array([(0, 0), (1, 0), (2, 0), (0, 1), (1, 1)], float) * 3.0 - (3.0, 1.5)
+    frames, truth = [], []
+    for k, shift in enumerate((0.0, 0.4)):
+        t = np.array([shift, 0.0, 400.0])
+        frames.append(render(cam, Plane(np.eye(3), t), dot_pattern(cent, np.full(5, 1.2), (-10, -8), (10, 8)),
+                             rng=np.random.default_rng(k), noise=1.0).astype(float))
+        truth.append(cam.project(np.column_stack([cent, np.zeros(5)]) + t))
+    targets = find_targets(frames[0])
+    assert len(targets.centroids) == 5
+    order = np.argmin(np.linalg.norm(targets.centroids[:, None] - truth[0][None], axis=2), axis=1)
+    assert len(set(order)) == 5
+    res = track_targets(frames, targets)
+    assert np.all(res[1].mode == PTV_DIC)
+    assert np.max(np.linalg.norm(res[1].positions - truth[1][order], axis=1)) < 0.1

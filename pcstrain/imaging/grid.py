@@ -32,6 +32,10 @@ COHERENT_NEIGHBOURS = 12
 COHERENT_TOLERANCE = 0.2
 #: Fewest neighbours that must fit a dot's map (spanning both grid axes) for it to be coherent.
 MIN_COHERENT = 6
+#: In a lattice of MIN_COHERENT dots or fewer every other labelled dot must fit, and at least this
+#: many: one more than the map's three unknowns per pixel coordinate, so that every fit is checked.
+#: Five dots, the fewest PTV takes, is the smallest lattice labelled.
+MIN_COHERENT_SMALL = 4
 #: Least fraction of a dot's labelled neighbours that must fit its map: where two maps meet at a
 #: kink (a sheared patch), either one fits only part of the neighbours.
 COHERENT_FRACTION = 0.8
@@ -91,8 +95,9 @@ def coherent_with(points: np.ndarray, labels: np.ndarray, reached: np.ndarray, s
         A dot's local map (pixel step = c + B label step) is fitted to its labelled ones of
         its :data:`COHERENT_NEIGHBOURS` nearest dots in the image; those off by more than
         :data:`COHERENT_TOLERANCE` of the local pitch are left out and it is fitted again.
-        A labelled dot is coherent when at least :data:`MIN_COHERENT` neighbours and
-        :data:`COHERENT_FRACTION` of its labelled ones fit the map,
+        A labelled dot is coherent when at least :data:`MIN_COHERENT` neighbours (in a lattice
+        of fewer labelled dots, all the others but never fewer than :data:`MIN_COHERENT_SMALL`)
+        and :data:`COHERENT_FRACTION` of its labelled ones fit the map,
         the map puts the dot itself within the tolerance (c), and no unlabelled neighbour lies
         off the map's lattice (rows skipped). A link from a coherent dot to a coherent
         neighbour that fits its map is coherent; the dots reached from the seed over coherent
@@ -100,7 +105,8 @@ def coherent_with(points: np.ndarray, labels: np.ndarray, reached: np.ndarray, s
     """
     n = len(points)
     k = min(COHERENT_NEIGHBOURS, n - 1)
-    if k < MIN_COHERENT:
+    need = min(MIN_COHERENT, max(int(np.sum(reached)) - 1, MIN_COHERENT_SMALL))
+    if k < need:
         return np.zeros(n, bool)
     _, nb = cKDTree(points).query(points, k=k + 1)
     nb = nb[:, 1:]
@@ -126,7 +132,7 @@ def coherent_with(points: np.ndarray, labels: np.ndarray, reached: np.ndarray, s
     step = np.round(np.linalg.solve(B[:, None], (dp - C[:, None, 0])[..., None]))[..., 0]
     stray = np.linalg.norm(dp - C[:, None, 0] - np.einsum("nki,nij->nkj", step, C[:, 1:]), axis=2)
     fits = fit.sum(axis=1)
-    ok = (reached & good & (fits >= MIN_COHERENT) & (fits >= COHERENT_FRACTION * reached[nb].sum(axis=1))
+    ok = (reached & good & (fits >= need) & (fits >= COHERENT_FRACTION * reached[nb].sum(axis=1))
           & (np.linalg.norm(C[:, 0], axis=1) <= COHERENT_TOLERANCE * pitch)
           & ~np.any(~reached[nb] & (stray > COHERENT_TOLERANCE * pitch[:, None]), axis=1))
     link = fit & ok[:, None] & ok[nb]
