@@ -5,7 +5,8 @@ import cv2
 import numpy as np
 import pytest
 
-from pcstrain.camera.boards import BoardNotFound, calibrate_stereo, find_board, parse_board, target_points
+from pcstrain.camera.boards import (BoardNotFound, Detection, calibrate_detections, calibrate_stereo, find_board,
+                                    grid_ids, parse_board, target_points)
 from pcstrain.camera.model import Camera
 from pcstrain.camera.markerdots import find_dots
 from pcstrain.camera.sheet import projected_disc_bias
@@ -139,6 +140,46 @@ def test_plate_without_a_marker_says_what_was_found():
     cv2.circle(img, (int(uv[0]), int(uv[1])), 20, int(np.median(img)), -1)
     with pytest.raises(BoardNotFound, match=r"found \d+ dots, 2 of 3 markers"):
         find_board(SPEC, img)
+
+
+def test_a_view_says_how_many_dots_it_left_unlabelled():
+    """Stray dots between the lattice's (half a pitch off it on both axes) make their neighbours
+    incoherent: those dots are found but left out of the labelling, and the detection counts them."""
+    cam = Camera(K=[[1400, 0, 319.5], [0, 1400, 239.5], [0, 0, 1]], image_size=(640, 480))
+    R = cv2.Rodrigues(np.radians([10.0, -8.0, 5.0]))[0]
+    render = render_plane_views(cam, [(R, np.array([-30.0, -20.0, 400.0]))],
+                                markerdot_pattern(SPEC, (-6, 10, -5, 8), dot_mm=5.0), dark=DARK, bright=BRIGHT)
+    img = photograph(render[0], np.random.default_rng(0))
+    clean = find_board(SPEC, img)
+    assert clean.dropped == 0 and len(clean.ids) > 150
+    at = dict(zip(map(tuple, np.round(target_points(SPEC, clean.ids)[:, :2] / 10).astype(int)), clean.image_points))
+    strays = [(at[(i, j)] + at[(i + 1, j + 1)]) / 2 for i, j in ((2, 2), (-3, -2), (6, 5))]
+    for x, y in strays:
+        cv2.circle(img, (int(round(x)), int(round(y))), 6, DARK, -1)
+    det = find_board(SPEC, img)
+    assert det.dropped == len(find_dots(img).areas) - 3 - len(det.ids)
+    assert det.dropped >= 3 * 5  # each stray and the dots about it (48 of them here)
+    assert len(det.ids) + det.dropped == len(clean.ids) + 3
+
+
+def test_the_calibration_report_names_each_view_that_left_dots_unlabelled():
+    cams, aim = _pair()
+    poses = plate_poses(np.array([c.center for c in cams]), aim, 5, np.random.default_rng(2))
+    j, i = np.mgrid[EXTENT[2]:EXTENT[3] + 1, EXTENT[0]:EXTENT[1] + 1]
+    ij = np.column_stack([i.ravel(), j.ravel()])
+    X = target_points(SPEC, grid_ids(ij))
+    dets, files = {}, {}
+    for name, cam in zip(("left", "right"), cams):
+        dets[name], files[name] = [], [f"{name[0].upper()}_{k}.png" for k in range(len(poses))]
+        for k, (R, t) in enumerate(poses):
+            uv = cam.project(X @ R.T + t)
+            seen = np.all((uv > 5) & (uv < np.array(cam.image_size) - 5), axis=1)
+            dets[name].append(Detection(grid_ids(ij[seen]), uv[seen], dropped=7 * k if name == "right" else 0))
+    _, report = calibrate_detections(SPEC, dets, {c: cam.image_size for c, cam in zip(dets, cams)}, files)
+    found = {f"R_{k}.png": len(dets["right"][k].ids) + 7 * k for k in range(1, 5)}
+    assert report.dropped == {name: (7 * k, found[name]) for k, name in enumerate(found, start=1)}
+    line = next(line for line in report.lines() if line.startswith("dots found but left unlabelled"))
+    assert "R_0.png" not in line and "L_" not in line and f"R_4.png 28 of {found['R_4.png']}" in line
 
 
 @pytest.mark.slow  # minutes of rendering (the 1920x1200 views): `make test-all`, not CI

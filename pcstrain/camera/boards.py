@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -156,11 +156,13 @@ def object_points(spec: BoardSpec) -> np.ndarray:
 @dataclass
 class Detection:
     """Targets found in one image: their ids (see :func:`target_points`), pixels, and for
-    marker-dot plates each dot's ink area in px (for the perspective bias of its centre)."""
+    marker-dot plates each dot's ink area in px (for the perspective bias of its centre) and
+    how many dots were found but left unlabelled (incoherent with their neighbours, or ambiguous)."""
 
     ids: np.ndarray
     image_points: np.ndarray
     areas: np.ndarray | None = None
+    dropped: int = 0
 
 
 class BoardNotFound(Exception):
@@ -200,7 +202,7 @@ def find_board(spec: BoardSpec, image: np.ndarray) -> Detection:
             plate = detect_plate(image, spec.cols, spec.rows)
         except PlateNotFound as exc:
             raise BoardNotFound(f"expected a marker-dot plate (3 hollow markers and dots), {exc}") from None
-        return Detection(grid_ids(plate.ij), plate.centres, plate.areas)
+        return Detection(grid_ids(plate.ij), plate.centres, plate.areas, plate.dropped)
     if spec.kind == "chessboard":
         # No CALIB_CB_ACCURACY: its refinement costs ~3x the search and refine_corners replaces it anyway.
         flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_NORMALIZE_IMAGE
@@ -299,6 +301,8 @@ class CalibrationReport:
     epipolar: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     #: Stage ("detection", "initial estimates", "bundle adjustment") -> (wall, process CPU) seconds it took.
     seconds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: Image name -> (dots left unlabelled, dots found) where a marker-dot plate's view left some out.
+    dropped: dict[str, tuple[int, int]] = field(default_factory=dict)
 
     def lines(self) -> list[str]:
         out = [f"{name}: {err:.3f} px" for name, err in zip(self.view_names, self.view_rms_px)]
@@ -306,6 +310,9 @@ class CalibrationReport:
             out.append(f"board not found (skipped): {', '.join(self.skipped)}")
         if self.rejected:
             out.append(f"outlier views rejected: {', '.join(self.rejected)}")
+        if self.dropped:
+            out.append("dots found but left unlabelled (incoherent with their neighbours, or ambiguous): "
+                       + ", ".join(f"{name} {n} of {found}" for name, (n, found) in self.dropped.items()))
         for pair, views in self.epipolar.items():
             d = np.concatenate(list(views.values()))
             worst = max(views, key=lambda v: views[v].max())
@@ -397,6 +404,11 @@ def _report_missing(missing: dict[str, str], total: int, usable: int, what: str)
         log.warning("%s: board not found (%s), view skipped", name, why)
 
 
+def _dropped_dots(dets: list, names: list[str]) -> dict[str, tuple[int, int]]:
+    """Image name -> (dots left unlabelled, dots found) of the detections that left dots out."""
+    return {name: (d.dropped, len(d.ids) + d.dropped) for d, name in zip(dets, names) if d is not None and d.dropped}
+
+
 def _image_size(images: list[np.ndarray], names: list[str]) -> tuple[int, int]:
     h, w = images[0].shape[:2]
     for img, name in zip(images, names):
@@ -453,7 +465,8 @@ def calibrate_camera(spec: BoardSpec, images: list[np.ndarray], names: list[str]
         keep = [i for i, b in zip(keep, bad) if not b]
     cam = Camera(K=K, dist=dist, R=cv2.Rodrigues(np.asarray(rvecs[0], float))[0], t=np.ravel(tvecs[0]),
                  image_size=size, model=lens)
-    report = CalibrationReport(float(rms), [names[i] for i in keep], errs.tolist(), skipped, rejected)
+    report = CalibrationReport(float(rms), [names[i] for i in keep], errs.tolist(), skipped, rejected,
+                               dropped=_dropped_dots(dets, names))
     return cam, report
 
 
@@ -663,7 +676,8 @@ def calibrate_detections(spec: BoardSpec, dets: dict[str, list], sizes: dict[str
     rig.extra["sigma"] = dict(zip(cams, sigma))
     rig.extra["border_sigma_px"] = {c: s if np.isfinite(s) else None for c, s in border.items()}  # null: unbounded
     view_rms = [sol.rms(np.isin(obs.view, [v])) for v in used_views]
-    report = CalibrationReport(sol.rms(), [view_names[v] for v in used_views], view_rms, [], rejected)
+    report = CalibrationReport(sol.rms(), [view_names[v] for v in used_views], view_rms, [], rejected,
+                               dropped={k: n for c in cams for k, n in _dropped_dots(dets[c], files[c]).items()})
     report.epipolar = _epipolar_report(cams, sol.cameras, dets, bias, use, view_names)
     clock.lap("bundle adjustment")
     report.seconds = clock.seconds
@@ -763,7 +777,7 @@ def _resolve_symmetry(spec, cams, dets, init, alternatives, lens: str) -> None:
                 perm, Rcv, tcv, _ = options[v][int(np.argmin(costs))]
                 if perm is not alternatives[0]:
                     log.info("camera %s, view %d: symmetric board relabelled to agree with camera %s", c, v, a)
-                    dets[c][v] = Detection(perm[dets[c][v].ids], dets[c][v].image_points, dets[c][v].areas)
+                    dets[c][v] = replace(dets[c][v], ids=perm[dets[c][v].ids])
                 init[c][2][v] = (Rcv, tcv)
 
 

@@ -39,6 +39,8 @@ AREA_NEIGHBOURS = 9
 LABEL_TOLERANCE = 0.2
 #: Fewest labelled dots a view must give.
 MIN_DOTS = 12
+#: Hollow marker dots on a plate.
+MARKERS = 3
 
 
 @dataclass
@@ -58,6 +60,11 @@ class PlateDetection:
     centres: np.ndarray
     areas: np.ndarray
     n_blobs: int
+
+    @property
+    def dropped(self) -> int:
+        """Dots found (markers aside) but left unlabelled: incoherent with their neighbours, or ambiguous."""
+        return self.n_blobs - MARKERS - len(self.ij)
 
 
 class PlateNotFound(Exception):
@@ -291,8 +298,9 @@ def detect_plate(image: np.ndarray, nx: int, ny: int) -> PlateDetection:
     """
     blobs = find_dots(image)
     n, m = len(blobs.areas), int(blobs.is_marker.sum())
-    found = f"found {n} dots, " + (f"{m} of 3 markers" if m <= 3 else f"{m} hollow dots where 3 markers belong")
-    if n < MIN_DOTS or m != 3:
+    found = f"found {n} dots, " + (f"{m} of {MARKERS} markers" if m <= MARKERS
+                                   else f"{m} hollow dots where {MARKERS} markers belong")
+    if n < MIN_DOTS or m != MARKERS:
         raise PlateNotFound(found)
     markers = np.flatnonzero(blobs.is_marker)
     # Grown from each marker in turn: where the growth from one goes astray (and its labels are cut
