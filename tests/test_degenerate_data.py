@@ -7,13 +7,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from pcstrain.analysis.contact_patch import analyse_sections
 from pcstrain.analysis.cylinder import zone_strains
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.camera.model import Camera
 from pcstrain.dic.ptv import PTV_DIC, PTV_ONLY, find_targets, track_targets
 from pcstrain.points import PointSeries
+from pcstrain.stereo.targets import reconstruct_targets
 from pcstrain.synth.boards import dot_pattern
 from pcstrain.synth.render import Plane, render
+from pcstrain.synth.rigs import layout_rig
 from pcstrain.synth.speckle import Speckle, render_speckle
 from test_cli_calibrate import _run
 
@@ -63,6 +66,24 @@ def test_a_static_target_series_keeps_every_target_where_it_was(dot_image, refin
         np.testing.assert_allclose(frame.positions, targets.centroids, atol=1e-9)
 
 
+def test_a_static_stereo_target_series_keeps_every_dot_where_it_was():
+    """The triaxial path (dots matched by label between two cameras, tracked in each, triangulated) on
+    frames identical to frame 0: every dot of frame 0 in every frame, at frame 0's place."""
+    rig, R0, t0 = layout_rig(350.0, np.sqrt(230.0 ** 2 - 175.0 ** 2), np.radians(59.0), 1400.0, (480, 360))
+    j, i = np.mgrid[0:10, 0:12]
+    cent = np.column_stack([i.ravel() * 4.0, j.ravel() * 4.0]) - (22.0, 18.0)
+    pattern = dot_pattern(cent, np.full(len(cent), 1.6), (-30, -25), (30, 25))
+    rng = np.random.default_rng(0)
+    images = [render(cam, Plane(R0, t0), pattern, rng=rng, noise=1.0, supersample=2).astype(float)
+              for cam in rig.cameras.values()]
+    for refine in (True, False):
+        frames = reconstruct_targets(rig, [[img, img.copy(), img.copy()] for img in images], images, refine=refine)
+        assert frames[0].valid.sum() >= 24
+        for frame in frames[1:]:
+            np.testing.assert_array_equal(frame.valid, frames[0].valid)
+            np.testing.assert_allclose(frame.points[frame.valid], frames[0].points[frame.valid], atol=1e-5)
+
+
 def _static(points: np.ndarray, frames: int = 4) -> PointSeries:
     n = len(points)
     return PointSeries(np.arange(n), np.repeat(points[None], frames, axis=0), np.ones((frames, n), bool),
@@ -92,3 +113,15 @@ def test_a_cylinder_that_does_not_move_has_zero_zone_strains_and_no_warning(capl
             assert np.abs(series).max() < 1e-12
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
 
+
+
+def test_contact_patch_sections_of_a_frame_without_strain_have_no_peaks():
+    """Strain of rounding size only (a frame identical to the reference): its noise estimate is zero,
+    and the prominence floor keeps the ripples from being reported as peaks."""
+    j, i = np.mgrid[0:12, 0:40]
+    coords = np.column_stack([i.ravel() * 2.0 - 40.0, j.ravel() * 2.0 - 12.0])
+    strain = np.zeros((3, len(coords)))
+    strain[1:] = np.where(i.ravel() % 6 == 0, 2e-17, 0.0)  # a rounding pattern along the section
+    out = analyse_sections(coords, strain, (-3.0, 3.0), "e_xx")
+    assert out.peaks == [[], [], []]
+    assert np.abs(out.at_origin).max() < 1e-15 and np.abs(out.peak_value).max() < 1e-15

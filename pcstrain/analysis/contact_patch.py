@@ -15,6 +15,11 @@ from scipy.stats import linregress
 from pcstrain.analysis.smoothing import moving_average
 from pcstrain.errors import InputError
 
+#: Least prominence (strain) of a section's peak: 100 microstrain, about the strain noise of stereo DIC
+#: over a mesh of a few mm. A section without noise (a frame identical to the reference) estimates its
+#: noise as zero, and every ripple of rounding would otherwise stand out as a peak.
+PEAK_FLOOR = 1e-4
+
 
 @dataclass
 class Section:
@@ -193,7 +198,7 @@ def analyse_sections(coords: np.ndarray, strain: np.ndarray, band: tuple[float, 
         Moving-average window along the section (points).
     prominence : float, optional
         How far a peak must stand out; default 4 times the noise of frame-to-frame
-        differences of neighbouring section values, at least 1e-4.
+        differences of neighbouring section values, at least :data:`PEAK_FLOOR`.
 
     Returns
     -------
@@ -209,7 +214,7 @@ def analyse_sections(coords: np.ndarray, strain: np.ndarray, band: tuple[float, 
             sections.append(sec), peaks.append([]), origin.append(np.nan), extreme.append(np.nan)
             continue
         noise = np.nanstd(np.diff(sec.raw[np.isfinite(sec.raw)])) / np.sqrt(2) if np.isfinite(sec.raw).sum() > 2 else 0
-        prom = prominence if prominence is not None else max(4 * noise / np.sqrt(smooth), 1e-4)
+        prom = prominence if prominence is not None else max(4 * noise / np.sqrt(smooth), PEAK_FLOOR)
         sections.append(sec)
         peaks.append(find_section_peaks(sec, prom))
         idx = np.flatnonzero(ok)
