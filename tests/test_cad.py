@@ -87,7 +87,7 @@ def test_noise_free_cloud_registers(mesh):
     cloud, R, t = _move(P, 0.5, (0.2, 0.0, 0.0))
     reg = register(cloud, mesh, np.eye(4), robust=True)
     assert np.linalg.norm(reg.transform[:3, 3] - t) < 1e-4
-    assert reg.n_inliers == len(P)
+    assert reg.n_inliers == len(P) and reg.converged and not reg.warnings
 
 
 def test_signed_distance_against_trimesh(mesh):

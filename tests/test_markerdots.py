@@ -163,6 +163,7 @@ def test_a_view_says_how_many_dots_it_left_unlabelled():
 
 
 def test_the_calibration_report_names_each_view_that_left_dots_unlabelled():
+    """Exact detections (every dot where the cameras put it) also keep every view: their RMS is rounding."""
     cams, aim = _pair()
     poses = plate_poses(np.array([c.center for c in cams]), aim, 5, np.random.default_rng(2))
     j, i = np.mgrid[EXTENT[2]:EXTENT[3] + 1, EXTENT[0]:EXTENT[1] + 1]
@@ -176,6 +177,7 @@ def test_the_calibration_report_names_each_view_that_left_dots_unlabelled():
             seen = np.all((uv > 5) & (uv < np.array(cam.image_size) - 5), axis=1)
             dets[name].append(Detection(grid_ids(ij[seen]), uv[seen], dropped=7 * k if name == "right" else 0))
     _, report = calibrate_detections(SPEC, dets, {c: cam.image_size for c, cam in zip(dets, cams)}, files)
+    assert not report.rejected and len(report.view_names) == 5 and report.rms_px < 1e-6
     found = {f"R_{k}.png": len(dets["right"][k].ids) + 7 * k for k in range(1, 5)}
     assert report.dropped == {name: (7 * k, found[name]) for k, name in enumerate(found, start=1)}
     line = next(line for line in report.lines() if line.startswith("dots found but left unlabelled"))
