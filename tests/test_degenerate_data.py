@@ -11,9 +11,10 @@ from pcstrain.analysis.contact_patch import analyse_sections
 from pcstrain.analysis.cylinder import zone_strains
 from pcstrain.analysis.strain import surface_strain
 from pcstrain.camera.model import Camera
-from pcstrain.dic.ptv import PTV_DIC, PTV_ONLY, find_targets, track_targets
+from pcstrain.dic.ptv import PTV_DIC, PTV_ONLY, Targets, find_targets, track_targets
+from pcstrain.errors import InputError
 from pcstrain.points import PointSeries
-from pcstrain.stereo.targets import reconstruct_targets
+from pcstrain.stereo.targets import match_labels, reconstruct_targets
 from pcstrain.synth.boards import dot_pattern
 from pcstrain.synth.render import Plane, render
 from pcstrain.synth.rigs import layout_rig
@@ -125,3 +126,13 @@ def test_contact_patch_sections_of_a_frame_without_strain_have_no_peaks():
     out = analyse_sections(coords, strain, (-3.0, 3.0), "e_xx")
     assert out.peaks == [[], [], []]
     assert np.abs(out.at_origin).max() < 1e-15 and np.abs(out.peak_value).max() < 1e-15
+
+
+def test_five_targets_per_camera_are_refused_by_the_stereo_match_saying_why():
+    """PTV labels five targets, but a match between cameras by label takes twelve pairs: the refusal says so."""
+    rig, R0, t0 = layout_rig(350.0, np.sqrt(230.0 ** 2 - 175.0 ** 2), np.radians(59.0), 1400.0, (480, 360))
+    labels = np.array([(0, 0), (1, 0), (2, 0), (0, 1), (1, 1)])
+    X = (np.column_stack([labels * 4.0, np.zeros(5)]) @ R0.T) + t0
+    targets = [Targets(cam.project(X), labels, 10.0) for cam in rig.cameras.values()]
+    with pytest.raises(InputError, match="camera right: its 5 labelled dots pair with at most 5 of camera left's 5; a match by label takes 12"):
+        match_labels(rig, targets)

@@ -56,12 +56,13 @@ def match_labels(rig: Rig, targets: list[Targets]) -> np.ndarray:
     # Each dot's (refracted) ray once: the candidate labellings only pair them differently.
     rays = [camera_fluid_rays(cam, rig.cell, t.centroids) for cam, t in zip(rig.cameras.values(), targets)]
     for k, other in enumerate(targets[1:], start=1):
-        best = (np.inf, None)
+        best, most = (np.inf, None), 0
         for rot in _ROTATIONS:
             lab = other.labels @ rot.T
             for dc in range(-MAX_OFFSET, MAX_OFFSET + 1):
                 for dr in range(-MAX_OFFSET, MAX_OFFSET + 1):
                     ia, ib = _pairs(ref.labels, lab + (dc, dr))
+                    most = max(most, len(ia))
                     if len(ia) < MIN_PAIRS:
                         continue
                     sample = slice(None, None, max(1, len(ia) // 40))
@@ -71,8 +72,12 @@ def match_labels(rig: Rig, targets: list[Targets]) -> np.ndarray:
                     score = np.nanmedian(gap) if np.isfinite(gap).any() else np.inf
                     if score < best[0]:
                         best = (score, (rot, dc, dr))
+        if most < MIN_PAIRS:
+            raise InputError(f"camera {rig.names[k]}: its {len(other.labels)} labelled dots pair with at most {most} of "
+                             f"camera {rig.names[0]}'s {len(ref.labels)}; a match by label takes {MIN_PAIRS}")
         if best[1] is None:
-            raise InputError(f"camera {rig.names[k]}: its dots share no labelled pairs with camera {rig.names[0]}")
+            raise InputError(f"camera {rig.names[k]}: no labelled pair of its dots has rays that meet camera "
+                             f"{rig.names[0]}'s")
         rot, dc, dr = best[1]
         mapped = np.full(len(ref.labels), -1)
         ia, ib = _pairs(ref.labels, other.labels @ rot.T + (dc, dr))
