@@ -26,7 +26,7 @@ from pcstrain.dic.roi import Grid
 from pcstrain.dic.tracking import displacement_at_offset, reference_at
 from pcstrain.errors import InputError
 from pcstrain.imaging.blobs import detect_dots
-from pcstrain.imaging.grid import label_grid
+from pcstrain.imaging.grid import MIN_LATTICE, label_grid
 
 log = logging.getLogger(__name__)
 
@@ -70,8 +70,8 @@ def find_targets(image: np.ndarray, seed: tuple[float, float] | None = None, min
         When too few dots are found or they form no grid.
     """
     blobs = detect_dots(image, min_area=min_area)
-    if len(blobs.areas) < 5:
-        raise InputError(f"PTV: found {len(blobs.areas)} target dots, need at least 5")
+    if len(blobs.areas) < MIN_LATTICE:
+        raise InputError(f"PTV: found {len(blobs.areas)} target dots, need at least {MIN_LATTICE}")
     h, w = np.shape(image)
     seed_xy = np.array([w / 2, h / 2]) if seed is None else np.asarray(seed, float)
     k = int(np.argmin(np.linalg.norm(blobs.centroids - seed_xy, axis=1)))

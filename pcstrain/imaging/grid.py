@@ -34,8 +34,9 @@ COHERENT_TOLERANCE = 0.2
 MIN_COHERENT = 6
 #: In a lattice of MIN_COHERENT dots or fewer every other labelled dot must fit, and at least this
 #: many: one more than the map's three unknowns per pixel coordinate, so that every fit is checked.
-#: Five dots, the fewest PTV takes, is the smallest lattice labelled.
 MIN_COHERENT_SMALL = 4
+#: Fewest dots labelled as a lattice: each fits its map to all the others.
+MIN_LATTICE = MIN_COHERENT_SMALL + 1
 #: Least fraction of a dot's labelled neighbours that must fit its map: where two maps meet at a
 #: kink (a sheared patch), either one fits only part of the neighbours.
 COHERENT_FRACTION = 0.8
@@ -60,7 +61,7 @@ def label_grid(points: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Integer lattice labels (N, 2) relative to ``points[seed]``, and a mask of the dots reached and
     labelled coherently with their neighbours (:func:`coherent_with`); the others' labels are 0."""
     points = np.asarray(points, float)
-    if len(points) < 5:
+    if len(points) < MIN_LATTICE:
         return np.zeros((len(points), 2), np.int64), np.zeros(len(points), bool)
     tree = cKDTree(points)
     e1, e2 = _initial_basis(points, tree, seed)
