@@ -234,7 +234,8 @@ def calibrate_sheet_cmd(
         cameras[name] = fit.camera
         worst = max(worst, fit.rms_px)
         c = fit.camera
-        _say(f"{name}: {det.n} targets, RMS {fit.rms_px:.4f} px, f = ({c.K[0, 0]:.2f}, {c.K[1, 1]:.2f}) px, "
+        left = f" ({det.dropped} more dots found but left unlabelled)" if det.dropped else ""
+        _say(f"{name}: {det.n} targets{left}, RMS {fit.rms_px:.4f} px, f = ({c.K[0, 0]:.2f}, {c.K[1, 1]:.2f}) px, "
              f"centre ({c.center[0]:.2f}, {c.center[1]:.2f}, {c.center[2]:.2f}) mm")
     save_rig(Rig(cameras, rms_px=worst, cell=cell_block), output)
     _say(f"{output}: {len(cameras)} cameras, worst RMS {worst:.4f} px" + (", with cell block" if cell_block else ""))

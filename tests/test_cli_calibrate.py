@@ -1,5 +1,6 @@
 """The calibrate commands: results on disk, and one-line errors for bad input."""
 import json
+import re
 import subprocess
 import sys
 
@@ -56,6 +57,8 @@ def test_calibrate_sheet_and_import(tmp_path, capsys, cell_sheet_images):
                             "--image", f"left={tmp_path / 'left.png'}", "--image", f"right={tmp_path / 'right.png'}",
                             "--cell", "70,80,1.49,1.33", "-o", str(out)], capsys)
     assert code == 0
+    # Dots near the cylinder's silhouette, squeezed, are found but not labelled coherently: the count is said.
+    assert re.search(r"^left: \d+ targets \(\d+ more dots found but left unlabelled\), RMS", stdout, re.M)
     data = json.loads(out.read_text())
     assert list(data["cameras"]) == ["left", "right"]
     assert data["cell"]["r_inner"] == 70 and data["cell"]["n_outside"] == 1.0

@@ -80,3 +80,24 @@ def test_blank_image_is_a_clear_error():
     spec = sheet_from_dict(CELL_SHEET)
     with pytest.raises(InputError, match="blank.png: found 0 dots"):
         detect_sheet(spec, np.full((200, 300), 180.0), "blank.png")
+
+
+def test_dots_left_unlabelled_are_counted(cell_sheet_images):
+    """Every dot found is labelled or counted as left out; stray dots between the lattice's (half a pitch
+    off it on both axes) are left out with the neighbours they make incoherent."""
+    import cv2
+
+    from pcstrain.imaging.blobs import detect_dots
+
+    _, spec, images = cell_sheet_images
+    img = images["left"].astype(float)
+    det = detect_sheet(spec, img)
+    assert det.dropped == len(detect_dots(img).areas) - det.n
+    at = {tuple(np.round(ab / [spec.pitch_s_mm, spec.pitch_z_mm]).astype(int)): uv for ab, uv in zip(det.ab, det.uv)}
+    cells = sorted(at)
+    for i, j in (cells[len(cells) // 3], cells[len(cells) // 2], cells[2 * len(cells) // 3]):
+        x, y = (at[(i, j)] + at[(i + 1, j + 1)]) / 2
+        cv2.circle(img, (int(round(x)), int(round(y))), 5, float(np.percentile(img, 1)), -1)
+    strays = detect_sheet(spec, img)
+    assert strays.dropped == len(detect_dots(img).areas) - strays.n
+    assert strays.dropped >= det.dropped + 3 * 5  # each stray and the dots about it

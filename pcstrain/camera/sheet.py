@@ -148,11 +148,13 @@ def sheet_from_dict(d: dict, src: str = "sheet.json") -> SheetSpec:
 
 @dataclass
 class SheetDetection:
-    """Targets found in one image: sheet coordinates (a, b) in mm, pixels, and dot diameters."""
+    """Targets found in one image: sheet coordinates (a, b) in mm, pixels, dot diameters, and how many
+    dots were found but left unlabelled (incoherent with their neighbours, or off the sheet)."""
 
     ab: np.ndarray
     uv: np.ndarray
     diameters: np.ndarray | None
+    dropped: int = 0
 
     @property
     def n(self) -> int:
@@ -211,7 +213,8 @@ def detect_sheet(spec: SheetSpec, image: np.ndarray, name: str = "image") -> She
     cr, ok = _label_dots(spec, blobs.centroids, blobs.areas, name)
     cr = cr[ok]
     a, b = spec.target_coords(cr[:, 0], cr[:, 1])
-    return SheetDetection(np.column_stack([a, b]), blobs.centroids[ok], spec.dot_diameter(cr[:, 0], cr[:, 1]))
+    return SheetDetection(np.column_stack([a, b]), blobs.centroids[ok], spec.dot_diameter(cr[:, 0], cr[:, 1]),
+                          int(np.sum(~ok)))
 
 
 def projected_dot_bias(camera: Camera, spec: SheetSpec, ab: np.ndarray, diameters: np.ndarray) -> np.ndarray:
