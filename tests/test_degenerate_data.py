@@ -136,3 +136,17 @@ def test_five_targets_per_camera_are_refused_by_the_stereo_match_saying_why():
     targets = [Targets(cam.project(X), labels, 10.0) for cam in rig.cameras.values()]
     with pytest.raises(InputError, match="camera right: its 5 labelled dots pair with at most 5 of camera left's 5; a match by label takes 12"):
         match_labels(rig, targets)
+
+
+def test_a_cloud_given_twice_is_meshed_at_its_distinct_places():
+    """Every point listed twice (a cloud joined with itself): the median nearest-neighbour spacing that
+    sets the longest edge is zero over all points, and every triangle had been cut as a gap."""
+    j, i = np.mgrid[0:15, 0:20]
+    plate = np.column_stack([i.ravel() * 2.0, j.ravel() * 2.0, np.full(i.size, 300.0)])
+    twice = np.concatenate([plate, plate])
+    positions = np.stack([twice, twice * [1.01, 1.0, 1.0]])
+    n = len(twice)
+    field = surface_strain(PointSeries(np.arange(n), positions, np.ones((2, n), bool), np.ones((2, n))), "plane")
+    strained = np.isfinite(field["e_xx"][1])
+    assert strained.sum() == len(plate)  # one copy of each place; the other has no triangle, so no strain
+    np.testing.assert_allclose(field["e_xx"][1][strained], 0.01, atol=1e-12)

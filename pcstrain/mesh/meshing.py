@@ -68,8 +68,10 @@ def _angles_ok(uv: np.ndarray, tri: np.ndarray, min_angle: float) -> np.ndarray:
 
 
 def spacing(uv: np.ndarray) -> float:
-    """Median nearest-neighbour distance of 2-D points."""
-    d, _ = cKDTree(uv).query(uv, k=2)
+    """Median nearest-neighbour distance of 2-D points, over their distinct places: points given twice
+    (a cloud joined with itself) would otherwise make it zero and every edge a gap."""
+    places = np.unique(np.asarray(uv, float), axis=0)
+    d, _ = cKDTree(places).query(places, k=2)
     return float(np.median(d[:, 1]))
 
 
