@@ -1,5 +1,6 @@
-"""Exact data (an image compared with itself, a static target series, a cloud that does not move) keeps every
-point at zero displacement and zero strain: no limit scaled by a statistic of the data may collapse on them."""
+"""Exact data (an image compared with itself, a static target series, a cloud that does not move, a cloud given
+twice) keeps every point at zero displacement and zero strain, or at its exact strain: no limit scaled by a
+statistic of the data may collapse on them."""
 import logging
 
 import cv2
@@ -37,22 +38,15 @@ def test_dic_of_an_image_with_itself_keeps_every_point_at_its_base_subset(tmp_pa
     assert (df.subset == 31).all()
 
 
-def _dots(n_cols: int, n_rows: int, pitch_mm: float = 3.0) -> tuple[Camera, np.ndarray]:
-    cam = Camera(K=[[2000, 0, 319.5], [0, 2000, 239.5], [0, 0, 1]], image_size=(640, 480))
-    j, i = np.mgrid[0:n_rows, 0:n_cols]
-    cent = np.column_stack([i.ravel() * pitch_mm, j.ravel() * pitch_mm])
-    return cam, cent - cent.mean(axis=0)
-
-
-def _dot_image(cam: Camera, cent: np.ndarray, seed: int = 0) -> np.ndarray:
-    return render(cam, Plane(np.eye(3), np.array([0.0, 0.0, 400.0])),
-                  dot_pattern(cent, np.full(len(cent), 1.2), (-40, -30), (40, 30)),
-                  rng=np.random.default_rng(seed), noise=0.0).astype(float)
-
-
 @pytest.fixture(scope="module")
 def dot_image():
-    return _dot_image(*_dots(12, 9))
+    """12 x 9 target dots, noise-free."""
+    cam = Camera(K=[[2000, 0, 319.5], [0, 2000, 239.5], [0, 0, 1]], image_size=(640, 480))
+    j, i = np.mgrid[0:9, 0:12]
+    cent = np.column_stack([i.ravel() * 3.0, j.ravel() * 3.0])
+    return render(cam, Plane(np.eye(3), np.array([0.0, 0.0, 400.0])),
+                  dot_pattern(cent - cent.mean(axis=0), np.full(len(cent), 1.2), (-40, -30), (40, 30)),
+                  rng=np.random.default_rng(0), noise=0.0).astype(float)
 
 
 @pytest.mark.parametrize("refine,reference", [(True, "first"), (True, "previous"), (False, "first")])
@@ -85,6 +79,11 @@ def test_a_static_stereo_target_series_keeps_every_dot_where_it_was():
             np.testing.assert_allclose(frame.points[frame.valid], frames[0].points[frame.valid], atol=1e-5)
 
 
+def _plate() -> np.ndarray:
+    j, i = np.mgrid[0:15, 0:20]
+    return np.column_stack([i.ravel() * 2.0, j.ravel() * 2.0, np.full(i.size, 300.0)])
+
+
 def _static(points: np.ndarray, frames: int = 4) -> PointSeries:
     n = len(points)
     return PointSeries(np.arange(n), np.repeat(points[None], frames, axis=0), np.ones((frames, n), bool),
@@ -93,10 +92,8 @@ def _static(points: np.ndarray, frames: int = 4) -> PointSeries:
 
 @pytest.mark.parametrize("measure", ["stretch", "green", "log", "small"])
 def test_a_flat_cloud_that_does_not_move_has_zero_strain_everywhere(measure, caplog):
-    j, i = np.mgrid[0:15, 0:20]
-    plate = np.column_stack([i.ravel() * 2.0, j.ravel() * 2.0, np.full(i.size, 300.0)])
     with caplog.at_level(logging.WARNING):
-        field = surface_strain(_static(plate), "plane", measure)
+        field = surface_strain(_static(_plate()), "plane", measure)
     assert not np.isnan(field.values).any()
     assert np.abs(field.values).max() < 1e-12
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
@@ -113,7 +110,6 @@ def test_a_cylinder_that_does_not_move_has_zero_zone_strains_and_no_warning(capl
         for series in (zone.axial, zone.axial_fit, zone.radial_fit):
             assert np.abs(series).max() < 1e-12
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
-
 
 
 def test_contact_patch_sections_of_a_frame_without_strain_have_no_peaks():
@@ -134,15 +130,15 @@ def test_five_targets_per_camera_are_refused_by_the_stereo_match_saying_why():
     labels = np.array([(0, 0), (1, 0), (2, 0), (0, 1), (1, 1)])
     X = (np.column_stack([labels * 4.0, np.zeros(5)]) @ R0.T) + t0
     targets = [Targets(cam.project(X), labels, 10.0) for cam in rig.cameras.values()]
-    with pytest.raises(InputError, match="camera right: its 5 labelled dots pair with at most 5 of camera left's 5; a match by label takes 12"):
+    with pytest.raises(InputError, match="camera right: its 5 labelled dots pair with at most 5 of camera left's 5; "
+                                         "a match by label takes 12"):
         match_labels(rig, targets)
 
 
 def test_a_cloud_given_twice_is_meshed_at_its_distinct_places():
     """Every point listed twice (a cloud joined with itself): the median nearest-neighbour spacing that
     sets the longest edge is zero over all points, and every triangle had been cut as a gap."""
-    j, i = np.mgrid[0:15, 0:20]
-    plate = np.column_stack([i.ravel() * 2.0, j.ravel() * 2.0, np.full(i.size, 300.0)])
+    plate = _plate()
     twice = np.concatenate([plate, plate])
     positions = np.stack([twice, twice * [1.01, 1.0, 1.0]])
     n = len(twice)

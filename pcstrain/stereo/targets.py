@@ -73,8 +73,8 @@ def match_labels(rig: Rig, targets: list[Targets]) -> np.ndarray:
                     if score < best[0]:
                         best = (score, (rot, dc, dr))
         if most < MIN_PAIRS:
-            raise InputError(f"camera {rig.names[k]}: its {len(other.labels)} labelled dots pair with at most {most} of "
-                             f"camera {rig.names[0]}'s {len(ref.labels)}; a match by label takes {MIN_PAIRS}")
+            raise InputError(f"camera {rig.names[k]}: its {len(other.labels)} labelled dots pair with at most "
+                             f"{most} of camera {rig.names[0]}'s {len(ref.labels)}; a match by label takes {MIN_PAIRS}")
         if best[1] is None:
             raise InputError(f"camera {rig.names[k]}: no labelled pair of its dots has rays that meet camera "
                              f"{rig.names[0]}'s")
