@@ -159,10 +159,14 @@ def test_hybrid_previous_reference_follows_a_rotation_frame_0_cannot():
     assert good(err["first"]) < 25
 
 
-def test_five_targets_are_found_labelled_and_tracked():
-    """Five targets, the fewest PTV takes, in two rows of 3 and 2: all labelled and tracked through a 2 px shift."""
+@pytest.mark.parametrize("layout", [((0, 0), (1, 0), (2, 0), (0, 1), (1, 1)), ((0, 0), (1, 0), (2, 0), (1, 1), (1, 2))])
+def test_five_targets_are_found_labelled_and_tracked(layout):
+    """Five targets, the fewest PTV takes, in rows of 3 and 2 or in a T: all labelled and tracked through a
+    2 px shift. The T's dot nearest the image centre, the middle of its stem, has no neighbour across its
+    nearest one, so the labels grow from the next nearest."""
     cam = Camera(K=[[2000, 0, 99.5], [0, 2000, 79.5], [0, 0, 1]], image_size=(200, 160))
-    cent = np.array([(0, 0), (1, 0), (2, 0), (0, 1), (1, 1)], float) * 3.0 - (3.0, 1.5)
+    cent = np.array(layout, float) * 3.0
+    cent -= cent.mean(axis=0)
     frames, truth = [], []
     for k, shift in enumerate((0.0, 0.4)):
         t = np.array([shift, 0.0, 400.0])

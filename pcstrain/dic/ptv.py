@@ -36,6 +36,9 @@ MODE_TEXT = {LOST: "lost", PTV_DIC: "blob + DIC", DIC_ONLY: "DIC only (no blob)"
 
 #: Fewest of the detected dots that must fall on one lattice for the image to be a target membrane.
 MIN_LATTICE_FRACTION = 0.5
+#: Dots tried in turn as the seed of the labels, nearest the seed pixel first: a dot with no neighbour
+#: across its nearest one (the stem of a T of five targets) takes a diagonal for a grid axis.
+SEEDS_TRIED = MIN_LATTICE
 #: The DIC result must stay within this distance (px) of the blob centroid guide.
 GUIDE_WINDOW = 1.0
 
@@ -56,7 +59,8 @@ def find_targets(image: np.ndarray, seed: tuple[float, float] | None = None, min
     ----------
     image : (H, W) ndarray
     seed : (float, float), optional
-        Labels count from the dot nearest this pixel (default: the image centre).
+        Labels count from the dot nearest this pixel (default: the image centre), or from the
+        next nearest where that dot's growth does not take (up to :data:`SEEDS_TRIED` dots).
     min_area : float
         Smallest blob area, px².
 
@@ -74,9 +78,11 @@ def find_targets(image: np.ndarray, seed: tuple[float, float] | None = None, min
         raise InputError(f"PTV: found {len(blobs.areas)} target dots, need at least {MIN_LATTICE}")
     h, w = np.shape(image)
     seed_xy = np.array([w / 2, h / 2]) if seed is None else np.asarray(seed, float)
-    k = int(np.argmin(np.linalg.norm(blobs.centroids - seed_xy, axis=1)))
-    labels, reached = label_grid(blobs.centroids, k)
-    if reached.mean() < MIN_LATTICE_FRACTION:
+    for k in np.argsort(np.linalg.norm(blobs.centroids - seed_xy, axis=1), kind="stable")[:SEEDS_TRIED]:
+        labels, reached = label_grid(blobs.centroids, int(k))
+        if reached.mean() >= MIN_LATTICE_FRACTION:
+            break
+    else:
         raise InputError(f"PTV: only {int(reached.sum())} of {len(reached)} dots form a regular grid; the image does not "
                          f"look like a target-dot membrane (use `mode` dic for speckle)")
     d, _ = cKDTree(blobs.centroids).query(blobs.centroids, k=2)
