@@ -146,3 +146,19 @@ def test_a_cloud_given_twice_is_meshed_at_its_distinct_places():
     strained = np.isfinite(field["e_xx"][1])
     assert strained.sum() == len(plate)  # one copy of each place; the other has no triangle, so no strain
     np.testing.assert_allclose(field["e_xx"][1][strained], 0.01, atol=1e-12)
+
+
+def test_speckle_rating_names_an_axis_without_texture_and_a_constant_image():
+    """Stripes along x have no gradient along y: the rating said a noise floor of ~1e14 px as if a number,
+    and a constant image divided by zero."""
+    from pcstrain.dic.speckle_quality import assess_speckle
+
+    x = np.arange(256.0)
+    stripes = np.tile(128 + 60 * np.sin(2 * np.pi * x / 7.0), (256, 1))
+    rep = assess_speckle(stripes)
+    assert "no usable texture along y" in rep.verdict and "along x" not in rep.verdict
+    with np.errstate(all="raise"):
+        flat = assess_speckle(np.full((128, 128), 90.0))
+    assert "no usable texture along x and y" in flat.verdict and np.isnan(flat.speckle_size_px)
+    good = assess_speckle(render_speckle(Speckle.random(256, 256, radius=2.0, seed=1), 256, 256))
+    assert "texture" not in good.verdict and good.noise_floor_px < 0.01

@@ -17,6 +17,8 @@ from pcstrain.dic.interpolation import BSplineImage
 #: Ranges a pattern should meet: speckles 3-8 px across, mean gradient >= 10 grey levels/px.
 GOOD_SIZE_PX = (3.0, 8.0)
 GOOD_MIG = 10.0
+#: A predicted noise floor above this (px) along an axis leaves a subset no sub-pixel resolution there.
+MAX_NOISE_PX = 0.1
 
 
 @dataclass
@@ -35,11 +37,14 @@ class SpeckleReport:
 
 
 def speckle_size(image: np.ndarray) -> float:
-    """Diameter (px) where the radially averaged normalised autocorrelation drops to 0.5."""
+    """Diameter (px) where the radially averaged normalised autocorrelation drops to 0.5 (NaN for
+    a constant image, which has no speckles)."""
     img = np.asarray(image, float)
     img = img - img.mean()
     F = np.fft.rfft2(img)
     ac = np.fft.irfft2(np.abs(F) ** 2, s=img.shape)
+    if not ac.flat[0] > 0:
+        return float("nan")
     ac = np.fft.fftshift(ac) / ac.flat[0]
     cy, cx = np.array(ac.shape) // 2
     reach = min(cy, cx, 64)
@@ -59,9 +64,16 @@ def assess_speckle(image: np.ndarray, subset: int = 31, noise_sigma: float = 1.0
     core = (slice(4, -4), slice(4, -4))
     mig = float(np.mean(np.hypot(gx[core], gy[core])))
     rx, ry = float(np.sqrt(np.mean(gx[core] ** 2))), float(np.sqrt(np.mean(gy[core] ** 2)))
-    floor = float(np.sqrt(2) * noise_sigma / (subset * min(rx, ry)))
+    # Per axis: a pattern textured along one axis only matches nothing along the other.
+    floors = {axis: float(np.sqrt(2) * noise_sigma / (subset * r)) if r > 0 else float("inf")
+              for axis, r in (("x", rx), ("y", ry))}
+    floor = max(floors.values())
     size = speckle_size(img)
     problems = []
+    blind = [axis for axis, f in floors.items() if not f <= MAX_NOISE_PX]
+    if blind:
+        problems.append(f"no usable texture along {' and '.join(blind)} (predicted noise "
+                        + ", ".join(f"{floors[a]:.3g} px" for a in blind) + ")")
     if size < GOOD_SIZE_PX[0]:
         problems.append(f"speckles too small ({size:.1f} px): aliasing will bias sub-pixel results")
     elif size > GOOD_SIZE_PX[1]:
