@@ -135,16 +135,18 @@ def test_five_targets_per_camera_are_refused_by_the_stereo_match_saying_why():
         match_labels(rig, targets)
 
 
-def test_a_cloud_given_twice_is_meshed_at_its_distinct_places():
+def test_a_cloud_given_twice_is_meshed_at_its_distinct_places(caplog):
     """Every point listed twice (a cloud joined with itself): the median nearest-neighbour spacing that
     sets the longest edge is zero over all points, and every triangle had been cut as a gap."""
     plate = _plate()
     twice = np.concatenate([plate, plate])
     positions = np.stack([twice, twice * [1.01, 1.0, 1.0]])
     n = len(twice)
-    field = surface_strain(PointSeries(np.arange(n), positions, np.ones((2, n), bool), np.ones((2, n))), "plane")
+    with caplog.at_level(logging.WARNING, logger="pcstrain"):
+        field = surface_strain(PointSeries(np.arange(n), positions, np.ones((2, n), bool), np.ones((2, n))), "plane")
     strained = np.isfinite(field["e_xx"][1])
     assert strained.sum() == len(plate)  # one copy of each place; the other has no triangle, so no strain
+    assert f"{len(plate)} points lie exactly where another one does and get no strain" in caplog.text
     np.testing.assert_allclose(field["e_xx"][1][strained], 0.01, atol=1e-12)
 
 

@@ -8,12 +8,15 @@ resolution for noise.
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 
 from pcstrain.errors import InputError
+
+log = logging.getLogger(__name__)
 
 #: Triangles with a smallest angle below this (degrees) are slivers.
 MIN_ANGLE_DEG = 15.0
@@ -88,6 +91,12 @@ def delaunay_mesh(uv: np.ndarray, valid: np.ndarray | None = None, min_angle: fl
     if np.linalg.matrix_rank(sub - sub.mean(axis=0), tol=1e-9 * np.ptp(sub).max()) < 2:
         raise InputError("mesh: the points are collinear in the surface, no triangle can be formed")
     tri = idx[Delaunay(sub).simplices]
+    _, inverse, counts = np.unique(sub, axis=0, return_inverse=True, return_counts=True)
+    if (counts > 1).any():
+        # Delaunay meshes one point of each place: the others get no triangle, so no strain.
+        lost = np.intersect1d(idx[counts[inverse.ravel()] > 1], np.setdiff1d(idx, tri))
+        log.warning("mesh: %d points lie exactly where another one does and get no strain (the first by index in the cloud: %s)",
+                    len(lost), ", ".join(str(i) for i in lost[:5]))
     h = spacing(sub)
     edges = np.stack([np.linalg.norm(uv[tri[:, i]] - uv[tri[:, (i + 1) % 3]], axis=1) for i in range(3)], axis=1)
     keep = (edges.max(axis=1) <= max_edge_factor * h) & _angles_ok(uv, tri, min_angle)
