@@ -256,25 +256,110 @@ def _pass(coef, w, interp, window, half, order, p, cx, cy, ref, gx, gy, rx, ry, 
 
 
 @numba.njit(cache=True, inline="always", fastmath=_FAST)
+def _key(x0, x1, x2, y0, y1, y2, half, ii):
+    """Where pixel ii of a row takes its taps: floor(x) - ii and floor(y)."""
+    i = float(ii - half)
+    return int(np.floor(x0 + i * (x1 + i * x2))) - ii, int(np.floor(y0 + i * (y1 + i * y2)))
+
+
+@numba.njit(cache=True, inline="always", fastmath=_FAST)
+def _run_end(x0, x1, x2, y0, y1, y2, half, lo, hi):
+    """The last pixel of lo..hi whose taps are those of pixel lo shifted by its index, by bisection:
+    both keys are monotone there (no vertex of the warp's quadratics lies inside)."""
+    kx, ky = _key(x0, x1, x2, y0, y1, y2, half, lo)
+    ex, ey = _key(x0, x1, x2, y0, y1, y2, half, hi)
+    if ex == kx and ey == ky:
+        return hi
+    while hi - lo > 1:
+        m = (lo + hi) // 2
+        ex, ey = _key(x0, x1, x2, y0, y1, y2, half, m)
+        if ex == kx and ey == ky:
+            lo = m
+        else:
+            hi = m
+    return lo
+
+
+@numba.njit(cache=True, inline="always", fastmath=_FAST)
+def _vertex(a1, a2, half, side):
+    """The last pixel before the vertex of i -> a1 i + a2 i^2 (side if there is none inside the row)."""
+    if a2 == 0.0:
+        return side
+    t = -a1 / (2.0 * a2) + half
+    return int(np.floor(t)) if 0.0 <= t < side else side
+
+
+@numba.njit(cache=True, inline="always", fastmath=_FAST)
+def _span(coef, o0, w, interp, order, lo, hi, keep, masked, ax, bx, cx_, ay, by, cy_, i, rr, rgx, rgy, c0, fm, sums):
+    """Add pixels lo..hi-1 of a run (taps at flat offset o0 + ii) to ``sums``; with ``masked`` only
+    those from ``keep`` on. Fractions x - floor(x) = ax + i (bx + i cx_) (y likewise) are polynomials
+    in i, so the loop holds no floor and its loads are contiguous: it runs four pixels a step."""
+    uw1 = np.uint64(w)
+    uw2 = np.uint64(2 * w)
+    uw3 = np.uint64(3 * w)
+    uw4 = np.uint64(4 * w)
+    uw5 = np.uint64(5 * w)
+    s0, s1, s2, a0, a1, a2, b0, b1, b2 = sums
+    for ii in range(lo, hi):
+        o = o0 + np.uint64(ii)
+        tx = ax + i * (bx + i * cx_)
+        ty = ay + i * (by + i * cy_)
+        if interp == 5:
+            u0, u1, u2, u3, u4, u5 = quintic_weights(tx)
+            v0, v1, v2, v3, v4, v5 = quintic_weights(ty)
+            g = v0 * _row5(coef, o, u0, u1, u2, u3, u4, u5)
+            g += v1 * _row5(coef, o + uw1, u0, u1, u2, u3, u4, u5)
+            g += v2 * _row5(coef, o + uw2, u0, u1, u2, u3, u4, u5)
+            g += v3 * _row5(coef, o + uw3, u0, u1, u2, u3, u4, u5)
+            g += v4 * _row5(coef, o + uw4, u0, u1, u2, u3, u4, u5)
+            g += v5 * _row5(coef, o + uw5, u0, u1, u2, u3, u4, u5)
+            g *= 1.0 / 14400.0  # the weights' scale, squared
+        else:
+            u0, u1, u2, u3 = cubic_weights(tx)
+            v0, v1, v2, v3 = cubic_weights(ty)
+            g = v0 * _row3(coef, o, u0, u1, u2, u3)
+            g += v1 * _row3(coef, o + uw1, u0, u1, u2, u3)
+            g += v2 * _row3(coef, o + uw2, u0, u1, u2, u3)
+            g += v3 * _row3(coef, o + uw3, u0, u1, u2, u3)
+            g *= 1.0 / 36.0
+        g -= fm
+        if masked:
+            g *= 1.0 if ii >= keep else 0.0
+        c = c0 + ii
+        s0 += g
+        s1 += g * g
+        s2 += (rr[c] - fm) * g
+        gx_ = rgx[c] * g
+        gy_ = rgy[c] * g
+        a0 += gx_
+        a1 += gx_ * i
+        b0 += gy_
+        b1 += gy_ * i
+        if order == 2:
+            a2 += gx_ * i * i
+            b2 += gy_ * i * i
+        i += 1.0
+    return s0, s1, s2, a0, a1, a2, b0, b1, b2
+
+
+@numba.njit(cache=True, inline="always", fastmath=_FAST)
 def _sweep(coef, w, interp, window, half, order, p, cx, cy, ref, gx, gy, rx, ry, fm, acc):
     """One pass over the warped subset: samples g of the current image and the sums
     acc = (sum g, sum g^2, sum f g, sum fx g phi_a ..., sum fy g phi_a ...), with f = ref - fm the
     zero-mean reference subset at crop pixel (rx, ry), fx, fy its gradients, and g less ``fm``
     (which keeps the sums well conditioned). (cx, cy): subset centre in the current crop's
     pixels. Returns False if a sample falls outside ``window``; every row is checked before it
-    is sampled, so the sampling loop has no exit."""
+    is sampled, so the sampling loop has no exit.
+
+    Each row is cut into runs of pixels whose taps are the same shifted by the pixel's index
+    (a first-order warp of small strain and rotation: one run, or two); a run is sampled four
+    pixels a step (:func:`_span`), its last few as four ending at its end, those done already
+    weighted zero."""
     side = 2 * half + 1
     nb = 3 if order == 1 else 6
     for a in range(acc.size):
         acc[a] = 0.0
     tap = 2 if interp == 5 else 1
-    # Unsigned tap offsets (every tap lies inside the window): no negative-index wraparound per
-    # tap, which is a tenth of the pass.
-    uw1 = np.uint64(w)
-    uw2 = np.uint64(2 * w)
-    uw3 = np.uint64(3 * w)
-    uw4 = np.uint64(4 * w)
-    uw5 = np.uint64(5 * w)
     for jj in range(side):
         j = float(jj - half)
         x0, x1, x2, y0, y1, y2 = _row_warp(p, order, cx, cy, j)
@@ -284,54 +369,31 @@ def _sweep(coef, w, interp, window, half, order, p, cx, cy, ref, gx, gy, rx, ry,
         rr = ref[ry - half + jj]
         rgx = gx[ry - half + jj]
         rgy = gy[ry - half + jj]
-        s0 = 0.0
-        s1 = 0.0
-        s2 = 0.0
-        a0 = 0.0
-        a1 = 0.0
-        a2 = 0.0
-        b0 = 0.0
-        b1 = 0.0
-        b2 = 0.0
-        for ii in range(side):
-            i = float(ii - half)
-            x = x0 + i * (x1 + i * x2)
-            y = y0 + i * (y1 + i * y2)
-            fxf = np.floor(x)
-            fyf = np.floor(y)
-            o = np.uint64((int(fyf) - tap) * w + int(fxf) - tap)
-            if interp == 5:
-                u0, u1, u2, u3, u4, u5 = quintic_weights(x - fxf)
-                v0, v1, v2, v3, v4, v5 = quintic_weights(y - fyf)
-                g = v0 * _row5(coef, o, u0, u1, u2, u3, u4, u5)
-                g += v1 * _row5(coef, o + uw1, u0, u1, u2, u3, u4, u5)
-                g += v2 * _row5(coef, o + uw2, u0, u1, u2, u3, u4, u5)
-                g += v3 * _row5(coef, o + uw3, u0, u1, u2, u3, u4, u5)
-                g += v4 * _row5(coef, o + uw4, u0, u1, u2, u3, u4, u5)
-                g += v5 * _row5(coef, o + uw5, u0, u1, u2, u3, u4, u5)
-                g *= 1.0 / 14400.0  # the weights' scale, squared
-            else:
-                u0, u1, u2, u3 = cubic_weights(x - fxf)
-                v0, v1, v2, v3 = cubic_weights(y - fyf)
-                g = v0 * _row3(coef, o, u0, u1, u2, u3)
-                g += v1 * _row3(coef, o + uw1, u0, u1, u2, u3)
-                g += v2 * _row3(coef, o + uw2, u0, u1, u2, u3)
-                g += v3 * _row3(coef, o + uw3, u0, u1, u2, u3)
-                g *= 1.0 / 36.0
-            c = rx - half + ii
-            g -= fm
-            s0 += g
-            s1 += g * g
-            s2 += (rr[c] - fm) * g
-            gx_ = rgx[c] * g
-            gy_ = rgy[c] * g
-            a0 += gx_
-            a1 += gx_ * i
-            b0 += gy_
-            b1 += gy_ * i
-            if order == 2:
-                a2 += gx_ * i * i
-                b2 += gy_ * i * i
+        # Taps move monotonically between the vertices of the warp's quadratics (none at first order).
+        vx = _vertex(x1 - 1.0, x2, half, side)
+        vy = _vertex(y1, y2, half, side)
+        sums = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        lo = 0
+        while lo < side:
+            stop = side - 1
+            if lo <= vx < stop:
+                stop = vx
+            if lo <= vy < stop:
+                stop = vy
+            hi = _run_end(x0, x1, x2, y0, y1, y2, half, lo, stop)
+            dx, iy = _key(x0, x1, x2, y0, y1, y2, half, lo)
+            o0 = np.uint64((iy - tap) * w + dx - tap)
+            ax = x0 - float(dx + half)
+            ay = y0 - float(iy)
+            n = hi + 1 - lo
+            q = hi + 1 if n < 4 else lo + (n & ~3)
+            sums = _span(coef, o0, w, interp, order, lo, q, lo, False, ax, x1 - 1.0, x2, ay, y1, y2,
+                         float(lo - half), rr, rgx, rgy, rx - half, fm, sums)
+            if q <= hi:
+                sums = _span(coef, o0, w, interp, order, hi - 3, hi + 1, q, True, ax, x1 - 1.0, x2, ay, y1, y2,
+                             float(hi - 3 - half), rr, rgx, rgy, rx - half, fm, sums)
+            lo = hi + 1
+        s0, s1, s2, a0, a1, a2, b0, b1, b2 = sums
         acc[0] += s0
         acc[1] += s1
         acc[2] += s2
