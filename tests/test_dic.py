@@ -283,3 +283,39 @@ def test_current_coefficients_are_made_once_when_the_field_reaches_the_image_edg
     assert len(made) == 1
     inner = res.valid[res.centres[:, 0] < n - 25]
     assert inner.all() and np.nanmax(np.abs(res.u - 1.6)) < 0.02 and np.nanmax(np.abs(res.v + 1.3)) < 0.02
+
+
+@pytest.mark.parametrize("interp", [3, 5])
+@pytest.mark.parametrize("order", [1, 2])
+def test_subset_pass_sums_equal_pixel_by_pixel_samples(interp, order):
+    """One IC-GN pass's sums over a warped subset equal those of the interpolant sampled pixel by
+    pixel, on random coefficients and warps whose taps change along rows (strain, rotation, the
+    vertex of a quadratic inside a row) as well as on whole-pixel shifts."""
+    from pcstrain.dic.icgn import _pass, basis, n_params
+
+    rng = np.random.default_rng(7)
+    coef = rng.normal(size=(90, 100))
+    ref, gx, gy = (rng.normal(size=(40, 40)) for _ in range(3))
+    half, rx, ry, fm = 7, 20, 19, 0.3
+    window = np.array([2, 2, 95, 85], np.int64)
+    npar = n_params(order)
+    nb = npar // 2
+    spline = BSplineImage(coef, interp)
+    d = np.arange(-half, half + 1.0)
+    dy, dx = (a.ravel() for a in np.meshgrid(d, d, indexing="ij"))
+    phi = np.column_stack([w * dx ** i * dy ** j for w, i, j in basis(order)])
+    sl = np.s_[ry - half:ry + half + 1, rx - half:rx + half + 1]
+    f, fx, fy = ref[sl].ravel() - fm, gx[sl].ravel(), gy[sl].ravel()
+    for scale in (0.0, 0.02, 0.1):
+        for _ in range(20):
+            p = rng.normal(0.0, scale, npar)
+            p[0], p[nb] = rng.uniform(-3, 3, 2) if scale else rng.integers(-3, 3, 2)
+            cx, cy = 50.0, 45.0
+            u = phi @ p[:nb]
+            v = phi @ p[nb:]
+            g = spline.sample(cx + dx + u, cy + dy + v) - fm
+            expected = np.r_[g.sum(), g @ g, f @ g, (fx * g) @ phi, (fy * g) @ phi]
+            acc = np.empty(3 + npar)
+            assert _pass(coef.ravel(), coef.shape[1], interp, window, half, order, p, cx, cy, ref, gx, gy, rx, ry, fm,
+                         acc)
+            np.testing.assert_allclose(acc, expected, rtol=1e-11, atol=1e-9 * np.abs(expected).max())
