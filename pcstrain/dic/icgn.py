@@ -244,8 +244,8 @@ def _row_inside(a0, a1, a2, half, lo, hi):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _pass(coef, w, interp, window, half, order, p, cx, cy, ref, gx, gy, rx, ry, fm, acc):
-    """:func:`_sweep` compiled once per interpolation and warp order, each a constant there: with
-    the sampling loop free of their branches it takes 0.6 of the time."""
+    """:func:`_sweep` compiled once per interpolation and warp order, each a constant there, so its
+    sampling loop holds no branch on them (and numba can vectorise it)."""
     if interp == 5:
         if order == 1:
             return _sweep(coef, w, 5, window, half, 1, p, cx, cy, ref, gx, gy, rx, ry, fm, acc)
@@ -264,12 +264,12 @@ def _key(x0, x1, x2, y0, y1, y2, half, ii):
 
 @numba.njit(cache=True, inline="always", fastmath=_FAST)
 def _run_end(x0, x1, x2, y0, y1, y2, half, lo, hi):
-    """The last pixel of lo..hi whose taps are those of pixel lo shifted by its index, by bisection:
-    both keys are monotone there (no vertex of the warp's quadratics lies inside)."""
+    """The last pixel of lo..hi whose taps are those of pixel lo shifted by its index, by bisection
+    (both keys are monotone there: no vertex of the warp's quadratics lies inside), and lo's key."""
     kx, ky = _key(x0, x1, x2, y0, y1, y2, half, lo)
     ex, ey = _key(x0, x1, x2, y0, y1, y2, half, hi)
     if ex == kx and ey == ky:
-        return hi
+        return hi, kx, ky
     while hi - lo > 1:
         m = (lo + hi) // 2
         ex, ey = _key(x0, x1, x2, y0, y1, y2, half, m)
@@ -277,7 +277,7 @@ def _run_end(x0, x1, x2, y0, y1, y2, half, lo, hi):
             lo = m
         else:
             hi = m
-    return lo
+    return lo, kx, ky
 
 
 @numba.njit(cache=True, inline="always", fastmath=_FAST)
@@ -380,8 +380,7 @@ def _sweep(coef, w, interp, window, half, order, p, cx, cy, ref, gx, gy, rx, ry,
                 stop = vx
             if lo <= vy < stop:
                 stop = vy
-            hi = _run_end(x0, x1, x2, y0, y1, y2, half, lo, stop)
-            dx, iy = _key(x0, x1, x2, y0, y1, y2, half, lo)
+            hi, dx, iy = _run_end(x0, x1, x2, y0, y1, y2, half, lo, stop)
             o0 = np.uint64((iy - tap) * w + dx - tap)
             ax = x0 - float(dx + half)
             ay = y0 - float(iy)
