@@ -107,12 +107,17 @@ def host_threads(client) -> dict[str, int]:
 
 
 def use_core_share(totals: dict[str, int]) -> None:
-    """On a worker: give numba this task's share of the host's cores (at least one thread)."""
+    """On a worker: give numba and OpenCV this task's share of the host's cores (at least one thread).
+
+    OpenCV's filters (the current images' prefilter) would otherwise run on every core in every worker.
+    """
+    import cv2
     import numba
     from distributed import get_worker
 
     worker = get_worker()
     host = worker.address.rpartition("://")[2].rpartition(":")[0]
     slots = totals.get(host, worker.state.nthreads)
-    cores = usable_cores()
-    numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS, cores // max(slots, 1))))
+    share = max(1, usable_cores() // max(slots, 1))
+    numba.set_num_threads(min(numba.config.NUMBA_NUM_THREADS, share))
+    cv2.setNumThreads(share)
