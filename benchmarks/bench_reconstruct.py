@@ -6,8 +6,9 @@ over a series of N and 2N frames with 1 and 2 workers, every worker on one numba
 the ratio shows how frames scale with processes, not with numba's threads): over the whole
 series, and in the steady state: the rate at which the 2N-frame run saves frames once every
 worker has done its first two (without frame 0, the cluster's start-up and the outputs written
-at the end; one process makes its frames' outputs at the end, the workers with each frame), and
-the slope from N to 2N frames.
+at the end), and the slope from N to 2N frames. The workers make each frame's output pieces with
+the frame, one process makes them at the end: the steady state of one process counts the time
+its pieces took per frame, so that both count the same work.
 
 Memory (``--memory``): peak RSS of ``reconstruct_series`` on 2 MP (1600 x 1200) frames,
 each run in a fresh process, for a short and a long series: the peak must not grow
@@ -80,7 +81,7 @@ def speed(n_frames: int) -> None:
     import pcstrain.pipeline.run as run
     import pcstrain.stereo.reconstruct as rc
 
-    spent = {"stereo": 0.0, "coefficients": 0.0, "outputs": 0.0}
+    spent = {"stereo": 0.0, "coefficients": 0.0, "outputs": 0.0, "pieces": 0.0}
 
     def timer(owner, name: str, key: str):
         """Wrap owner.name to add its wall time to spent[key]; returns the original."""
@@ -108,39 +109,48 @@ def speed(n_frames: int) -> None:
           f"~10,000): 2-D matches {t_frame - spent['stereo']:.2f} s (of it the current images' prefilter and "
           f"B-spline coefficients {spent['coefficients']:.2f} s), rays + triangulation {spent['stereo']:.3f} s")
     write_outputs = timer(run, "write_outputs", "outputs")
+    frame_pieces = timer(run, "frame_pieces", "pieces")  # the pieces made in this process (not the workers')
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         frames = write_series(tmp, images, 2 * n_frames, distinct=n_frames)
-        seconds, cpu, done = {}, {}, {}
-        numba.set_num_threads(1)  # one thread per worker, also for the single in-process worker
+        seconds, cpu, done, pieces = {}, {}, {}, {}
+        # One thread per worker, also for the single in-process worker (dask's take their share of the cores).
+        numba.set_num_threads(1)
+        cv2.setNumThreads(1)
         for workers in (1, 2):
             for n in (n_frames, 2 * n_frames):
                 t, c, a = time.perf_counter(), time.process_time(), _all_cpu()
-                spent["outputs"] = 0.0
+                spent["outputs"] = spent["pieces"] = 0.0
                 stamps = done[workers, n] = []  # when each frame after frame 0 was saved
                 reconstruct_series(rig, frames[:n], tmp / f"out{workers}_{n}", DICSettings(step=10), workers=workers,
                                    progress=lambda k, total, stamps=stamps: stamps.append(time.perf_counter()))
                 seconds[workers, n] = dt = time.perf_counter() - t
                 cpu[workers, n] = _all_cpu() - a
+                pieces[workers, n] = spent["pieces"]
                 print(f"{n} frames with {workers} worker(s), one numba thread each: {dt:.1f} s = {60 * n / dt:.0f} "
                       f"frames/min, {cpu[workers, n]:.1f} s CPU over all processes ({time.process_time() - c:.1f} s "
-                      f"in this one; of it writing the outputs {spent['outputs']:.1f} s)")
-        run.write_outputs = write_outputs
+                      f"in this one; of it writing the outputs {spent['outputs']:.1f} s, of that making frames' "
+                      f"pieces {spent['pieces']:.1f} s)")
+        run.write_outputs, run.frame_pieces = write_outputs, frame_pieces
         whole = {n: seconds[1, n] / seconds[2, n] for n in (n_frames, 2 * n_frames)}
         # The slope from N to 2N frames: frame 0, the cluster's start and other fixed costs cancel (but two
         # whole runs' noise adds up in it).
         steady = {w: 60 * n_frames / (seconds[w, 2 * n_frames] - seconds[w, n_frames]) for w in (1, 2)}
         # The rate at which frames are saved once every worker has done its first two (its start-up paid),
         # in the 2N-frame run: the steady state of one run, free of frame 0, the cluster's start and the end.
-        rate = {}
+        # Each frame's pieces made in this process at the end (all of one process's, frame 0's of the workers'
+        # run) are counted in its frame's time, as the workers count theirs.
+        rate, own = {}, {}
         for w in (1, 2):
             t = done[w, 2 * n_frames][2 * w - 1:]
-            rate[w] = 60 * (len(t) - 1) / (t[-1] - t[0])
+            own[w] = (pieces[1, 2 * n_frames] - pieces[2, 2 * n_frames]) / (2 * n_frames - 1) if w == 1 else 0.0
+            rate[w] = 60 / ((t[-1] - t[0]) / (len(t) - 1) + own[w])
         print(f"2 workers / 1 worker over the whole series: {whole[n_frames]:.2f}x ({n_frames} frames), "
               f"{whole[2 * n_frames]:.2f}x ({2 * n_frames} frames)")
         print(f"slope from {n_frames} to {2 * n_frames} frames: {steady[1]:.0f} and {steady[2]:.0f} frames/min, "
               f"{steady[2] / steady[1]:.2f}x")
-        print(f"steady state (frames saved per minute after each worker's first two, {2 * n_frames} frames): "
+        print(f"steady state (frames saved per minute after each worker's first two, with their pieces: one "
+              f"process's {own[1]:.2f} s per frame, made at the end; {2 * n_frames} frames): "
               f"{rate[1]:.0f} and {rate[2]:.0f} frames/min, 2 workers / 1 worker {rate[2] / rate[1]:.2f}x "
               f"(target >= 1.7x on 2 cores; {os.cpu_count()} cores here)")
         # On a loaded machine the wall times say little; the CPU a steady frame costs over all processes
