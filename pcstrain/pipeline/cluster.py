@@ -76,6 +76,16 @@ def cluster(workers: int = 1, scheduler: str | None = None) -> Iterator[object |
             logger.setLevel(level)
 
 
+#: dask settings of our own local workers. No statistical profiler: its stack sampling (every 10 ms) costs a
+#: share of every task's CPU. Dask's housekeeping beat, which an idle 2-worker cluster spent 67 ms CPU per
+#: second on over its processes (13 ms with these): the event loop's health check every 1 s (was 20 ms), the
+#: system monitor's statistics for dashboards every 5 s without disk counters (was 500 ms), memory checked
+#: every 500 ms (was 100 ms; still often enough for the nanny to stop a runaway task).
+QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                 "distributed.admin.system-monitor.interval": "5s", "distributed.admin.system-monitor.disk": False,
+                 "distributed.worker.memory.monitor-interval": "500ms"}
+
+
 @contextmanager
 def _client(workers: int, scheduler: str | None) -> Iterator[object]:
     from distributed import Client, LocalCluster
@@ -91,8 +101,7 @@ def _client(workers: int, scheduler: str | None) -> Iterator[object]:
         return
     import dask
 
-    # No statistical profiler on our own workers: its stack sampling (every 10 ms) costs a share of every task's CPU.
-    with dask.config.set({"distributed.worker.profile.enabled": False}), \
+    with dask.config.set(QUIET_WORKERS), \
             LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                          silence_logs=logging.ERROR) as local, Client(local) as client:
         yield client
