@@ -79,7 +79,8 @@ def test_from_arrays_marks_nonfinite_invalid():
 
 
 def test_vtp_frames_are_lz4_compressed_and_read_back_exactly(tmp_path):
-    """LZ4, not zlib (a series' VTPs were most of its output-writing time), and every value survives."""
+    """LZ4, not zlib (a series' VTPs were most of its output-writing time), the arrays raw (not base64, a
+    third larger and slower to make), and every value survives."""
     import pyvista as pv
 
     from pcstrain.io.vtk import write_vtp
@@ -88,11 +89,15 @@ def test_vtp_frames_are_lz4_compressed_and_read_back_exactly(tmp_path):
     mesh = pv.PolyData(rng.normal(size=(500, 3)))
     mesh.point_data["zncc"] = rng.random(500)
     mesh.point_data["id"] = np.arange(500, dtype=np.int64) + 2 ** 40
+    mesh.point_data["covariance"] = rng.normal(size=(500, 9))
     path = write_vtp(mesh, tmp_path / "f.vtp")
     assert b'compressor="vtkLZ4DataCompressor"' in path.read_bytes()[:400]
+    # Random doubles do not compress: in base64 they alone would be 4/3 of their bytes.
+    floats = mesh.points.nbytes + 500 * 8 * 10
+    assert path.stat().st_size < 1.25 * floats
     back = pv.read(path)
     assert np.array_equal(back.points, mesh.points)
-    for name in ("zncc", "id"):
+    for name in ("zncc", "id", "covariance"):
         assert np.array_equal(back.point_data[name], mesh.point_data[name])
 
 

@@ -9,6 +9,7 @@ from typing import Iterable
 import numpy as np
 
 from pcstrain._atomic import atomic_open, atomic_path, make_folder
+from pcstrain.errors import InputError
 from pcstrain.render.maps import surface_polydata
 
 
@@ -50,8 +51,19 @@ def vtp_bytes(mesh) -> bytes:
 
 def _save(mesh, path: Path) -> None:
     # LZ4 (read by ParaView since VTK 8): a quarter of zlib's time for ~10 % larger files, and a
-    # series' VTPs are most of its output-writing time.
-    mesh.save(str(path), compression="lz4")
+    # series' VTPs are most of its output-writing time. The arrays go raw after the XML (appended data),
+    # not in base64 inside it as pyvista's save puts them: per 11k-point frame cloud 5 ms CPU for
+    # 2.6 MB, against 28 ms for 3.4 MB.
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
+
+    writer = vtkXMLPolyDataWriter()
+    writer.SetInputData(mesh)
+    writer.SetFileName(str(path))
+    writer.SetCompressorTypeToLZ4()
+    writer.SetDataModeToAppended()
+    writer.EncodeAppendedDataOff()
+    if not writer.Write():
+        raise InputError(f"{path}: cannot write the VTK file")
 
 
 def write_vtk_series(meshes: Iterable, pvd: str | os.PathLike, frames_dir: str) -> Path:

@@ -147,7 +147,7 @@ class FramePieces:
     h5: dict[str, bytes]
 
     #: Bumped whenever what goes into the pieces changes, so that pieces saved before are made again.
-    FORMAT = 2
+    FORMAT = 3
 
 
 #: A frame's optional arrays (subset DIC's uncertainties, adaptive subset sizes, target dots' tracking modes),
