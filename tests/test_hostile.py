@@ -511,7 +511,7 @@ def test_calibrate_sheet_hostile(files, tmp_path, capsys, monkeypatch):
 
     cam = load_rig(files / "rig" / "calibration.json").cameras["left"]
     fit = type("Fit", (), {"camera": cam, "rms_px": 0.1})
-    det = type("Det", (), {"n": 10})
+    det = type("Det", (), {"n": 10, "dropped": 0})
     monkeypatch.setattr(sheet, "calibrate_sheet_image", lambda *a, **k: (fit, det))
     _check_interrupt_keeps_previous(base + ["--image", f"a={img}", "--cell", "70,80,1.49,1.33"], tmp_path, capsys,
                                     monkeypatch)
