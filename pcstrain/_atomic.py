@@ -206,6 +206,12 @@ def atomic_path(path: str | os.PathLike, keep: bool = False) -> Iterator[Path]:
         _OPEN.set(_OPEN.get() - {final})  # not a token reset: writes may close out of order
 
 
+def atomic_write(path: str | os.PathLike, data: bytes, keep: bool = False) -> None:
+    """``data`` as the file ``path``, atomically (:func:`atomic_path`)."""
+    with atomic_path(path, keep) as tmp:
+        tmp.write_bytes(data)
+
+
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike, mode: str = "w", keep: bool = False, **kwargs) -> Iterator[IO]:
     """Open a temporary file beside ``path``; on clean exit it replaces ``path``."""

@@ -385,7 +385,7 @@ def test_reconstruct_hostile(files, tmp_path, capsys, monkeypatch):
     import pcstrain.pipeline.outputs as outputs
 
     with monkeypatch.context() as m:
-        _signal_at(m, outputs, "write_file", signal.SIGTERM, after=2)  # frame 0's VTP and PLY written
+        _signal_at(m, outputs, "atomic_write", signal.SIGTERM, after=2)  # frame 0's VTP and PLY written
         _interrupted(*_run(_recon(rig, out), capsys)[::2], signal.SIGTERM)
     left = sorted(p.name for p in out.rglob("*"))
     assert left == ["frame_00000.npz", "frame_00001.npz", "frame_00002.npz", "frame_00003.npz", "frames"], left

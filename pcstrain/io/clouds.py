@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from pcstrain.errors import InputError
-from pcstrain._atomic import atomic_path
+from pcstrain._atomic import atomic_write
 
 
 def is_points_series(path: str | os.PathLike) -> bool:
@@ -70,8 +70,7 @@ def write_ply(points: np.ndarray, fields: dict[str, np.ndarray], path: str | os.
         data = ply_bytes(points, fields)
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
+    atomic_write(path, data)
 
 
 def ply_bytes(points: np.ndarray, fields: dict[str, np.ndarray]) -> bytes:

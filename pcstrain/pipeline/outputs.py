@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from pcstrain._atomic import atomic_open, atomic_path, make_folder
+from pcstrain._atomic import atomic_open, atomic_path, atomic_write, make_folder
 from pcstrain.dic.ptv import MODE_TEXT
 from pcstrain.io.clouds import ply_bytes
 from pcstrain.io.points_files import fill_series_h5, points_csv_header, points_csv_rows
@@ -120,17 +120,11 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
             for k in range(F):
                 piece = pieces(k)
                 csv.write(piece.csv)
-                write_file(store.path(k, ".vtp"), piece.vtp)
-                write_file(store.path(k, ".ply"), piece.ply)
+                atomic_write(store.path(k, ".vtp"), piece.vtp)
+                atomic_write(store.path(k, ".ply"), piece.ply)
                 for name, dset in datasets.items():
                     dset.id.write_direct_chunk((k,) + (0,) * len(layout[name].shape), piece.h5[name])
     write_pvd(outdir / "points.pvd", FrameStore.FOLDER, F)
-
-
-def write_file(path: Path, data: bytes) -> None:
-    """``data`` as the file ``path``, atomically."""
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
 
 
 #: series.h5's per-frame arrays beyond the positions: the frame's attribute (None: the displacement) -> dataset.
