@@ -232,19 +232,9 @@ class FrameStore:
             *(z[name] if name in z.files else None for name in OPTIONAL)))
 
     def pieces(self, k: int, inputs: dict[str, str]) -> FramePieces | None:
-        """Frame ``k``'s output pieces as saved with it, if its inputs match ``inputs`` and the pieces
-        are of the current :attr:`FramePieces.FORMAT` (None otherwise: they are to be made again).
-
-        Parameters
-        ----------
-        k : int
-        inputs : dict
-            The frame's input digests now.
-
-        Returns
-        -------
-        FramePieces or None
-        """
+        """Frame ``k``'s output pieces as saved with it, if its inputs match ``inputs`` (as in :meth:`load`)
+        and the pieces are of the current :attr:`FramePieces.FORMAT`; None otherwise: they are to be made
+        again."""
         def read(z) -> FramePieces | None:
             if "pieces_format" not in z.files or int(z["pieces_format"]) != FramePieces.FORMAT:
                 return None
