@@ -20,6 +20,7 @@ from pcstrain.camera.markerdots import PlateNotFound, detect_plate
 from pcstrain.camera.model import LENS_MODELS, Camera
 from pcstrain.camera.rig import Rig
 from pcstrain.errors import InputError
+from pcstrain._limits import relative_limit
 
 log = logging.getLogger(__name__)
 
@@ -336,8 +337,7 @@ class _Stopwatch:
 
 
 def _outliers(errors: np.ndarray) -> np.ndarray:
-    limit = max(OUTLIER_FACTOR * float(np.median(errors)), OUTLIER_FLOOR_PX)
-    return errors > limit
+    return errors > relative_limit(errors, OUTLIER_FACTOR, OUTLIER_FLOOR_PX)
 
 
 def _need_views(n: int, what: str) -> None:

@@ -25,6 +25,7 @@ import numpy as np
 from pcstrain.dic.icgn import NO_TEXTURE, NOT_CONVERGED, NOT_REACHED, OK, SINGULAR, shift_guess, subset_std
 from pcstrain.dic.interpolation import MARGIN
 from pcstrain.dic.roi import Grid
+from pcstrain._limits import relative_limit
 
 if TYPE_CHECKING:
     from pcstrain.dic.engine import DICResult, Reference
@@ -85,7 +86,7 @@ def grow_failed(reference: "Reference", current: np.ndarray, result: "DICResult"
     ox, oy = reference.origin
     h_img, w_img = reference.image.shape
     sigma = _worst_sigma(out)
-    limit = max(WEAK * float(np.nanmedian(sigma[out.valid])), WEAK_FLOOR_PX) if out.valid.any() else np.inf
+    limit = relative_limit(sigma[out.valid], WEAK, WEAK_FLOOR_PX)
     # First the points propagation never reached (beyond a failed band) at the base size, then growth.
     for size in range(s.subset, (s.subset_max or 0) + 1, GROWTH):
         if not out.valid.any():

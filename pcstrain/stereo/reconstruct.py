@@ -24,6 +24,7 @@ from pcstrain.dic.ptv import LOST
 from pcstrain.dic.roi import Grid
 from pcstrain.dic.tracking import displacement_at_offset, reference_at
 from pcstrain.errors import InputError
+from pcstrain._limits import relative_limit
 from pcstrain.stereo.matching import feature_seeds
 from pcstrain.stereo.triangulate import triangulate_pixels
 from pcstrain.stereo.uncertainty import propagate, tracked_pixel_covariance
@@ -82,9 +83,7 @@ class StereoFrame:
         """A frame whose invalid points carry NaN in every figure, never a number (and track mode
         lost in every camera); points whose rays do not meet (reprojection residual far above the
         frame's) are invalid."""
-        if valid.any():
-            limit = max(MAX_REPROJ_PX, RAY_MISFIT_FACTOR * float(np.median(reproj[valid])))
-            valid = valid & (reproj <= limit)
+        valid = valid & (reproj <= relative_limit(reproj[valid], RAY_MISFIT_FACTOR, MAX_REPROJ_PX))
         X = np.where(valid[:, None], X, np.nan)
         extra = ()
         if covariances is not None:
@@ -255,8 +254,7 @@ class StereoReconstructor:
         def accept(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
             _, _, reproj, ok = triangulate_pixels(pair, np.stack([pa, pb]))
             # Relative as well as absolute: an imperfect calibration shifts every true match alike.
-            typical = float(np.median(reproj[ok])) if ok.any() else 0.0
-            return ok & (reproj <= max(MAX_FEATURE_REPROJ_PX, RAY_MISFIT_FACTOR * typical))
+            return ok & (reproj <= relative_limit(reproj[ok], RAY_MISFIT_FACTOR, MAX_FEATURE_REPROJ_PX))
 
         return accept
 
@@ -271,8 +269,7 @@ class StereoReconstructor:
         zn = np.ones(pixels.shape[1])
         for _, ok, z in views:
             deficit = 1.0 - z
-            typical = np.median(deficit[ok]) if ok.any() else 0.0
-            valid &= ok & (deficit <= max(MISFIT_FACTOR * typical, MISFIT_FLOOR))
+            valid &= ok & (deficit <= relative_limit(deficit[ok], MISFIT_FACTOR, MISFIT_FLOOR))
             zn = np.fmin(zn, np.where(ok, z, np.nan))
         X, gap, reproj, ok, J = triangulate_pixels(self.rig, np.where(valid[None, :, None], pixels, np.nan), True)
         pos, disp = covariances
