@@ -66,8 +66,6 @@ def write_points_csv(series: PointSeries, path: str | os.PathLike, pair: np.ndar
 
 #: The long-form points.csv columns, in order (a 360-degree rig's ``pair`` column follows ``valid``).
 POINTS_COLUMNS = ("frame", "id", "X", "Y", "Z", "zncc", "valid")
-#: Magnitudes up to which "%.6f" is formatted from a scaled 64-bit integer (beyond it, one value at a time).
-_FIXED_LIMIT = 1e9
 
 
 def points_csv_header(pair: bool = False) -> bytes:
@@ -80,7 +78,7 @@ def points_csv_rows(frame: int, ids: np.ndarray, positions: np.ndarray, quality:
     """One frame's rows of points.csv: integers as they are, floats as ``%.6f``, NaN as empty.
 
     Byte for byte what ``printf("%.6f")`` gives (as pandas' ``to_csv(float_format="%.6f")``
-    did), formatted column-wise in numpy rather than one Python call per value.
+    did), in one format of the whole block rather than one Python call per value.
 
     Parameters
     ----------
@@ -98,78 +96,17 @@ def points_csv_rows(frame: int, ids: np.ndarray, positions: np.ndarray, quality:
         ``N`` lines, each ending in ``\\n``.
     """
     n = len(ids)
-    columns = [(np.full(n, frame, np.int64), False), (np.asarray(ids, np.int64), False),
-               *((positions[:, i], True) for i in range(3)), (np.asarray(quality, float), True),
-               (np.asarray(valid, np.int64), False)]
+    columns = [np.full(n, frame, np.int64), np.asarray(ids, np.int64), *(positions[:, i] for i in range(3)),
+               np.asarray(quality, float), np.asarray(valid, np.int64)]
     if pair is not None:
-        columns.append((np.asarray(pair, np.int64), False))
-    floats = np.concatenate([v for v, is_float in columns if is_float])
-    if np.any(np.abs(floats[~np.isnan(floats)]) >= _FIXED_LIMIT):
-        return _rows_one_by_one(columns)  # Inf or beyond the scaled integers: rare enough to go slowly
-    cells = []
-    for values, is_float in columns:
-        cells.extend(_fixed_cells(values) if is_float else _int_cells(values))
-        cells.append(_constant_cells(n, b","))
-    cells[-1] = _constant_cells(n, b"\n")
-    chars = np.concatenate([c for c, _ in cells], axis=1)
-    return chars[np.concatenate([k for _, k in cells], axis=1)].tobytes()
-
-
-def _constant_cells(n: int, text: bytes) -> tuple[np.ndarray, np.ndarray]:
-    """The same text on every row: (n, len) characters, all written."""
-    chars = np.broadcast_to(np.frombuffer(text, np.uint8), (n, len(text)))
-    return chars, np.ones(chars.shape, bool)
-
-
-def _digit_cells(mag: np.ndarray, pad: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Decimal digits of non-negative integers right-aligned in (n, W) characters, and which are written:
-    all ``pad`` of them when given (zero-padded), else from the leading digit on."""
-    W = pad or (len(str(int(mag.max()))) if len(mag) else 1)
-    powers = np.uint64(10) ** np.arange(W - 1, -1, -1, dtype=np.uint64)
-    chars = ((mag[:, None] // powers) % np.uint64(10)).astype(np.uint8) + np.uint8(ord("0"))
-    if pad:
-        return chars, np.ones(chars.shape, bool)
-    n_digits = 1 + np.sum(mag[:, None] >= powers[:-1], axis=1)
-    return chars, np.arange(W) >= W - n_digits[:, None]
-
-
-def _sign_cells(negative: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return np.full((len(negative), 1), ord("-"), np.uint8), negative[:, None]
-
-
-def _int_cells(values: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``%d`` of int64 values (the magnitude as uint64, so that even the most negative one is exact)."""
-    return [_sign_cells(values < 0), _digit_cells(np.abs(values).astype(np.uint64))]
-
-
-def _fixed_cells(values: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``%.6f`` of finite values below :data:`_FIXED_LIMIT` (NaN: nothing written).
-
-    The value in millionths is rounded as printf rounds the exact binary value; where the
-    scaled product is too near a half to tell (its own rounding error), Python's ``%``
-    decides.
-    """
-    missing = np.isnan(values)
-    mag = np.where(missing, 0.0, np.abs(values))
-    scaled = mag * 1e6
-    whole = np.floor(scaled)
-    frac = scaled - whole  # exact
-    q = (whole + (frac > 0.5)).astype(np.uint64)
-    near = np.flatnonzero(np.abs(frac - 0.5) <= 1e-15 * scaled)
-    for i in near:
-        q[i] = int(("%.6f" % mag[i]).replace(".", ""))
-    sign, (int_chars, int_keep) = _sign_cells(np.signbit(values) & ~missing), _digit_cells(q // np.uint64(10 ** 6))
-    frac_chars, frac_keep = _digit_cells(q % np.uint64(10 ** 6), pad=6)
-    point = _constant_cells(len(values), b".")
-    written = ~missing[:, None]
-    return [sign, (int_chars, int_keep & written), (point[0], point[1] & written), (frac_chars, frac_keep & written)]
-
-
-def _rows_one_by_one(columns: list[tuple[np.ndarray, bool]]) -> bytes:
-    """The rows formatted a value at a time (for blocks holding Inf or huge values)."""
-    text = [[("" if np.isnan(v) else "%.6f" % v) for v in values] if is_float else [str(int(v)) for v in values]
-            for values, is_float in columns]
-    return "".join(",".join(row) + "\n" for row in zip(*text)).encode()
+        columns.append(np.asarray(pair, np.int64))
+    row = ",".join("%.6f" if c.dtype.kind == "f" else "%d" for c in columns) + "\n"
+    # One C-level format of the whole block over its values row by row (integers as Python ints, so that
+    # every int64 stays exact); NaN (lost) values become empty.
+    table = np.empty((n, len(columns)), object)
+    for j, c in enumerate(columns):
+        table[:, j] = c.tolist()
+    return ((row * n) % tuple(table.ravel().tolist())).replace("nan", "").encode()
 
 
 def write_series_h5(series: PointSeries, path: str | os.PathLike, **extra: np.ndarray) -> None:
