@@ -4,7 +4,7 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -85,34 +85,28 @@ def write_vtk_series(meshes: Iterable, pvd: str | os.PathLike, frames_dir: str) 
     """
     pvd = Path(pvd)
     make_folder(pvd.parent / frames_dir)
-    n = 0
+    files = []
     for k, mesh in enumerate(meshes):
-        write_vtp(mesh, pvd.parent / series_vtp(frames_dir, k))
-        n = k + 1
-    return write_pvd(pvd, frames_dir, n)
+        files.append(f"{frames_dir}/frame_{k:05d}.vtp")
+        write_vtp(mesh, pvd.parent / files[-1])
+    return write_pvd(pvd, files)
 
 
-def series_vtp(frames_dir: str, k: int) -> str:
-    """Frame ``k``'s .vtp file of a series, relative to the .pvd's folder."""
-    return f"{frames_dir}/frame_{k:05d}.vtp"
-
-
-def write_pvd(pvd: str | os.PathLike, frames_dir: str, n_frames: int) -> Path:
-    """The .pvd time index over frames ``0 .. n_frames - 1`` of ``frames_dir`` (see :func:`series_vtp`).
+def write_pvd(pvd: str | os.PathLike, files: Sequence[str]) -> Path:
+    """The .pvd time index over the frames' .vtp ``files`` (relative to the .pvd's folder), in order.
 
     Parameters
     ----------
     pvd : path-like
-    frames_dir : str
-        Folder of the frames' .vtp files, relative to the .pvd's folder.
-    n_frames : int
+    files : sequence of str
+        Frame ``k``'s .vtp file at timestep ``k``.
 
     Returns
     -------
     Path
         ``pvd``.
     """
-    entries = [f'    <DataSet timestep="{k}" file="{series_vtp(frames_dir, k)}"/>' for k in range(n_frames)]
+    entries = [f'    <DataSet timestep="{k}" file="{name}"/>' for k, name in enumerate(files)]
     with atomic_open(pvd) as fh:
         fh.write('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
                  + "\n".join(entries) + "\n  </Collection>\n</VTKFile>\n")

@@ -124,7 +124,7 @@ def write_outputs(series: PointSeries, frames: Sequence[StereoFrame], rig: Rig, 
                 atomic_write(store.path(k, ".ply"), piece.ply)
                 for name, dset in datasets.items():
                     dset.id.write_direct_chunk((k,) + (0,) * len(layout[name].shape), piece.h5[name])
-    write_pvd(outdir / "points.pvd", FrameStore.FOLDER, F)
+    write_pvd(outdir / "points.pvd", [f"{FrameStore.FOLDER}/{store.path(k, '.vtp').name}" for k in range(F)])
 
 
 #: series.h5's per-frame arrays beyond the positions: the frame's attribute (None: the displacement) -> dataset.
