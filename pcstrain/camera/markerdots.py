@@ -321,6 +321,8 @@ def detect_plate(image: np.ndarray, nx: int, ny: int) -> PlateDetection:
         ok = _consistent(ij, uv)
         if best is None or ok.sum() > len(best.ij):
             best = PlateDetection(ij[ok], uv[ok], areas[ok], n)
+            if len(best.ij) == n - MARKERS:
+                break  # every dot labelled: no other growth can label more
     if best is None:
         raise PlateNotFound(why)
     if len(best.ij) < MIN_DOTS:
