@@ -37,7 +37,8 @@ MODE_TEXT = {LOST: "lost", PTV_DIC: "blob + DIC", DIC_ONLY: "DIC only (no blob)"
 #: Fewest of the detected dots that must fall on one lattice for the image to be a target membrane.
 MIN_LATTICE_FRACTION = 0.5
 #: Dots tried in turn as the seed of the labels, nearest the seed pixel first: a dot with no neighbour
-#: across its nearest one (the stem of a T of five targets) takes a diagonal for a grid axis. Each try is one growth of the labels over every dot.
+#: across its nearest one (the stem of a T of five targets) takes a diagonal for a grid axis. Each try
+#: is one growth of the labels over every dot.
 SEEDS_TRIED = 5
 #: The DIC result must stay within this distance (px) of the blob centroid guide.
 GUIDE_WINDOW = 1.0
