@@ -73,7 +73,11 @@ def _angles_ok(uv: np.ndarray, tri: np.ndarray, min_angle: float) -> np.ndarray:
 def spacing(uv: np.ndarray) -> float:
     """Median nearest-neighbour distance of 2-D points, over their distinct places: points given twice
     (a cloud joined with itself) would otherwise make it zero and every edge a gap."""
-    places = np.unique(np.asarray(uv, float), axis=0)
+    return _median_gap(np.unique(np.asarray(uv, float), axis=0))
+
+
+def _median_gap(places: np.ndarray) -> float:
+    """Median nearest-neighbour distance of distinct 2-D places."""
     d, _ = cKDTree(places).query(places, k=2)
     return float(np.median(d[:, 1]))
 
@@ -91,13 +95,13 @@ def delaunay_mesh(uv: np.ndarray, valid: np.ndarray | None = None, min_angle: fl
     if np.linalg.matrix_rank(sub - sub.mean(axis=0), tol=1e-9 * np.ptp(sub).max()) < 2:
         raise InputError("mesh: the points are collinear in the surface, no triangle can be formed")
     tri = idx[Delaunay(sub).simplices]
-    _, inverse, counts = np.unique(sub, axis=0, return_inverse=True, return_counts=True)
+    places, inverse, counts = np.unique(sub, axis=0, return_inverse=True, return_counts=True)
     if (counts > 1).any():
         # Delaunay meshes one point of each place: the others get no triangle, so no strain.
         lost = np.intersect1d(idx[counts[inverse.ravel()] > 1], np.setdiff1d(idx, tri))
-        log.warning("mesh: %d points lie exactly where another one does and get no strain (the first by index in the cloud: %s)",
-                    len(lost), ", ".join(str(i) for i in lost[:5]))
-    h = spacing(sub)
+        log.warning("mesh: %d points lie exactly where another one does and get no strain (the first by "
+                    "index in the cloud: %s)", len(lost), ", ".join(str(i) for i in lost[:5]))
+    h = _median_gap(places)
     edges = np.stack([np.linalg.norm(uv[tri[:, i]] - uv[tri[:, (i + 1) % 3]], axis=1) for i in range(3)], axis=1)
     keep = (edges.max(axis=1) <= max_edge_factor * h) & _angles_ok(uv, tri, min_angle)
     if not keep.any():
