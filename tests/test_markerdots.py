@@ -160,6 +160,9 @@ def test_a_view_says_how_many_dots_it_left_unlabelled():
     assert det.dropped == len(find_dots(img).areas) - 3 - len(det.ids)
     assert det.dropped >= 3 * 5  # each stray and the dots about it (48 of them here)
     assert len(det.ids) + det.dropped == len(clean.ids) + 3
+    # The strays themselves are among the dots left out: no labelled dot lies where one was painted.
+    gaps = np.linalg.norm(det.image_points[:, None] - np.array(strays)[None], axis=2).min(axis=0)
+    assert (gaps > 3.0).all(), gaps
 
 
 def test_the_calibration_report_names_each_view_that_left_dots_unlabelled():

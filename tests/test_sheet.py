@@ -95,9 +95,14 @@ def test_dots_left_unlabelled_are_counted(cell_sheet_images):
     assert det.dropped == len(detect_dots(img).areas) - det.n
     at = {tuple(np.round(ab / [spec.pitch_s_mm, spec.pitch_z_mm]).astype(int)): uv for ab, uv in zip(det.ab, det.uv)}
     cells = sorted(at)
+    painted = []
     for i, j in (cells[len(cells) // 3], cells[len(cells) // 2], cells[2 * len(cells) // 3]):
         x, y = (at[(i, j)] + at[(i + 1, j + 1)]) / 2
+        painted.append((x, y))
         cv2.circle(img, (int(round(x)), int(round(y))), 5, float(np.percentile(img, 1)), -1)
     strays = detect_sheet(spec, img)
     assert strays.dropped == len(detect_dots(img).areas) - strays.n
     assert strays.dropped >= det.dropped + 3 * 5  # each stray and the dots about it
+    # The strays themselves are among the dots left out: no labelled dot lies where one was painted.
+    gaps = np.linalg.norm(strays.uv[:, None] - np.array(painted)[None], axis=2).min(axis=0)
+    assert (gaps > 3.0).all(), gaps
