@@ -140,7 +140,7 @@ def mapped_copy(img: np.ndarray, path: str | os.PathLike) -> np.ndarray:
             return np.memmap(fh, dtype=img.dtype, mode="r", shape=img.shape)  # the map outlives the file object
     except OSError as err:
         raise InputError(f"{path}: cannot hold its {img.nbytes / 2**20:.0f} MB of decoded pixels in a temporary "
-                         f"file ({err.strerror or err}); free space in {tempfile.tempdir or 'the temporary folder'} "
+                         f"file ({err.strerror or err}); free space in {tempfile.gettempdir()} "
                          "or set TMPDIR to another folder") from None
 
 
